@@ -1,0 +1,19 @@
+# Unlabelled first-person interaction videos (SPEC §2.2) as K-frame windows with the t+Δ target.
+_target_: ego_lightning.data.videos.InteractionVideoDataModule
+root: null
+k: 10
+delta: 30
+delta_from: window_end      # the paper; window_start = the authors' Caffe code
+stride: 1
+image_size: ${scale.image_size}
+n_test: ${scale.test_clips}
+n_val: ${scale.val_clips}
+split_seed: ${data_seed}
+batch_size: ${scale.batch_size}
+num_workers: 0
+cache_dir: ${paths.data_dir}/cache/decoded
+skip_bad: false
+synthetic:
+  scale: ${scale}
+  seed: ${data_seed}
+  data_dir: ${paths.data_dir}

@@ -1,0 +1,15 @@
+# `python -m ego_lightning.eval ckpt_path=...`: test a checkpoint on its stage's test split.
+defaults:
+  - _self_
+  - scale: default
+  - data: egohands
+  - trainer: cpu
+  - logger: null
+  - paths: default
+  - hydra: default
+
+task_name: eval
+experiment: eval
+seed: 0
+data_seed: 0
+ckpt_path: ???

@@ -1,0 +1,12 @@
+_target_: lightning.pytorch.Trainer
+default_root_dir: ${paths.output_dir}
+min_epochs: 1
+max_epochs: 10
+accelerator: cpu
+devices: 1
+precision: 32-true
+check_val_every_n_epoch: 1
+log_every_n_steps: 10
+deterministic: false
+num_sanity_val_steps: 0
+limit_train_batches: ${scale.limit_batches}

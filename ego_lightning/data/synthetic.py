@@ -1,0 +1,209 @@
+"""Write the synthetic egocentric world in the real on-disk formats (SPEC §2, §3), and cache it.
+
+``generate(kind, scale, seed, out_dir)`` writes ``out_dir/<kind>/`` (kind: egohands | videos | robot_logs)
+atomically: the folder appears only when complete, so an interrupted generation is redone, never mistaken
+for complete. ``ensure_synthetic`` does the same once per (generator version, scale, data seed) under the
+data cache, with a file lock so that parallel sweep jobs generate it once.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import logging
+import time
+from pathlib import Path
+from typing import Any, Mapping
+
+import cv2
+import numpy as np
+from filelock import FileLock
+from omegaconf import DictConfig, OmegaConf
+from tqdm.auto import tqdm
+
+from ego_lightning.classes import HAND_CLASSES, TASKS
+from ego_lightning.data import egohands as eh
+from ego_lightning.data import robot_logs as rl
+from ego_lightning.data import videos as vd
+from ego_lightning.utils.io import atomic_dir, atomic_write_json
+
+log = logging.getLogger(__name__)
+
+KINDS = ("egohands", "videos", "robot_logs")
+FORMAT_VERSION = "1"  # bump when this module's output changes
+EGOHANDS_VIDEO_FRAMES = 2700  # frames per EgoHands video (90 s at 30 fps), as the real dataset
+FUTURE_OFFSET = 30  # Δ of the future annotations: the all-frames folder holds f - Δ of each labelled frame f
+VIEWER_PAIRS = (("B", "S"), ("S", "B"), ("H", "T"), ("T", "H"))
+SCALE_KEYS = ("name", "image_size", "egohands_frames_per_video", "clips", "clip_frames", "logs", "log_frames")
+JPEG_QUALITY = 95
+
+
+def _scale_dict(scale: str | Mapping | DictConfig) -> dict:
+    if isinstance(scale, str):
+        from ego_lightning.config import load_scale
+
+        scale = load_scale(scale)
+    if isinstance(scale, DictConfig):
+        scale = OmegaConf.to_container(scale, resolve=True)
+    missing = [k for k in SCALE_KEYS if k not in scale]
+    if missing:
+        raise ValueError(f"scale config lacks keys {missing}")
+    return {k: scale[k] for k in SCALE_KEYS}
+
+
+def generator_version() -> str:
+    from ego_lightning.world import GENERATOR_VERSION
+
+    return f"w{GENERATOR_VERSION}-f{FORMAT_VERSION}"
+
+
+def _imwrite(path: Path, rgb: np.ndarray) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    if not cv2.imwrite(str(path), cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY]):
+        raise OSError(f"could not write {path}")
+
+
+def _boxes_of(polygons: dict[str, np.ndarray], size: tuple[int, int]) -> list[dict]:
+    out = []
+    for cls in HAND_CLASSES:
+        if cls in polygons:
+            box = eh.polygon_to_box(np.asarray(polygons[cls], np.float32), size)
+            if box is not None:
+                out.append({"hand": cls, "box": [float(v) for v in box]})
+    return out
+
+
+# ----------------------------------------------------------------------------------------------------- writers
+def write_egohands(out: Path, scale: dict, seed: int) -> None:
+    """48 videos (4 activities x 3 locations x 4 viewer/partner pairs) in the official layout."""
+    from ego_lightning.world import ACTIVITIES, LOCATIONS, make_egohands_video
+
+    size = tuple(scale["image_size"])
+    n_lab = int(scale["egohands_frames_per_video"])
+    rng = np.random.default_rng([seed, 1])
+    videos = []
+    combos = [(a, loc, pair) for a in ACTIVITIES for loc in LOCATIONS for pair in VIEWER_PAIRS]
+    for vi, (act, loc, (viewer, partner)) in enumerate(tqdm(combos, desc="egohands videos", leave=False)):
+        vid = f"{act}_{loc}_{viewer}_{partner}"
+        ep = make_egohands_video(int(rng.integers(2**31)), act, loc, EGOHANDS_VIDEO_FRAMES, size)
+        nums = np.sort(rng.choice(np.arange(FUTURE_OFFSET + 1, EGOHANDS_VIDEO_FRAMES + 1), n_lab, replace=False))
+        frames = []
+        for num in nums.tolist():
+            fr = ep.frame(num - 1)  # frame_num is 1-based
+            _imwrite(out / eh.LABELLED_DIR / vid / eh.FRAME_NAME.format(num), fr.image)
+            frames.append((num, fr.polygons))
+            past = ep.frame(num - 1 - FUTURE_OFFSET)
+            _imwrite(out / "all_frames" / vid / eh.FRAME_NAME.format(num - FUTURE_OFFSET), past.image)
+        eh.write_polygons(out / eh.LABELLED_DIR / vid / "polygons.mat", frames)
+        videos.append({
+            "video_id": vid,
+            "partner_video_id": f"{act}_{loc}_{partner}_{viewer}",
+            "ego_viewer_id": viewer,
+            "partner_id": partner,
+            "location_id": loc,
+            "activity_id": act,
+            "frames": frames,
+        })
+    eh.write_metadata(out / "metadata.mat", videos)
+
+
+def write_videos(out: Path, scale: dict, seed: int, clip_format: str = "mp4") -> None:
+    """``clips`` interaction clips of both tasks as mp4 (or frame folders), with evaluation boxes."""
+    from ego_lightning.world import make_interaction_clip
+
+    size = tuple(scale["image_size"])
+    lo, hi = scale["clip_frames"]
+    rng = np.random.default_rng([seed, 2])
+    clips = []
+    for i in tqdm(range(int(scale["clips"])), desc="interaction clips", leave=False):
+        clip_id = f"clip_{i:03d}"
+        task = TASKS[i % len(TASKS)]
+        n = int(rng.integers(lo, hi + 1))
+        ep = make_interaction_clip(int(rng.integers(2**31)), task, n, size)
+        boxes = {}
+        if clip_format == "mp4":
+            path = out / "clips" / f"{clip_id}.mp4"
+            path.parent.mkdir(parents=True, exist_ok=True)
+            writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"mp4v"), 30.0, size)
+            if not writer.isOpened():
+                raise OSError(f"OpenCV cannot write mp4 to {path}; use clip_format='frames'")
+        for t in range(n):
+            fr = ep.frame(t)
+            if clip_format == "mp4":
+                writer.write(cv2.cvtColor(fr.image, cv2.COLOR_RGB2BGR))
+            else:
+                _imwrite(out / "clips" / clip_id / vd.CLIP_FRAME_NAME.format(t), fr.image)
+            boxes[t] = _boxes_of(fr.polygons, size)
+        if clip_format == "mp4":
+            writer.release()
+        vd.write_boxes(out / "boxes" / f"{clip_id}.csv", boxes)
+        clips.append(vd.ClipInfo(clip_id, task, 30.0, n))
+    vd.write_index(out, clips)
+
+
+def write_robot_logs(out: Path, scale: dict, seed: int) -> None:
+    """``logs`` operator-motion logs of the Baxter URDF in PyBullet, and the head camera's ``camera.json``."""
+    from ego_lightning.sim.baxter import Baxter
+    from ego_lightning.sim.camera import baxter_head_camera
+    from ego_lightning.sim.operator import generate_operator_log
+
+    w, h = scale["image_size"]
+    camera = baxter_head_camera(int(w), int(h))
+    camera.to_json(out / "camera.json")
+    rng = np.random.default_rng([seed, 3])
+    robot = Baxter(table=False)
+    try:
+        for i in tqdm(range(int(scale["logs"])), desc="robot logs", leave=False):
+            cols = generate_operator_log(int(rng.integers(2**31)), int(scale["log_frames"]), 30, camera, robot)
+            rl.write_log(out / "logs" / f"log_{i:03d}.csv", cols)
+    finally:
+        robot.close()
+
+
+WRITERS = {"egohands": write_egohands, "videos": write_videos, "robot_logs": write_robot_logs}
+
+
+def generate(kind: str, scale: str | Mapping, seed: int, out_dir: str | Path, **kwargs: Any) -> Path:
+    """Write ``out_dir/<kind>`` atomically and return it. ``kind="all"`` writes all three."""
+    if kind == "all":
+        for k in KINDS:
+            generate(k, scale, seed, out_dir, **kwargs)
+        return Path(out_dir)
+    if kind not in WRITERS:
+        raise ValueError(f"unknown kind {kind!r}: expected one of {KINDS} or 'all'")
+    sc = _scale_dict(scale)
+    target = Path(out_dir) / kind
+    t0 = time.perf_counter()
+    with atomic_dir(target) as tmp:
+        WRITERS[kind](tmp, sc, seed, **kwargs)
+        atomic_write_json(tmp / "GENERATED.json", {"generator": generator_version(), "kind": kind, "scale": sc,
+                                                     "seed": seed})
+    log.info("generated synthetic %s (scale %s, seed %d) in %.1f s -> %s", kind, sc["name"], seed,
+             time.perf_counter() - t0, target)
+    return target
+
+
+def cache_key(scale: str | Mapping, seed: int) -> str:
+    sc = _scale_dict(scale)
+    digest = hashlib.sha1(json.dumps(sc, sort_keys=True).encode()).hexdigest()[:8]
+    return f"{generator_version()}-{sc['name']}-seed{seed}-{digest}"
+
+
+def ensure_synthetic(kind: str, scale: str | Mapping = "default", seed: int = 0, data_dir: str | Path = "data",
+                     return_seconds: bool = False):
+    """The cached synthetic ``kind`` folder for (generator version, scale, seed), generated on first use.
+
+    Returns the folder (and the seconds spent generating, 0 when cached, with ``return_seconds``).
+    """
+    root = Path(data_dir) / "synthetic" / cache_key(scale, seed)
+    target = root / kind
+    secs = 0.0
+    if not (target / "GENERATED.json").is_file():
+        root.mkdir(parents=True, exist_ok=True)
+        with FileLock(str(root / f".{kind}.lock")):
+            if not (target / "GENERATED.json").is_file():
+                log.info("generating synthetic %s into %s (first use of this scale and data seed)", kind, target)
+                t0 = time.perf_counter()
+                generate(kind, scale, seed, root)
+                secs = time.perf_counter() - t0
+    return (target, secs) if return_seconds else target

@@ -1,0 +1,133 @@
+"""``python -m ego_lightning.train +experiment=NAME [overrides]`` — train one stage, test it, write results.json.
+
+Seed, instantiate what the config names (data, model, callbacks, loggers, trainer), fit (``ckpt_path=`` resumes),
+test on the best checkpoint, write ``results.json`` (SPEC §8) and return ``optimized_metric`` for sweepers.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import sys
+from pathlib import Path
+from typing import Any
+
+import hydra
+import lightning as L
+from omegaconf import DictConfig
+
+from ego_lightning.utils.run import Timer, UserError, instantiate_dict, instantiate_target, write_results
+
+log = logging.getLogger("ego_lightning.train")
+
+
+def _data_generation_seconds(datamodule: Any) -> float:
+    return float(getattr(datamodule, "generation_s", 0.0) or 0.0)
+
+
+def _scalar_metrics(trainer: L.Trainer, prefix: str) -> dict:
+    return {k[len(prefix):]: float(v) for k, v in trainer.callback_metrics.items() if k.startswith(prefix)}
+
+
+def train(cfg: DictConfig) -> tuple[dict, dict]:
+    """Run one training job; returns (results dict, the objects built) — the entry point and tests share it."""
+    if cfg.get("model") is None:
+        raise UserError("no model selected: choose an experiment, e.g. `python -m ego_lightning.train "
+                        "+experiment=hand_net` (experiments are in conf/experiment/)")
+    timer = Timer()
+    L.seed_everything(cfg.seed, workers=True)
+    out_dir = Path(cfg.paths.output_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+
+    upstream: dict = {}
+    model_kwargs: dict = {}
+    resolver = cfg.get("upstream_resolver")
+    if resolver:  # chained stages (e.g. the regressor needs a trained hand network)
+        with timer("upstream"):
+            resolved = instantiate_target(resolver, "upstream resolver")(cfg)
+        upstream, model_kwargs = resolved["upstream"], resolved.get("model_kwargs", {})
+        for k, v in resolved.get("timing", {}).items():
+            timer.add(k, v)
+
+    datamodule: L.LightningDataModule = instantiate_target(cfg.data, "datamodule")
+    model: L.LightningModule = instantiate_target(cfg.model, "model", **model_kwargs)
+    callbacks = instantiate_dict(cfg.get("callbacks"), "callback")
+    loggers = instantiate_dict(cfg.get("logger"), "logger")
+    trainer: L.Trainer = hydra.utils.instantiate(cfg.trainer, callbacks=callbacks, logger=loggers or False)
+    stage = getattr(model, "stage", type(model).__name__)
+
+    if cfg.get("train", True):
+        log.info("training %s (%s)", stage, cfg.get("experiment"))
+        with timer("train"):
+            trainer.fit(model=model, datamodule=datamodule, ckpt_path=cfg.get("ckpt_path"))
+    timer.add("data_generation", _data_generation_seconds(datamodule))
+    train_metrics = _scalar_metrics(trainer, "val/")
+
+    ckpt = None
+    if trainer.checkpoint_callback is not None:
+        ckpt = trainer.checkpoint_callback.best_model_path or getattr(trainer.checkpoint_callback, "last_model_path", None)
+    test_report: dict = {}
+    if cfg.get("test", True) and not trainer.fast_dev_run:
+        with timer("test"):
+            test_trainer = trainer
+            if trainer.world_size > 1:
+                # Multi-process fit; test once on one process so every test frame counts exactly once.
+                test_trainer = hydra.utils.instantiate(cfg.trainer, devices=1, strategy="auto", callbacks=[],
+                                                       logger=loggers or False)
+            test_trainer.test(model=model, datamodule=datamodule, ckpt_path=ckpt or None)
+        test_report = dict(getattr(model, "test_report", None) or {})
+        if not test_report.get("metrics"):
+            test_report["metrics"] = _scalar_metrics(test_trainer, "test/")
+
+    for k, v in (getattr(model, "timing", None) or {}).items():
+        timer.add(k, v)
+    res = write_results(
+        out_dir / "results.json",
+        cfg,
+        stage=stage,
+        metrics=test_report.get("metrics", {}),
+        metrics_per_class=test_report.get("metrics_per_class"),
+        references=test_report.get("references"),
+        timing=timer.as_dict(),
+        upstream={**upstream, **(test_report.get("upstream") or {})},
+        extra={"checkpoint": ckpt, "val": train_metrics, **(test_report.get("extra") or {})},
+    )
+    if test_report.get("table"):
+        print(test_report["table"])
+    log.info("results: %s", out_dir / "results.json")
+    return res, {"trainer": trainer, "model": model, "datamodule": datamodule, "checkpoint": ckpt}
+
+
+def optimized_value(res: dict, trainer: L.Trainer, name: str | None) -> float | None:
+    """The sweepers' float: ``val/...`` from the trainer, else the test metric of that name."""
+    if not name:
+        return None
+    if name in trainer.callback_metrics:
+        return float(trainer.callback_metrics[name])
+    m = res.get("metrics", {}).get(name.split("/")[-1])
+    if isinstance(m, dict) and m.get("mean") is not None:
+        return float(m["mean"])
+    return float("nan")
+
+
+@hydra.main(version_base="1.3", config_path="../conf", config_name="train")
+def main(cfg: DictConfig) -> float | None:
+    try:
+        res, objs = train(cfg)
+    except UserError as e:
+        log.error("%s", e)
+        print(f"error: {e}", file=sys.stderr)
+        sys.exit(2)
+    except Exception as e:
+        from ego_lightning.data.errors import DataFormatError
+
+        if isinstance(e, DataFormatError):
+            print(f"error: {e}", file=sys.stderr)
+            sys.exit(2)
+        raise
+    value = optimized_value(res, objs["trainer"], cfg.get("optimized_metric"))
+    return None if value is None or math.isnan(value) else value
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,111 @@
+"""Run bookkeeping: instantiating what the config names, the git commit, timing, and ``results.json`` (SPEC §8)."""
+
+from __future__ import annotations
+
+import logging
+import subprocess
+import time
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any, Iterator
+
+import hydra
+from omegaconf import DictConfig, OmegaConf
+
+from ego_lightning.utils.io import atomic_write_json
+
+log = logging.getLogger(__name__)
+
+SCHEMA_VERSION = 1
+RESULT_KEYS = ("schema_version", "experiment", "stage", "seed", "git_commit", "config", "metrics",
+               "metrics_per_class", "references", "timing", "upstream")
+
+
+class UserError(RuntimeError):
+    """An error a user can fix (missing file, wrong checkpoint, unbuilt stage): printed without a traceback."""
+
+
+def git_commit(cwd: str | Path | None = None) -> str | None:
+    try:
+        out = subprocess.run(["git", "rev-parse", "HEAD"], cwd=cwd, capture_output=True, text=True, timeout=5)
+        if out.returncode != 0:
+            return None
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=cwd,
+                               capture_output=True, text=True, timeout=5).stdout.strip()
+        return out.stdout.strip() + ("-dirty" if dirty else "")
+    except (OSError, subprocess.SubprocessError):
+        return None
+
+
+def instantiate_dict(cfg: DictConfig | None, what: str) -> list[Any]:
+    """Instantiate every ``_target_`` entry of a dict config (callbacks, loggers)."""
+    out = []
+    if not cfg:
+        return out
+    for name, conf in cfg.items():
+        if isinstance(conf, DictConfig) and "_target_" in conf:
+            log.info("instantiating %s <%s>", what, conf._target_)
+            out.append(hydra.utils.instantiate(conf))
+    return out
+
+
+def instantiate_target(cfg: DictConfig, what: str, **kwargs) -> Any:
+    """``hydra.utils.instantiate`` with a clear message when the target's module is not there yet."""
+    target = cfg.get("_target_", "")
+    try:
+        return hydra.utils.instantiate(cfg, **kwargs)
+    except hydra.errors.InstantiationException as e:
+        cause = e.__cause__
+        if isinstance(cause, (ImportError, ModuleNotFoundError)) or "Error locating target" in str(e):
+            raise UserError(
+                f"the {what} '{target}' is not available in this checkout ({cause or e}). "
+                "It belongs to a stage that has not been built yet; see the README's status table."
+            ) from None
+        raise
+
+
+class Timer:
+    """Seconds per named stage, e.g. ``with timer("train"): ...``; ``as_dict()`` adds ``wall_s``."""
+
+    def __init__(self) -> None:
+        self.t0 = time.perf_counter()
+        self.stages: dict[str, float] = {}
+
+    @contextmanager
+    def __call__(self, name: str) -> Iterator[None]:
+        t = time.perf_counter()
+        try:
+            yield
+        finally:
+            self.stages[f"{name}_s"] = self.stages.get(f"{name}_s", 0.0) + time.perf_counter() - t
+
+    def add(self, name: str, seconds: float) -> None:
+        self.stages[f"{name}_s"] = self.stages.get(f"{name}_s", 0.0) + seconds
+
+    def as_dict(self) -> dict:
+        return {"wall_s": time.perf_counter() - self.t0, **{k: round(v, 3) for k, v in self.stages.items()}}
+
+
+def write_results(path: str | Path, cfg: DictConfig, *, stage: str, metrics: dict, metrics_per_class: dict | None,
+                  references: dict | None, timing: dict, upstream: dict | None, extra: dict | None = None) -> dict:
+    """Write ``results.json`` atomically with every SPEC §8 key."""
+    from ego_lightning.evaluation.metrics import json_safe
+
+    res = {
+        "schema_version": SCHEMA_VERSION,
+        "experiment": cfg.get("experiment"),
+        "stage": stage,
+        "seed": cfg.get("seed"),
+        "git_commit": git_commit(Path(__file__).parent),
+        "config": OmegaConf.to_container(cfg, resolve=True),
+        "metrics": metrics,
+        "metrics_per_class": metrics_per_class or {},
+        "references": references or {},
+        "timing": timing,
+        "upstream": upstream or {},
+    }
+    if extra:
+        res["extra"] = extra
+    res = json_safe(res)
+    atomic_write_json(path, res)
+    return res
