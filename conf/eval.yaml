@@ -2,9 +2,9 @@
 defaults:
   - _self_
   - scale: default
-  - data: egohands
   - trainer: cpu
   - logger: null
+  - callbacks: none
   - paths: default
   - hydra: default
 
@@ -13,3 +13,4 @@ experiment: eval
 seed: 0
 data_seed: 0
 ckpt_path: ???
+data_overrides: {}

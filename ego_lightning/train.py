@@ -16,7 +16,14 @@ import hydra
 import lightning as L
 from omegaconf import DictConfig
 
-from ego_lightning.utils.run import Timer, UserError, instantiate_dict, instantiate_target, write_results
+from ego_lightning.utils.run import (
+    RunConfigInCheckpoint,
+    Timer,
+    UserError,
+    instantiate_dict,
+    instantiate_target,
+    write_results,
+)
 
 log = logging.getLogger("ego_lightning.train")
 
@@ -41,20 +48,22 @@ def train(cfg: DictConfig) -> tuple[dict, dict]:
 
     upstream: dict = {}
     model_kwargs: dict = {}
+    data_kwargs: dict = {}
     resolver = cfg.get("upstream_resolver")
     if resolver:  # chained stages (e.g. the regressor needs a trained hand network)
         with timer("upstream"):
             resolved = instantiate_target(resolver, "upstream resolver")(cfg)
-        upstream, model_kwargs = resolved["upstream"], resolved.get("model_kwargs", {})
+        upstream = resolved["upstream"]
+        model_kwargs, data_kwargs = resolved.get("model_kwargs", {}), resolved.get("data_kwargs", {})
         for k, v in resolved.get("timing", {}).items():
             timer.add(k, v)
 
-    datamodule: L.LightningDataModule = instantiate_target(cfg.data, "datamodule")
+    datamodule: L.LightningDataModule = instantiate_target(cfg.data, "datamodule", **data_kwargs)
     model: L.LightningModule = instantiate_target(cfg.model, "model", **model_kwargs)
-    callbacks = instantiate_dict(cfg.get("callbacks"), "callback")
+    stage = getattr(model, "stage", type(model).__name__)
+    callbacks = instantiate_dict(cfg.get("callbacks"), "callback") + [RunConfigInCheckpoint(cfg, stage)]
     loggers = instantiate_dict(cfg.get("logger"), "logger")
     trainer: L.Trainer = hydra.utils.instantiate(cfg.trainer, callbacks=callbacks, logger=loggers or False)
-    stage = getattr(model, "stage", type(model).__name__)
 
     if cfg.get("train", True):
         log.info("training %s (%s)", stage, cfg.get("experiment"))

@@ -43,8 +43,9 @@ def _scale_dict(scale: str | Mapping | DictConfig) -> dict:
         from ego_lightning.config import load_scale
 
         scale = load_scale(scale)
-    if isinstance(scale, DictConfig):
-        scale = OmegaConf.to_container(scale, resolve=True)
+    if not isinstance(scale, DictConfig):
+        scale = OmegaConf.create(dict(scale))
+    scale = OmegaConf.to_container(scale, resolve=True)
     missing = [k for k in SCALE_KEYS if k not in scale]
     if missing:
         raise ValueError(f"scale config lacks keys {missing}")
@@ -52,9 +53,10 @@ def _scale_dict(scale: str | Mapping | DictConfig) -> dict:
 
 
 def generator_version() -> str:
+    from ego_lightning.sim.operator import GENERATOR_VERSION as OPERATOR_VERSION
     from ego_lightning.world import GENERATOR_VERSION
 
-    return f"w{GENERATOR_VERSION}-f{FORMAT_VERSION}"
+    return f"w{GENERATOR_VERSION}-o{OPERATOR_VERSION}-f{FORMAT_VERSION}"
 
 
 def _imwrite(path: Path, rgb: np.ndarray) -> None:

@@ -10,6 +10,7 @@ from pathlib import Path
 from typing import Any, Iterator
 
 import hydra
+from lightning.pytorch.callbacks import Callback
 from omegaconf import DictConfig, OmegaConf
 
 from ego_lightning.utils.io import atomic_write_json
@@ -86,6 +87,13 @@ class Timer:
         return {"wall_s": time.perf_counter() - self.t0, **{k: round(v, 3) for k, v in self.stages.items()}}
 
 
+def run_config_dict(cfg: DictConfig) -> dict:
+    """The resolved run config as plain containers, without Hydra's own node (present in composed test configs)."""
+    if "hydra" in cfg:
+        cfg = OmegaConf.masked_copy(cfg, [k for k in cfg if k != "hydra"])
+    return OmegaConf.to_container(cfg, resolve=True)
+
+
 def write_results(path: str | Path, cfg: DictConfig, *, stage: str, metrics: dict, metrics_per_class: dict | None,
                   references: dict | None, timing: dict, upstream: dict | None, extra: dict | None = None) -> dict:
     """Write ``results.json`` atomically with every SPEC §8 key."""
@@ -97,7 +105,7 @@ def write_results(path: str | Path, cfg: DictConfig, *, stage: str, metrics: dic
         "stage": stage,
         "seed": cfg.get("seed"),
         "git_commit": git_commit(Path(__file__).parent),
-        "config": OmegaConf.to_container(cfg, resolve=True),
+        "config": run_config_dict(cfg),
         "metrics": metrics,
         "metrics_per_class": metrics_per_class or {},
         "references": references or {},
@@ -109,3 +117,41 @@ def write_results(path: str | Path, cfg: DictConfig, *, stage: str, metrics: dic
     res = json_safe(res)
     atomic_write_json(path, res)
     return res
+
+
+class RunConfigInCheckpoint(Callback):
+    """Store the resolved run config and the stage in every checkpoint.
+
+    ``checkpoint["ego_lightning"] = {"stage", "run_config"}`` lets ``ego_lightning.eval`` and chained stages rebuild
+    the module and its data from the checkpoint alone, and refuse a checkpoint of the wrong kind.
+    """
+
+    def __init__(self, cfg: DictConfig, stage: str):
+        self.run_cfg = run_config_dict(cfg)
+        self.stage = stage
+
+    def on_save_checkpoint(self, trainer, pl_module, checkpoint) -> None:
+        meta = checkpoint.setdefault("ego_lightning", {})
+        meta.setdefault("stage", self.stage)
+        meta["run_config"] = self.run_cfg
+
+
+def load_checkpoint_meta(path: str | Path, expect_stage: str | None = None) -> dict:
+    """Read a checkpoint file and its ``ego_lightning`` metadata; clear errors for a missing file, a file that
+    is not a checkpoint, or a checkpoint of another stage."""
+    import torch
+
+    path = Path(path)
+    if not path.is_file():
+        raise UserError(f"checkpoint {path} does not exist")
+    try:
+        ckpt = torch.load(path, map_location="cpu", weights_only=False)
+    except Exception as e:  # torch raises several types for non-checkpoints
+        raise UserError(f"{path} is not a PyTorch Lightning checkpoint ({type(e).__name__}: {e})") from None
+    if not isinstance(ckpt, dict) or "state_dict" not in ckpt:
+        raise UserError(f"{path} is not a PyTorch Lightning checkpoint (no state_dict)")
+    meta = ckpt.get("ego_lightning") or {}
+    stage = meta.get("stage")
+    if expect_stage is not None and stage != expect_stage:
+        raise UserError(f"{path} is a checkpoint of stage {stage!r}, expected {expect_stage!r}")
+    return {"checkpoint": ckpt, "stage": stage, "run_config": meta.get("run_config")}

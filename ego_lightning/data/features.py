@@ -1,0 +1,386 @@
+"""Hand-network features of every interaction-video frame, cached once per checkpoint, as K-window datasets.
+
+The regressor r never sees pixels: it reads F = g(X) of each frame (SPEC §4). g is frozen, so F is computed once
+per (hand-network checkpoint, data, frame size) and kept on disk, shared by every K and every regressor run on
+that hand network::
+
+    <cache_dir>/<key>/FEATURES.json     what the cache holds (key inputs, shape, clips)
+    <cache_dir>/<key>/<clip_id>.npy     float16 (or float32) [T, C_F, H_F, W_F], frame t at index t
+
+``key`` hashes the checkpoint file's bytes, the data folder's fingerprint (index.csv, each clip's size and mtime,
+the synthetic generator's stamp), the frame size and the storage dtype: a new checkpoint or changed data gives a
+new key, so a stale cache is never read. The cache is built under a file lock (parallel sweep jobs build it
+once) into a temporary folder renamed when complete.
+
+A window item (:class:`FeatureWindows`) for frame t holds the features of t-K+1 … t (oldest first) and the target
+t+Δ (``delta_from="window_start"``: the authors' reading, see :func:`ego_lightning.data.videos.window_indices`).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import logging
+import time
+from pathlib import Path
+from typing import Any, Sequence
+
+import cv2
+import lightning as L
+import numpy as np
+import torch
+from filelock import FileLock
+from torch.utils.data import DataLoader, Dataset
+
+from ego_lightning.data.errors import DataFormatError
+from ego_lightning.data.videos import ClipFrames, InteractionVideos, split_clips, window_indices
+from ego_lightning.utils.io import atomic_dir, atomic_path, atomic_write_json
+
+log = logging.getLogger(__name__)
+
+CACHE_FORMAT = "1"  # bump when the cache layout or feature computation changes
+META_NAME = "FEATURES.json"
+DTYPES = {"float16": np.float16, "float32": np.float32}
+
+
+# ----------------------------------------------------------------------------------------------- fingerprints
+def file_sha1(path: str | Path, chunk: int = 1 << 20) -> str:
+    h = hashlib.sha1()
+    with open(path, "rb") as f:
+        while block := f.read(chunk):
+            h.update(block)
+    return h.hexdigest()
+
+
+def data_fingerprint(videos: InteractionVideos) -> str:
+    """sha1 of what decides the frames: index.csv, the generator stamp, and each clip source's size / mtime."""
+    h = hashlib.sha1()
+    root = videos.root
+    for name in ("index.csv", "GENERATED.json"):
+        p = root / name
+        if p.is_file():
+            h.update(name.encode() + p.read_bytes())
+    for clip_id in sorted(videos.sources):
+        src = videos.sources[clip_id]
+        if src.is_dir():
+            files = sorted(src.glob("frame_*.jpg"))
+            stamp = (len(files), sum(f.stat().st_size for f in files), max((f.stat().st_mtime_ns for f in files),
+                                                                            default=0))
+        else:
+            st = src.stat()
+            stamp = (st.st_size, st.st_mtime_ns)
+        h.update(f"{clip_id}|{src.name}|{stamp}".encode())
+    return h.hexdigest()
+
+
+def feature_cache_key(ckpt_sha1: str, data_sha1: str, image_size: Sequence[int], dtype: str) -> str:
+    text = json.dumps({"format": CACHE_FORMAT, "ckpt": ckpt_sha1, "data": data_sha1,
+                       "image_size": [int(v) for v in image_size], "dtype": dtype}, sort_keys=True)
+    return hashlib.sha1(text.encode()).hexdigest()[:16]
+
+
+# ----------------------------------------------------------------------------------------------- frames
+def clip_array(frames: ClipFrames) -> np.ndarray:
+    """All ``num_frames`` frames of a clip, ``[T, H, W, 3]`` uint8 RGB at the reader's size."""
+    if frames.source.is_dir():
+        return np.stack([frames[t] for t in range(len(frames))])
+    arr = frames.decode_all()
+    if len(arr) < frames.num_frames:
+        raise DataFormatError(frames.source, f"decodes to {len(arr)} frames but index.csv says {frames.num_frames}",
+                              "num_frames")
+    return arr[: frames.num_frames]
+
+
+def native_size(source: Path) -> tuple[int, int]:
+    """(W, H) of a clip's own frames (the pixels its boxes CSV uses)."""
+    source = Path(source)
+    if source.is_dir():
+        first = sorted(source.glob("frame_*.jpg"))
+        img = cv2.imread(str(first[0])) if first else None
+        if img is None:
+            raise DataFormatError(source, "frame folder has no readable frame_*.jpg")
+        return int(img.shape[1]), int(img.shape[0])
+    cap = cv2.VideoCapture(str(source))
+    try:
+        if not cap.isOpened():
+            raise DataFormatError(source, "video does not open with OpenCV (unknown codec or corrupt file)")
+        w, h = int(cap.get(cv2.CAP_PROP_FRAME_WIDTH)), int(cap.get(cv2.CAP_PROP_FRAME_HEIGHT))
+    finally:
+        cap.release()
+    if w <= 0 or h <= 0:
+        raise DataFormatError(source, "video reports no frame size")
+    return w, h
+
+
+# ----------------------------------------------------------------------------------------------- the cache
+@torch.no_grad()
+def compute_clip_features(g, frames: np.ndarray, batch_size: int = 32) -> np.ndarray:
+    """``g`` over ``frames`` ``[T, H, W, 3]`` uint8 → ``[T, C_F, H_F, W_F]`` float32."""
+    out = []
+    for i in range(0, len(frames), batch_size):
+        x = torch.from_numpy(np.ascontiguousarray(frames[i : i + batch_size])).permute(0, 3, 1, 2)
+        out.append(g(x).float().cpu().numpy())
+    return np.concatenate(out)
+
+
+class FeatureCache:
+    """A complete feature cache folder: ``features(clip_id)`` → memory-mapped ``[T, C_F, H_F, W_F]``."""
+
+    def __init__(self, folder: str | Path):
+        self.folder = Path(folder)
+        meta_path = self.folder / META_NAME
+        if not meta_path.is_file():
+            raise FileNotFoundError(f"{self.folder} is not a complete feature cache (no {META_NAME})")
+        self.meta: dict = json.loads(meta_path.read_text())
+        self.clips: dict[str, int] = {k: int(v) for k, v in self.meta["clips"].items()}
+        self.feature_shape: tuple[int, int, int] = tuple(self.meta["feature_shape"])
+        self._arrays: dict[str, np.ndarray] = {}
+
+    @property
+    def key(self) -> str:
+        return self.meta["key"]
+
+    def features(self, clip_id: str) -> np.ndarray:
+        if clip_id not in self._arrays:
+            if clip_id not in self.clips:
+                raise KeyError(f"clip {clip_id!r} is not in the feature cache {self.folder}")
+            self._arrays[clip_id] = np.load(self.folder / f"{clip_id}.npy", mmap_mode="r")
+        return self._arrays[clip_id]
+
+
+def ensure_feature_cache(
+    videos: InteractionVideos,
+    hand_net_ckpt: str | Path,
+    cache_dir: str | Path,
+    image_size: Sequence[int],
+    load_g=None,
+    dtype: str = "float16",
+    batch_size: int = 32,
+) -> tuple[FeatureCache, float, bool]:
+    """The feature cache of ``videos`` under the checkpoint ``hand_net_ckpt``, built on first use.
+
+    ``image_size`` (W, H): the frame size g runs at (the hand network's). ``load_g()`` returns the frozen g
+    (called only when the cache must be built; default: load it from the checkpoint). Returns
+    ``(cache, seconds spent building, reused)``.
+    """
+    if dtype not in DTYPES:
+        raise ValueError(f"data.feature_dtype must be one of {sorted(DTYPES)}, got {dtype!r}")
+    ckpt_sha1 = file_sha1(hand_net_ckpt)
+    data_sha1 = data_fingerprint(videos)
+    key = feature_cache_key(ckpt_sha1, data_sha1, image_size, dtype)
+    folder = Path(cache_dir) / key
+    if (folder / META_NAME).is_file():
+        log.info("feature cache reused: %s", folder)
+        return FeatureCache(folder), 0.0, True
+    folder.parent.mkdir(parents=True, exist_ok=True)
+    with FileLock(str(folder.parent / f".{key}.lock")):
+        if (folder / META_NAME).is_file():  # another job built it while we waited
+            return FeatureCache(folder), 0.0, True
+        t0 = time.perf_counter()
+        if load_g is None:
+            from ego_lightning.utils.stages import load_hand_net_checked
+
+            net = load_hand_net_checked(hand_net_ckpt, "data.hand_net_ckpt")[0]
+            g = net.g
+        else:
+            g = load_g()
+        size = (int(image_size[0]), int(image_size[1]))
+        reader_videos = InteractionVideos(videos.root, size, None, skip_bad=True)
+        clips, shape = {}, None
+        log.info("computing hand-network features of %d clips into %s", len(videos.clips), folder)
+        with atomic_dir(folder) as tmp:
+            for clip_id in sorted(videos.clips):
+                frames = clip_array(reader_videos.frames(clip_id))
+                feats = compute_clip_features(g, frames, batch_size)
+                shape = list(feats.shape[1:])
+                with atomic_path(tmp / f"{clip_id}.npy") as p:
+                    np.save(p, feats.astype(DTYPES[dtype]))
+                clips[clip_id] = int(len(feats))
+            atomic_write_json(tmp / META_NAME, {
+                "format": CACHE_FORMAT, "key": key, "hand_net_ckpt": str(Path(hand_net_ckpt).resolve()),
+                "hand_net_ckpt_sha1": ckpt_sha1, "data_root": str(videos.root.resolve()), "data_sha1": data_sha1,
+                "image_size": list(size), "dtype": dtype, "feature_shape": shape, "clips": clips,
+            })
+        secs = time.perf_counter() - t0
+        log.info("feature cache built in %.1f s: %s", secs, folder)
+    return FeatureCache(folder), secs, False
+
+
+# ----------------------------------------------------------------------------------------------- windows
+class FeatureWindows(Dataset):
+    """K-windows of cached features with their t+Δ target.
+
+    Item: ``{"inputs": float32 [K, C_F, H_F, W_F] (oldest first), "target": float32 [C_F, H_F, W_F],
+    "clip_id": str, "frame": t (newest input), "target_frame": t+Δ}``, plus, when ``gt`` is given,
+    ``"gt"`` (box dicts of t+Δ), ``"gt_now"`` (of t) and ``"image_size"`` (W, H of the clip's own frames).
+    Clips shorter than K+Δ (window_end) are skipped with a warning saying how many.
+    """
+
+    def __init__(self, cache: FeatureCache, clip_ids: Sequence[str], k: int, delta: int, stride: int = 1,
+                 delta_from: str = "window_end", gt: dict[str, dict[int, list]] | None = None,
+                 sizes: dict[str, tuple[int, int]] | None = None, split: str = ""):
+        self.cache, self.k, self.delta = cache, int(k), int(delta)
+        self.gt, self.sizes = gt, sizes or {}
+        self.windows: list[tuple[str, list[int], int]] = []
+        self.skipped: list[str] = []
+        for c in clip_ids:
+            win = window_indices(cache.clips[c], self.k, self.delta, stride, delta_from)
+            if not win:
+                self.skipped.append(c)
+            self.windows += [(c, inputs, target) for inputs, target in win]
+        if self.skipped:
+            log.warning("%s: skipped %d of %d clips too short for K=%d + Δ=%d frames: %s", split or "windows",
+                        len(self.skipped), len(clip_ids), self.k, self.delta, ", ".join(self.skipped))
+        if not self.windows:
+            raise ValueError(f"{split or 'windows'}: no clip is long enough for K={self.k} + Δ={self.delta} frames "
+                             f"(clips: {', '.join(clip_ids)})")
+
+    def __len__(self) -> int:
+        return len(self.windows)
+
+    def __getitem__(self, i: int) -> dict[str, Any]:
+        clip_id, inputs, target = self.windows[i]
+        f = self.cache.features(clip_id)
+        item = {
+            "inputs": torch.from_numpy(np.asarray(f[inputs[0] : inputs[-1] + 1], dtype=np.float32)),
+            "target": torch.from_numpy(np.asarray(f[target], dtype=np.float32)),
+            "clip_id": clip_id,
+            "frame": inputs[-1],
+            "target_frame": target,
+        }
+        if self.gt is not None:
+            boxes = self.gt.get(clip_id) or {}
+            item["gt"] = list(boxes.get(target, []))
+            item["gt_now"] = list(boxes.get(inputs[-1], []))
+            item["image_size"] = tuple(self.sizes[clip_id])
+        return item
+
+
+def collate_windows(items: list[dict]) -> dict[str, Any]:
+    """Stack ``inputs`` / ``target`` into ``[B, K, C, H, W]`` / ``[B, C, H, W]``; other fields become lists."""
+    out: dict[str, Any] = {"inputs": torch.stack([d["inputs"] for d in items]),
+                           "target": torch.stack([d["target"] for d in items])}
+    for key in items[0]:
+        if key not in out:
+            out[key] = [d[key] for d in items]
+    return out
+
+
+# ----------------------------------------------------------------------------------------------- datamodule
+class FeatureWindowDataModule(L.LightningDataModule):
+    """The interaction videos (SPEC §2.2) as K-windows of cached hand-network features.
+
+    Args:
+        hand_net_ckpt: the hand network whose g computes the features (set by the upstream resolver).
+        root: an interaction-video folder; null = the synthetic clips (``synthetic``: ensure_synthetic kwargs).
+        k, delta, delta_from: window and target (SPEC §1). train_stride / eval_stride: window steps.
+        n_test, n_val, split_seed: the seeded clip split (``split_clips``).
+        cache_dir: where feature caches live. feature_dtype: ``float16`` | ``float32`` on disk.
+    Attributes after ``setup``: ``videos``, ``split``, ``datasets``, ``cache``, ``generation_s`` (data
+    generation), ``feature_cache_s`` (seconds spent building features; 0 when reused).
+    """
+
+    def __init__(
+        self,
+        hand_net_ckpt: str | None = None,
+        root: str | None = None,
+        k: int = 10,
+        delta: int = 30,
+        delta_from: str = "window_end",
+        train_stride: int = 1,
+        eval_stride: int = 1,
+        n_test: int = 15,
+        n_val: int = 4,
+        split_seed: int = 0,
+        batch_size: int = 16,
+        num_workers: int = 0,
+        cache_dir: str | None = None,
+        feature_dtype: str = "float16",
+        feature_batch_size: int = 32,
+        skip_bad: bool = False,
+        synthetic: dict | None = None,
+    ):
+        super().__init__()
+        self.save_hyperparameters(ignore=["synthetic"])
+        self.synthetic = dict(synthetic or {})
+        self.videos: InteractionVideos | None = None
+        self.cache: FeatureCache | None = None
+        self.generation_s = 0.0
+        self.feature_cache_s = 0.0
+        self.feature_cache_reused: bool | None = None
+        self._image_size: tuple[int, int] | None = None
+
+    def prepare_data(self) -> None:
+        if self.hparams.root is None:
+            from ego_lightning.data.synthetic import ensure_synthetic
+
+            _, secs = ensure_synthetic("videos", return_seconds=True, **self.synthetic)
+            self.generation_s += secs
+
+    def _root(self) -> Path:
+        if self.hparams.root is not None:
+            return Path(self.hparams.root)
+        from ego_lightning.data.synthetic import ensure_synthetic
+
+        out, secs = ensure_synthetic("videos", return_seconds=True, **self.synthetic)
+        self.generation_s += secs
+        return out
+
+    def setup(self, stage: str | None = None) -> None:
+        if self.cache is not None:
+            return
+        hp = self.hparams
+        if not hp.hand_net_ckpt:
+            raise ValueError("data.hand_net_ckpt is not set: the feature windows need a hand-network checkpoint "
+                             "(run an experiment such as +experiment=k10, which resolves it, or pass hand_net_ckpt=)")
+        from ego_lightning.utils.stages import read_checkpoint_meta
+
+        meta = read_checkpoint_meta(hp.hand_net_ckpt, "hand_net", "data.hand_net_ckpt")
+        self._image_size = tuple(int(v) for v in meta["image_size"])
+        self.videos = InteractionVideos(self._root(), None, None, hp.skip_bad)
+        cache_dir = Path(hp.cache_dir) if hp.cache_dir else self.videos.root.parent / ".features"
+        self.cache, self.feature_cache_s, self.feature_cache_reused = ensure_feature_cache(
+            self.videos, hp.hand_net_ckpt, cache_dir, self._image_size, dtype=hp.feature_dtype,
+            batch_size=hp.feature_batch_size)
+        self.split = split_clips(list(self.videos.clips), hp.n_test, hp.n_val, hp.split_seed)
+        self.datasets: dict[str, FeatureWindows] = {}
+        for name, ids in self.split.items():
+            if name == "train":
+                self.datasets[name] = FeatureWindows(self.cache, ids, hp.k, hp.delta, hp.train_stride, hp.delta_from,
+                                                     split=name)
+            else:
+                gt = {c: (self.videos.boxes(c) or {}) for c in ids}
+                missing = [c for c in ids if self.videos.boxes(c) is None]
+                if missing:
+                    log.warning("%s clips without boxes/<clip_id>.csv (not evaluated): %s", name, ", ".join(missing))
+                sizes = {c: native_size(self.videos.sources[c]) for c in ids}
+                self.datasets[name] = FeatureWindows(self.cache, ids, hp.k, hp.delta, hp.eval_stride, hp.delta_from,
+                                                     gt=gt, sizes=sizes, split=name)
+        log.info("feature windows (K=%d, Δ=%d): %s", hp.k, hp.delta,
+                 ", ".join(f"{s} {len(d)} from {len(self.split[s])} clips" for s, d in self.datasets.items()))
+
+    # -------------------------------------------------------------------------------------------- access
+    @property
+    def network_size(self) -> tuple[int, int]:
+        """(W, H) the hand network (and so every feature map) works at."""
+        if self._image_size is None:
+            raise RuntimeError("setup() has not run")
+        return self._image_size
+
+    def clip_frames(self, clip_id: str) -> ClipFrames:
+        """Decoded frames of a clip at the hand network's size (for figures)."""
+        return InteractionVideos(self.videos.root, self.network_size, None, skip_bad=True).frames(clip_id)
+
+    def _loader(self, split: str, shuffle: bool) -> DataLoader:
+        return DataLoader(self.datasets[split], batch_size=self.hparams.batch_size, shuffle=shuffle,
+                          num_workers=self.hparams.num_workers, collate_fn=collate_windows,
+                          persistent_workers=self.hparams.num_workers > 0)
+
+    def train_dataloader(self):
+        return self._loader("train", True)
+
+    def val_dataloader(self):
+        return self._loader("val", False)
+
+    def test_dataloader(self):
+        return self._loader("test", False)

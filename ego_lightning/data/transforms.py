@@ -1,0 +1,119 @@
+"""SSD-style training augmentation on ``torchvision.transforms.v2`` (Liu et al. 2016, §2.2 "Data augmentation").
+
+:class:`SSDTrainTransform` is the EgoHands DataModule's ``train_transform``: a callable
+``(image: tv_tensors.Image uint8 [3, H, W], target: {"boxes": tv_tensors.BoundingBoxes XYXY, "labels": [N], ...})
+→ (image [3, size_h, size_w], target)``. Steps, each from torchvision except the flip:
+
+1. photometric distortion (``RandomPhotometricDistort``: brightness, contrast, saturation, hue, channel order);
+2. expand (``RandomZoomOut``: the image on a canvas up to ``expand_max`` × its size, filled with the mean colour);
+3. SSD's IoU crop (``RandomIoUCrop``; skipped for an image without hands, which it cannot constrain), with
+   aspect limits relative to the image's own aspect so a 16:9 frame is not squeezed more than 2×;
+4. horizontal flip that also swaps left and right (:class:`HorizontalFlipSwap`, ``FLIP_SWAP``): a mirrored left
+   hand looks like a right hand, so keeping the label would teach the wrong class;
+5. resize back to ``size`` (W, H), then ``SanitizeBoundingBoxes`` drops boxes the crop cut below 1 px.
+Other keys of ``target`` (``image_id``, ``video_id``, ``frame_num``) pass through.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Sequence
+
+import torch
+from torchvision import tv_tensors
+from torchvision.transforms import v2
+from torchvision.transforms.v2 import functional as TF
+
+from ego_lightning.classes import FLIP_SWAP, HAND_CLASSES
+
+MEAN_FILL = (123, 117, 104)  # ImageNet mean colour (uint8 RGB), SSD's expand fill
+
+
+def flip_label_table() -> torch.Tensor:
+    """``table[label]`` = the label after a horizontal flip (0 background stays 0; my_left ↔ my_right, ...)."""
+    table = torch.arange(len(HAND_CLASSES) + 1)
+    for i, name in enumerate(HAND_CLASSES):
+        table[i + 1] = HAND_CLASSES.index(FLIP_SWAP[name]) + 1
+    return table
+
+
+class HorizontalFlipSwap:
+    """Horizontal flip with probability ``p`` of the image and its boxes, swapping left/right labels with them."""
+
+    def __init__(self, p: float = 0.5):
+        if not 0.0 <= p <= 1.0:
+            raise ValueError(f"flip probability must be in [0, 1], got {p}")
+        self.p = float(p)
+        self.table = flip_label_table()
+
+    def __call__(self, image, target: dict[str, Any]):
+        if self.p == 0.0 or torch.rand(()) >= self.p:
+            return image, target
+        return self.flip(image, target)
+
+    def flip(self, image, target: dict[str, Any]):
+        """Always flip (the deterministic part, used by tests)."""
+        out = dict(target)
+        out["boxes"] = TF.horizontal_flip(target["boxes"])
+        labels = torch.as_tensor(target["labels"]).long()
+        out["labels"] = self.table[labels] if labels.numel() else labels
+        return TF.horizontal_flip(image), out
+
+
+class SSDTrainTransform:
+    """SSD augmentation returning images of exactly ``size`` (W, H); see the module docstring.
+
+    Args:
+        size: (W, H) of the network input (``${scale.image_size}``).
+        photometric_p: probability of each photometric distortion.
+        expand_p, expand_max: probability and largest canvas factor of the zoom-out (SSD: 0.5, 4).
+        crop_p: probability of trying SSD's IoU crop (SSD: always; a sampled "no crop" option is included).
+        crop_min_scale: smallest crop side as a fraction of the image side.
+        flip_p: probability of the label-swapping horizontal flip.
+    """
+
+    def __init__(
+        self,
+        size: Sequence[int],
+        photometric_p: float = 0.5,
+        expand_p: float = 0.5,
+        expand_max: float = 2.0,
+        crop_p: float = 1.0,
+        crop_min_scale: float = 0.3,
+        flip_p: float = 0.5,
+    ):
+        if len(size) != 2 or min(int(s) for s in size) < 1:
+            raise ValueError(f"SSDTrainTransform.size must be (W, H) > 0, got {size!r}")
+        self.size = (int(size[0]), int(size[1]))
+        aspect = self.size[0] / self.size[1]
+        self.photometric = v2.RandomPhotometricDistort(p=photometric_p)
+        self.expand = (
+            v2.RandomZoomOut(fill={tv_tensors.Image: MEAN_FILL, "others": 0}, side_range=(1.0, float(expand_max)),
+                             p=expand_p)
+            if expand_p > 0 and expand_max > 1.0
+            else None
+        )
+        self.crop_p = float(crop_p)
+        self.crop = v2.RandomIoUCrop(min_scale=crop_min_scale, min_aspect_ratio=0.5 * aspect,
+                                     max_aspect_ratio=2.0 * aspect)
+        self.flip = HorizontalFlipSwap(flip_p)
+        self.resize = v2.Resize((self.size[1], self.size[0]), antialias=True)
+        self.sanitize = v2.SanitizeBoundingBoxes(min_size=1.0)
+
+    def __call__(self, image, target: dict[str, Any]):
+        if not isinstance(target.get("boxes"), tv_tensors.BoundingBoxes):
+            raise TypeError("SSDTrainTransform: target['boxes'] must be tv_tensors.BoundingBoxes (XYXY)")
+        target = dict(target)
+        target["labels"] = torch.as_tensor(target["labels"]).long()
+        image, target = self.photometric(image, target)
+        if self.expand is not None:
+            image, target = self.expand(image, target)
+        if len(target["boxes"]) and self.crop_p > 0 and torch.rand(()) < self.crop_p:
+            image, target = self.crop(image, target)
+            image, target = self.sanitize(image, target)
+        image, target = self.flip(image, target)
+        image, target = self.resize(image, target)
+        image, target = self.sanitize(image, target)
+        return image, target
+
+    def __repr__(self) -> str:
+        return f"SSDTrainTransform(size={self.size}, crop_p={self.crop_p}, flip_p={self.flip.p})"

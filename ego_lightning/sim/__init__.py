@@ -1,0 +1,40 @@
+"""Baxter in PyBullet, its head camera and the operator-like robot log generator (SPEC §2.3, §7).
+
+Names are imported lazily so that ``ego_lightning.sim.camera`` (read by the data loaders) does not
+pull in PyBullet.
+"""
+
+from __future__ import annotations
+
+import importlib
+from typing import Any
+
+_EXPORTS = {
+    "CameraCalibration": "camera",
+    "baxter_head_camera": "camera",
+    "Baxter": "baxter",
+    "RobotDataMissing": "baxter",
+    "baxter_urdf_path": "baxter",
+    "NEUTRAL_POSE": "baxter",
+    "TABLE": "baxter",
+    "generate_operator_log": "operator",
+    "log_columns": "operator",
+}
+
+__all__ = [
+    "NEUTRAL_POSE",
+    "TABLE",
+    "Baxter",
+    "CameraCalibration",
+    "RobotDataMissing",
+    "baxter_head_camera",
+    "baxter_urdf_path",
+    "generate_operator_log",
+    "log_columns",
+]
+
+
+def __getattr__(name: str) -> Any:
+    if name in _EXPORTS:
+        return getattr(importlib.import_module(f"{__name__}.{_EXPORTS[name]}"), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -1,0 +1,155 @@
+"""generate -> load -> stats round trip for all three kinds; determinism; atomic, cached generation; the CLI."""
+
+import hashlib
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from ego_lightning.classes import HAND_CLASSES
+from ego_lightning.data import egohands as eh
+from ego_lightning.data import inspect as ins
+from ego_lightning.data import robot_logs as rl
+from ego_lightning.data import synthetic, videos as vd
+from ego_lightning.config import load_scale
+
+TINY = load_scale("tiny")
+
+
+def tree_digest(folder: Path) -> str:
+    h = hashlib.sha1()
+    for p in sorted(folder.rglob("*")):
+        if p.is_file():
+            h.update(str(p.relative_to(folder)).encode())
+            h.update(p.read_bytes())
+    return h.hexdigest()
+
+
+def test_egohands_round_trip(tiny_data):
+    root = tiny_data / "egohands"
+    idx = eh.EgoHandsIndex(root)
+    assert len(idx.videos) == 48
+    assert all(len(v.frames) == TINY.egohands_frames_per_video for v in idx.videos)
+    assert idx.videos[0].image_size == tuple(TINY.image_size)
+    s = ins.stats_egohands(root)
+    assert s["videos"] == 48 and s["frames"] == 48 * TINY.egohands_frames_per_video
+    assert s["split"] == "MainSplit" and s["split_videos"] == {"train": 36, "val": 4, "test": 8}
+    assert all(s["boxes_per_class"][c] > 0 for c in HAND_CLASSES) and not s["missing_files"]
+    # boxes equal the extents of the polygons written to polygons.mat beside the frames
+    import scipy.io
+
+    v = idx.videos[5]
+    polys = scipy.io.loadmat(str(root / eh.LABELLED_DIR / v.video_id / "polygons.mat"))["polygons"]
+    assert polys.shape == (1, TINY.egohands_frames_per_video)
+    fr = v.frames[0]
+    for box, lab in zip(fr.boxes, fr.labels):
+        p = np.asarray(polys[0, 0][["myleft", "myright", "yourleft", "yourright"][lab - 1]], float) - 1
+        exp = eh.polygon_to_box(p.astype(np.float32), v.image_size)
+        np.testing.assert_allclose(box, exp, atol=1e-4)
+    # the future-annotation frames (f - 30) exist for every labelled frame
+    for fr in v.frames:
+        assert (root / "all_frames" / v.video_id / eh.FRAME_NAME.format(fr.frame_num - 30)).is_file()
+
+
+def test_videos_round_trip(tiny_data):
+    root = tiny_data / "videos"
+    clips = vd.read_index(root)
+    assert len(clips) == TINY.clips and {c.task for c in clips} == {"clear_table", "push_trivet"}
+    lo, hi = TINY.clip_frames
+    assert all(lo <= c.num_frames <= hi for c in clips)
+    videos = vd.InteractionVideos(root)
+    frames = videos.frames(clips[0].clip_id)
+    assert frames[0].shape == (TINY.image_size[1], TINY.image_size[0], 3)
+    assert len(frames.decode_all()) == clips[0].num_frames  # the mp4 holds every frame the index lists
+    boxes = videos.boxes(clips[0].clip_id)
+    assert set(boxes) == set(range(clips[0].num_frames))
+    s = ins.stats_videos(root, k=10, delta=30)
+    assert s["clips"] == TINY.clips and s["frames"] == sum(c.num_frames for c in clips)
+    assert not s["missing_files"] and not s["unreadable_files"]
+
+
+def test_robot_logs_round_trip(tiny_data):
+    root = tiny_data / "robot_logs"
+    paths = rl.list_logs(root)
+    assert len(paths) == TINY.logs
+    cols = rl.read_log(paths[0])
+    assert len(cols["t"]) == TINY.log_frames
+    np.testing.assert_allclose(np.diff(cols["t"]), 1 / 30, atol=1e-5)
+    s = ins.stats_robot_logs(root)
+    assert s["logs"] == TINY.logs and s["camera"] == {"width": TINY.image_size[0], "height": TINY.image_size[1]}
+    dm = rl.RobotLogDataModule(root=str(root))
+    dm.setup()
+    assert len(dm.datasets["train"]) > 0
+
+
+def test_same_seed_same_bytes_other_seed_differs(tmp_path):
+    a = synthetic.generate("videos", "tiny", 7, tmp_path / "a")
+    b = synthetic.generate("videos", "tiny", 7, tmp_path / "b")
+    c = synthetic.generate("videos", "tiny", 8, tmp_path / "c")
+    assert tree_digest(a) == tree_digest(b) != tree_digest(c)
+    e1 = synthetic.generate("robot_logs", "tiny", 7, tmp_path / "a")
+    e2 = synthetic.generate("robot_logs", "tiny", 7, tmp_path / "b")
+    assert tree_digest(e1) == tree_digest(e2)
+
+
+def test_interrupted_generation_is_redone(tmp_path, monkeypatch):
+    calls = []
+
+    def broken(out, scale, seed, **kw):
+        (out / "half_written.txt").write_text("x")
+        calls.append(1)
+        raise KeyboardInterrupt
+
+    monkeypatch.setitem(synthetic.WRITERS, "robot_logs", broken)
+    with pytest.raises(KeyboardInterrupt):
+        synthetic.ensure_synthetic("robot_logs", "tiny", 0, tmp_path)
+    key_dir = tmp_path / "synthetic" / synthetic.cache_key("tiny", 0)
+    assert not (key_dir / "robot_logs").exists()  # nothing that looks complete
+    monkeypatch.undo()
+    out, secs = synthetic.ensure_synthetic("robot_logs", "tiny", 0, tmp_path, return_seconds=True)
+    assert (out / "GENERATED.json").is_file() and secs > 0
+    out2, secs2 = synthetic.ensure_synthetic("robot_logs", "tiny", 0, tmp_path, return_seconds=True)
+    assert out2 == out and secs2 == 0.0  # cached
+
+
+def test_cache_key_changes_with_scale_values_and_seed():
+    sc = dict(load_scale("tiny"))
+    k0 = synthetic.cache_key(sc, 0)
+    assert k0 == synthetic.cache_key("tiny", 0) and k0 != synthetic.cache_key("tiny", 1)
+    sc["clips"] = 13
+    assert synthetic.cache_key(sc, 0) != k0
+
+
+def cli(*args):
+    return subprocess.run([sys.executable, "-m", "ego_lightning.data", *args], capture_output=True, text=True,
+                          timeout=300)
+
+
+def test_cli_stats_and_show(tiny_data, tmp_path):
+    for kind in ("egohands", "videos", "robot_logs"):
+        r = cli("stats", "--kind", kind, "--root", str(tiny_data / kind))
+        assert r.returncode == 0, r.stderr
+        assert json.loads(r.stdout)["kind"] == kind
+        sheet = tmp_path / f"{kind}.png"
+        r = cli("show", "--kind", kind, "--root", str(tiny_data / kind), "--out", str(sheet), "-n", "4")
+        assert r.returncode == 0, r.stderr
+        import cv2
+
+        img = cv2.imread(str(sheet))
+        assert img is not None and img.shape[0] > 50
+
+
+def test_cli_bad_folder_is_a_clear_error(tmp_path):
+    r = cli("stats", "--kind", "egohands", "--root", str(tmp_path))
+    assert r.returncode == 2 and "metadata.mat" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_show_draws_the_paper_colours(tiny_data, tmp_path):
+    from ego_lightning.classes import HAND_COLORS_RGB
+
+    img = np.zeros((40, 60, 3), np.uint8)
+    out = ins.draw_boxes(img, [{"hand": "my_right", "box": [5, 5, 30, 30]}], thickness=1)
+    assert tuple(out[5, 10]) == HAND_COLORS_RGB["my_right"] == (0, 0, 255)

@@ -1,0 +1,84 @@
+"""The train entry point as a user runs it: fast_dev_run, a full tiny run with results.json, resume, DDP, sweeps."""
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from hydra import compose, initialize_config_dir
+from hydra.core.global_hydra import GlobalHydra
+from hydra.core.hydra_config import HydraConfig
+from omegaconf import open_dict
+
+from ego_lightning.config import CONF_DIR
+from ego_lightning.utils.run import RESULT_KEYS
+
+ROOT = CONF_DIR.parent
+
+
+@pytest.fixture(scope="session")
+def data_dir(tmp_path_factory):
+    return tmp_path_factory.mktemp("data_cache")
+
+
+def compose_train(overrides, out, data_dir):
+    GlobalHydra.instance().clear()
+    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
+        cfg = compose(config_name="train", overrides=overrides, return_hydra_config=True)
+    HydraConfig().set_config(cfg)
+    with open_dict(cfg):
+        cfg.paths.output_dir = str(out)
+        cfg.paths.log_dir = str(out)
+        cfg.paths.data_dir = str(data_dir)
+        cfg.paths.root_dir = str(ROOT)
+    return cfg
+
+
+def run_cli(args, timeout=600, env_extra=None):
+    env = dict(os.environ, PYTHONUNBUFFERED="1", **(env_extra or {}))
+    return subprocess.run([sys.executable, "-m", "ego_lightning.train", *args], cwd=ROOT, capture_output=True,
+                          text=True, timeout=timeout, env=env)
+
+
+def test_fast_dev_run(tmp_path, data_dir):
+    from ego_lightning.train import train
+
+    cfg = compose_train(["+experiment=hand_net", "scale=tiny", "debug=fdr", "logger=csv"], tmp_path, data_dir)
+    res, objs = train(cfg)
+    assert objs["trainer"].fast_dev_run
+    assert set(RESULT_KEYS) <= set(res)
+
+
+def test_no_experiment_is_a_clear_error(tmp_path):
+    r = run_cli([f"hydra.run.dir={tmp_path}"], timeout=120)
+    assert r.returncode == 2
+    assert "no model selected" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_unknown_key_is_a_clear_error(tmp_path):
+    r = run_cli(["+experiment=hand_net", "data.not_a_key=3", f"hydra.run.dir={tmp_path}"], timeout=120)
+    assert r.returncode != 0 and "not_a_key" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_ddp_two_processes_on_cpu(tmp_path, data_dir):
+    out = tmp_path / "ddp"
+    r = run_cli(["+experiment=hand_net", "scale=tiny", "trainer=ddp", "trainer.max_epochs=1", "logger=csv",
+                 f"paths.data_dir={data_dir}", f"hydra.run.dir={out}"])
+    assert r.returncode == 0, r.stderr[-3000:]
+    res = json.loads((out / "results.json").read_text())
+    assert res["config"]["trainer"]["devices"] == 2
+    assert res["metrics"]["f_measure"]["n"] > 0
+    assert (out / "checkpoints" / "last.ckpt").is_file()
+
+
+def test_joblib_sweep_runs_every_job(tmp_path, data_dir):
+    sweep = tmp_path / "sweep"
+    r = run_cli(["-m", "+experiment=hand_net", "scale=tiny", "seed=0,1", "launcher=joblib", "trainer.max_epochs=1",
+                 "logger=csv", f"paths.data_dir={data_dir}", f"hydra.sweep.dir={sweep}"])
+    assert r.returncode == 0, r.stderr[-3000:]
+    results = sorted(sweep.glob("*/results.json"))
+    assert len(results) == 2
+    seeds = sorted(json.loads(p.read_text())["seed"] for p in results)
+    assert seeds == [0, 1]
