@@ -1,0 +1,258 @@
+"""Scripted first-person interaction clips (SPEC §3): ``clear_table`` and ``push_trivet``.
+
+Timing is drawn per clip relative to ``num_frames``: the partner enters from the top, approaches at a
+random speed and arrives (the *cue*) between 28 % and 50 % of the clip; after a short random reaction my
+hands act (reach, carry / push, return). Before the cue my hands only idle, so what my right hand does
+one second later is told by the partner's approach and the objects, not by its own recent motion.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+from dataclasses import replace
+
+import numpy as np
+
+from ego_lightning.classes import TASKS
+
+from .episode import Episode, Person, arm_angle, check_clip_args, my_scale, place_objects, random_table_object, rng_for
+from .geometry import arm_length_to, depth_scale, foreshortening, partner_layout, partner_shoulder
+from .looks import LOCATIONS, CameraAndLight, random_cloth, random_look, random_object_rgb, random_skin
+from .motion import Path
+from .state import PartnerState, SceneObject, SceneState, units_to_norm
+
+_ORIGIN = {"my_left": (0.2, 1.45), "my_right": (0.8, 1.45)}
+
+
+class _HandScript:
+    """Keyframed palm position/spread of one of my hands plus the intervals in which it moves objects."""
+
+    def __init__(self, rest: tuple[float, float], spread: float) -> None:
+        self.keys: list[tuple[float, list[float]]] = [(0.0, [rest[0], rest[1], spread])]
+        self.segments: list[tuple[float, float, str]] = []  # (start, end, phase name)
+        self.rest = rest
+        self.rest_spread = spread
+
+    def move(self, t0: float, dur: float, x: float, y: float, spread: float, phase: str) -> float:
+        last_t, last_v = self.keys[-1]
+        if t0 > last_t:
+            self.keys.append((t0, list(last_v)))
+        self.keys.append((t0 + dur, [x, y, spread]))
+        self.segments.append((t0, t0 + dur, phase))
+        return t0 + dur
+
+    def path(self) -> Path:
+        return Path([k[0] for k in self.keys], [k[1] for k in self.keys])
+
+    def phase(self, t: float) -> str | None:
+        """The segment at ``t``: its name while moving, ``"hold"`` between segments, None before/after all."""
+        if not self.segments or t < self.segments[0][0] or t >= self.segments[-1][1]:
+            return None
+        for a, b, name in self.segments:
+            if a <= t < b:
+                return name
+        return "hold"
+
+
+class _InteractionClip:
+    def __init__(self, seed: int, task: str, n: int, size: tuple[int, int], fps: int) -> None:
+        rng = rng_for(seed, "interact", task)
+        self.task, self.n, self.size, self.fps = task, n, size, fps
+        self.look = random_look(rng, LOCATIONS[int(rng.integers(len(LOCATIONS)))])
+        self.env = CameraAndLight(rng, fps)
+        self.me = Person(rng, fps, length=float(rng.uniform(0.24, 0.30)))
+        look = self.look
+        far = look.far_y
+        depth = lambda f: far + f * (1.0 - far)
+        # --- the partner: enters at a, arrives (the cue) at c
+        a = float(rng.uniform(0.0, 0.12)) * n
+        c = float(rng.uniform(0.28, 0.50)) * n
+        c = max(c, a + 0.2 * n)
+        self.enter, self.cue = a, c
+        self.partner_x = float(rng.uniform(0.36, 0.64))
+        self.approach_power = float(rng.uniform(1.2, 1.7))  # how much the partner slows down at the end
+        carry = "box" if task == "clear_table" else "pan"
+        item_rgb = tuple(int(v) for v in (rng.uniform([160, 115, 70], [195, 150, 100]) if carry == "box"
+                                          else rng.uniform([70, 70, 75], [110, 100, 100])))
+        self.partner = PartnerState(progress=0.0, x=self.partner_x, carry=carry, shirt=random_cloth(rng),
+                                    skin=random_skin(rng), hair=tuple(int(v) for v in rng.uniform(15, 90, 3)),
+                                    item_rgb=item_rgb)
+        self.partner_bare = float(rng.uniform(0.2, 0.6))
+        # --- my hands at rest
+        rest = {"my_left": (float(rng.uniform(0.24, 0.36)), float(rng.uniform(0.82, 0.9))),
+                "my_right": (float(rng.uniform(0.64, 0.76)), float(rng.uniform(0.82, 0.9)))}
+        self.hands = {k: _HandScript(v, float(rng.uniform(0.35, 0.65))) for k, v in rest.items()}
+        self.wobble_keys = [(0.0, 1.0)]
+        self.objects: list[SceneObject] = []
+        self.carried: list[list[tuple[float, float, str, np.ndarray]]] = []  # per object: (t0, t1, hand, offset)
+        self.item_keys = [(0.0, [0.0, 0.0])]
+        react = float(rng.uniform(0.0, 0.04)) * n
+        self.reach = c + react
+        if task == "clear_table":
+            self._script_clear(rng, depth)
+        else:
+            self._script_push(rng, depth)
+        self.paths = {k: h.path() for k, h in self.hands.items()}
+        self.item_path = Path([k[0] for k in self.item_keys], [k[1] for k in self.item_keys])
+        self.wobble_path = Path([k[0] for k in self.wobble_keys], [[k[1]] for k in self.wobble_keys])
+        self.info = {"task": task, "cue_frame": round(c), "reach_frame": round(self.reach),
+                     "partner_enter_frame": round(a)}
+
+    # ------------------------------------------------------------------ scripts
+    def _add_object(self, o: SceneObject) -> int:
+        self.objects.append(o)
+        self.carried.append([])
+        return len(self.objects) - 1
+
+    def _script_push(self, rng: np.random.Generator, depth) -> None:
+        n = self.n
+        tx, ty = float(rng.uniform(0.36, 0.68)), depth(float(rng.uniform(0.32, 0.58)))
+        trivet_rgb = tuple(int(v) for v in (rng.uniform([140, 100, 60], [180, 135, 90]) if rng.random() < 0.6
+                                            else rng.uniform([80, 80, 85], [130, 130, 135])))
+        ti = self._add_object(random_table_object(rng, "trivet", tx, ty, trivet_rgb))
+        trivet = self.objects[ti]
+        # Where the trivet should go: in front of the partner, near the far edge.
+        dest = (self.partner_x + float(rng.uniform(-0.05, 0.05)), depth(float(rng.uniform(0.08, 0.16))))
+        self._distractors(rng, depth, int(rng.integers(1, 6)), taken=[(tx, ty), dest,
+                                                                      ((tx + dest[0]) / 2, (ty + dest[1]) / 2)])
+        h = self.hands["my_right"]
+        _, uy = units_to_norm(self.size)
+        rim_y = 0.5 * trivet.size * depth_scale(self.look, ty) * foreshortening(self.look, ty) * uy
+        # Palm behind the trivet (camera side), fingers over its near rim.
+        grip = np.array([0.0, rim_y + 0.3 * my_scale(self.look, self.me, ty) * uy])
+        t = self.reach
+        t = h.move(t, max(6.0, float(rng.uniform(0.10, 0.15)) * n), tx + grip[0], ty + grip[1], 0.75, "reach")
+        self.wobble_keys += [(self.reach, 1.0), (self.reach + 6, 0.35)]
+        t += max(1.0, float(rng.uniform(0.01, 0.03)) * n)
+        t0 = t
+        t = h.move(t, max(8.0, float(rng.uniform(0.13, 0.20)) * n), dest[0] + grip[0], dest[1] + grip[1], 0.8, "push")
+        self.carried[ti].append((t0, t, "my_right", -grip))
+        t += max(1.0, float(rng.uniform(0.03, 0.08)) * n)
+        back = max(6.0, float(rng.uniform(0.12, 0.2)) * n)
+        end = h.move(t, back, h.rest[0], h.rest[1], h.rest_spread, "return")
+        self.wobble_keys += [(t, 0.35), (end, 1.0)]
+        # The partner then sets the pan down on the trivet.
+        lay = partner_layout(replace(self.partner, progress=1.0), self.size)
+        t_put = t + float(rng.uniform(0.0, 0.05)) * n
+        self.item_keys += [(t_put, [0.0, 0.0]),
+                           (t_put + max(8.0, 0.12 * n), [dest[0] - lay.item[0], dest[1] - lay.item[1] - 0.03])]
+
+    def _script_clear(self, rng: np.random.Generator, depth) -> None:
+        n = self.n
+        n_centre = int(rng.integers(2, 5))
+        # Alternate sides so both hands have something to clear.
+        centre: list[tuple[float, float]] = []
+        first_right = bool(rng.random() < 0.5)
+        for i in range(n_centre):
+            right = (i % 2 == 0) == first_right
+            region = (0.52, 0.66, depth(0.25), depth(0.6)) if right else (0.34, 0.48, depth(0.25), depth(0.6))
+            got = place_objects(rng, 1, region, 0.07, centre, self.size)
+            if not got and i < 2:  # the first object of each side is always there (distance check waived)
+                got = place_objects(rng, 1, region, 0.0, centre, self.size)
+            centre += got
+        kinds = ["cup", "book", "box"]
+        idx = [self._add_object(random_table_object(rng, str(rng.choice(kinds, p=[0.45, 0.3, 0.25])), x, y,
+                                                    random_object_rgb(rng))) for x, y in centre]
+        n_side = int(rng.integers(0, min(2, 6 - len(idx)) + 1))
+        self._distractors(rng, depth, n_side, taken=list(centre), side_only=True)
+        ends = []
+        for name, sign in (("my_right", 1), ("my_left", -1)):
+            h = self.hands[name]
+            mine = [i for i in idx if (self.objects[i].x >= 0.5) == (sign > 0)]
+            mine.sort(key=lambda i: math.hypot(self.objects[i].x - h.rest[0], self.objects[i].y - h.rest[1]))
+            t = self.reach if name == "my_right" else self.cue + float(rng.uniform(0.0, 0.08)) * n
+            if not mine:
+                ends.append(t)
+                continue
+            self.wobble_keys += [(t, 1.0), (t + 6, 0.35)] if name == "my_right" else []
+            for i in mine[:2]:
+                o = self.objects[i]
+                grip = np.array([0.0, 0.03])
+                t = h.move(t, max(6.0, float(rng.uniform(0.08, 0.12)) * n), o.x + grip[0], o.y + grip[1], 0.25, "reach")
+                t += max(1.0, float(rng.uniform(0.01, 0.03)) * n)
+                t0 = t
+                gx = 0.5 + sign * float(rng.uniform(0.34, 0.41))
+                gy = float(np.clip(o.y + rng.uniform(-0.04, 0.12), depth(0.2), 0.85))
+                t = h.move(t, max(8.0, float(rng.uniform(0.08, 0.13)) * n), gx + grip[0], gy + grip[1], 0.25, "carry")
+                self.carried[i].append((t0, t, name, -grip))
+                t += max(1.0, float(rng.uniform(0.01, 0.02)) * n)
+            end = h.move(t, max(6.0, float(rng.uniform(0.08, 0.12)) * n), h.rest[0], h.rest[1], h.rest_spread, "return")
+            if name == "my_right":
+                self.wobble_keys += [(t, 0.35), (end, 1.0)]
+            ends.append(end)
+        # The partner then puts the heavy box down in the cleared centre.
+        lay = partner_layout(replace(self.partner, progress=1.0), self.size)
+        t_put = max(ends) + float(rng.uniform(0.0, 0.04)) * n
+        self.item_keys += [(t_put, [0.0, 0.0]), (t_put + max(8.0, 0.12 * n), [0.0, depth(0.2) - lay.item[1]])]
+        self.wobble_keys.sort(key=lambda k: k[0])
+
+    def _distractors(self, rng, depth, count: int, taken: list, side_only: bool = False) -> None:
+        count = min(count, 6 - len(self.objects))
+        if side_only:
+            pts = []
+            for _ in range(count):
+                region = (0.08, 0.2, depth(0.2), depth(0.75)) if rng.random() < 0.5 else (0.8, 0.92, depth(0.2), depth(0.75))
+                pts += place_objects(rng, 1, region, 0.08, taken + pts, self.size)
+        else:
+            pts = place_objects(rng, count, (0.12, 0.88, depth(0.15), depth(0.8)), 0.12, taken, self.size)
+        for x, y in pts:
+            kind = str(rng.choice(["cup", "book", "box"], p=[0.45, 0.3, 0.25]))
+            self._add_object(random_table_object(rng, kind, x, y, random_object_rgb(rng)))
+
+    # ------------------------------------------------------------------ evaluation at time t
+    def progress(self, t: float) -> float:
+        if t <= self.enter:
+            return 0.0
+        s = min(1.0, (t - self.enter) / (self.cue - self.enter))
+        return float(1.0 - (1.0 - s) ** self.approach_power)
+
+    def hand_pose(self, name: str, t: float):
+        x, y, spread = self.paths[name](t)
+        side = name.split("_")[1]
+        w = float(self.wobble_path(t)[0]) if name == "my_right" else 1.0
+        ang = arm_angle(x, y, _ORIGIN[name], self.size)
+        return self.me.pose(side, x, y, ang, spread, t, my_scale(self.look, self.me, y), wobble=w)
+
+    def state(self, t: int) -> SceneState:
+        hands = {name: self.hand_pose(name, t) for name in ("my_left", "my_right")}
+        objects = []
+        for o, spans in zip(self.objects, self.carried):
+            pos = None
+            for t0, t1, hname, off in spans:
+                if t >= t0:
+                    hp = hands[hname] if t < t1 else self.hand_pose(hname, t1)
+                    pos = (hp.x + off[0], hp.y + off[1])
+            objects.append(o if pos is None else replace(o, x=float(pos[0]), y=float(pos[1])))
+        p = self.progress(t)
+        dx, dy = self.item_path(t)
+        partner = replace(self.partner, progress=p, item_dx=float(dx), item_dy=float(dy))
+        lay = partner_layout(partner, self.size)
+        for name in ("your_left", "your_right"):
+            hx, hy, ang, scale = lay.hands[name]
+            arm = arm_length_to((hx, hy), partner_shoulder(partner, lay.shoulder_y, lay.torso_width, name, self.size),
+                                scale, self.size)
+            hands[name] = replace(hands["my_left"], x=hx, y=hy, angle=ang, scale=scale, spread=0.2,
+                                  skin=partner.skin, sleeve=partner.shirt, bare_forearm=self.partner_bare,
+                                  arm_length=arm)
+        if t < self.enter or p < 0.3:
+            phase = "idle"
+        elif t < self.cue:
+            phase = "approach"
+        else:
+            phase = self.hands["my_right"].phase(t) or ("cue" if t < self.reach else "done")
+        gain, tint = self.env.lighting(t)
+        return SceneState(look=self.look, objects=objects, partner=partner, hands=hands, camera=self.env.camera(t),
+                          light_gain=gain, light_tint=tint, blur=self.env.blur_at(t), noise=self.env.noise,
+                          phase=phase, info=copy.copy(self.info))
+
+
+def make_interaction_clip(seed: int, task: str, num_frames: int, size: tuple[int, int], fps: int = 30) -> Episode:
+    """A scripted first-person interaction clip (``task`` in ``TASKS``) of ``num_frames`` frames of
+    ``size = (W, H)``; the same arguments give the same clip, frame for frame."""
+    if task not in TASKS:
+        raise ValueError(f"task {task!r} not in {TASKS}")
+    check_clip_args(num_frames, fps)
+    episode_size = (int(size[0]), int(size[1]))
+    clip = _InteractionClip(int(seed), task, int(num_frames), episode_size, int(fps))
+    return Episode(clip.state, num_frames, episode_size, seed=int(seed), fps=fps, info=clip.info)
