@@ -71,7 +71,7 @@ def test_windows_decode_the_right_frames(tmp_path, caplog):
     assert last["clip_id"] == "b" and last["target_frame"] == 44
     assert abs(last["target"].float().mean().item() - frame_value(44)) < 4
     # the mp4 was decoded once into a memory-mapped cache
-    assert len(list((tmp_path / "cache").glob("a-*.npy"))) == 1
+    assert len(list((tmp_path / "cache").glob("a-*.u8"))) == 1 and len(list((tmp_path / "cache").glob("a-*.json"))) == 1
 
 
 def test_no_usable_clip_is_an_error(tmp_path):

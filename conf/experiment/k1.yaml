@@ -1,11 +1,24 @@
 # @package _global_
-# Future regression with K=1 previous frames (paper Table I-III "Deep regressor K=1").
+# Future regression from the K=1 most recent frames (paper Tables I-III, "Deep regressor K=1").
+#   python -m ego_lightning.train +experiment=k1 [scale=tiny|default|paper] [hand_net_ckpt=PATH] [model/regressor=paper]
+# Without hand_net_ckpt the hand network of this scale / seed / data_seed is reused from the stage store
+# (paths.stage_store) or trained there first; "upstream_resolver.overrides=['model/backbone=paper','model/autoencoder=paper']" changes it.
 defaults:
-  - override /data: videos
+  - override /data: features
   - override /model: regressor
 
 experiment: k1
+tags: [regressor, k1]
+hand_net_ckpt: null
+upstream_resolver:
+  _target_: ego_lightning.utils.stages.resolve_hand_net
+  _partial_: true
+  experiment: hand_net
+  overrides: []
+  hash_ignore: [regressor_epochs, manipulation_epochs]
 data:
   k: 1
+trainer:
+  max_epochs: ${scale.regressor_epochs}
 optimized_metric: val/loss
 optimized_mode: min

@@ -1,2 +1,22 @@
-# The future regression network r (SPEC §4). Built by the regressor issue.
+# The future regression network r (paper §III-B, SPEC §4) with the frozen hand network g, h.
+# Presets: model/regressor={cpu,paper} (widths, like the hand network's cpu / paper presets).
+defaults:
+  - regressor: cpu
+  - _self_
+
 _target_: ego_lightning.modules.regressor.FutureRegressorModule
+_convert_: all
+k: ${data.k}
+delta: ${data.delta}
+hand_net_ckpt: null          # set by the upstream resolver (top-level `hand_net_ckpt=` or the stage store)
+optimizer:
+  lr: 0.001
+  weight_decay: 0.0001
+scheduler:
+  name: onecycle             # onecycle | none
+  pct_start: 0.1
+score_threshold: null        # null: each method's threshold chosen on the validation clips (SPEC §5)
+threshold_candidates: null   # null: 0.05, 0.10, ..., 0.95
+figure_examples: 3           # rows of the Fig. 5-like test figure
+figure_inputs: 3             # input frames shown per row (of the K)
+output_dir: ${paths.output_dir}

@@ -132,8 +132,8 @@ def clip_source(root: Path, clip_id: str) -> Path:
 class ClipFrames:
     """Random access to one clip's frames as (H, W, 3) uint8 RGB at ``size`` (W, H).
 
-    A frame folder is read frame by frame on demand. A video file is decoded once, sequentially, into a
-    ``.npy`` cache under ``cache_dir`` (written atomically) and then memory-mapped, so a dataset over many long
+    A frame folder is read frame by frame on demand. A video file is decoded once, sequentially, frame by frame, into a
+    raw uint8 cache under ``cache_dir`` (written atomically, completed by a JSON sidecar) and then memory-mapped, so a dataset over many long
     clips never holds every frame in memory; the OS pages in what a window needs.
     """
 
@@ -163,38 +163,66 @@ class ClipFrames:
     def _cache_path(self) -> Path:
         st = self.source.stat()
         key = f"{self.source.resolve()}|{st.st_size}|{st.st_mtime_ns}|{self.size}"
-        return self.cache_dir / f"{self.source.stem}-{hashlib.sha1(key.encode()).hexdigest()[:12]}.npy"
+        return self.cache_dir / f"{self.source.stem}-{hashlib.sha1(key.encode()).hexdigest()[:12]}.u8"
 
-    def decode_all(self) -> np.ndarray:
-        """(T, H, W, 3) uint8, all frames of a video file, read in order."""
+    def _open(self) -> cv2.VideoCapture:
         cap = cv2.VideoCapture(str(self.source))
         if not cap.isOpened():
             raise DataFormatError(self.source, "video does not open with OpenCV (unknown codec or corrupt file)")
-        frames = []
-        while True:
-            ok, bgr = cap.read()
-            if not ok:
-                break
-            frames.append(self._resize(cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)))
-        cap.release()
+        return cap
+
+    def iter_decode(self):
+        """Yield every frame of a video file in order, as (H, W, 3) uint8 RGB at ``size``."""
+        cap = self._open()
+        try:
+            while True:
+                ok, bgr = cap.read()
+                if not ok:
+                    break
+                yield self._resize(cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB))
+        finally:
+            cap.release()
+
+    def decode_all(self) -> np.ndarray:
+        """(T, H, W, 3) uint8, all frames of a video file (in memory: for small clips and tests)."""
+        frames = list(self.iter_decode())
         if not frames:
             raise DataFormatError(self.source, "video decodes to zero frames")
         return np.stack(frames)
+
+    def _decode_to_cache(self, path: Path) -> tuple[int, int, int, int]:
+        """Stream the decoded frames into a raw uint8 file, one frame at a time (never the whole clip in
+        memory); the shape goes to a JSON sidecar written last, which marks the cache complete."""
+        from ego_lightning.utils.io import atomic_path, atomic_write_json
+
+        n, shape = 0, None
+        with atomic_path(path) as tmp, open(tmp, "wb") as f:
+            for img in self.iter_decode():
+                if shape is None:
+                    shape = img.shape
+                f.write(np.ascontiguousarray(img).tobytes())
+                n += 1
+            f.flush()
+        if n == 0:
+            path.unlink(missing_ok=True)
+            raise DataFormatError(self.source, "video decodes to zero frames")
+        atomic_write_json(path.with_suffix(".json"), {"shape": [n, *shape], "source": str(self.source)})
+        return (n, *shape)
 
     def _video_frames(self) -> np.ndarray:
         if self._frames is None:
             if self.cache_dir is None:
                 self._frames = self.decode_all()
             else:
-                path = self._cache_path()
-                if not path.is_file():
-                    from ego_lightning.utils.io import atomic_path
+                import json
 
-                    arr = self.decode_all()
-                    with atomic_path(path) as tmp:
-                        np.save(tmp, arr)
-                    del arr
-                self._frames = np.load(path, mmap_mode="r")
+                path = self._cache_path()
+                meta = path.with_suffix(".json")
+                if path.is_file() and meta.is_file():
+                    shape = tuple(json.loads(meta.read_text())["shape"])
+                else:
+                    shape = self._decode_to_cache(path)
+                self._frames = np.memmap(path, dtype=np.uint8, mode="r", shape=shape)
             if len(self._frames) < self.num_frames:
                 raise DataFormatError(
                     self.source, f"decodes to {len(self._frames)} frames but index.csv says {self.num_frames}", "num_frames"
