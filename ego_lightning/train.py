@@ -101,6 +101,10 @@ def train(cfg: DictConfig) -> tuple[dict, dict]:
         upstream={**upstream, **(test_report.get("upstream") or {})},
         extra={"checkpoint": ckpt, "val": train_metrics, **(test_report.get("extra") or {})},
     )
+    if cfg.get("train", True) and not trainer.fast_dev_run:
+        from ego_lightning.utils.stages import register_run
+
+        register_run(cfg, stage, ckpt, out_dir)  # a finished run is reusable by chained stages (SPEC §8)
     if test_report.get("table"):
         print(test_report["table"])
     log.info("results: %s", out_dir / "results.json")

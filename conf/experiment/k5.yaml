@@ -15,7 +15,6 @@ upstream_resolver:
   _partial_: true
   experiment: hand_net
   overrides: []
-  hash_ignore: [regressor_epochs, manipulation_epochs]
 data:
   k: 5
 trainer:

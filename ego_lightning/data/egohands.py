@@ -433,7 +433,8 @@ class EgoHandsDataModule(L.LightningDataModule):
         if self.root is None:
             from ego_lightning.data.synthetic import ensure_synthetic
 
-            ensure_synthetic("egohands", **self.synthetic)
+            _, secs = ensure_synthetic("egohands", return_seconds=True, **self.synthetic)
+            self.generation_s += secs
 
     def _resolve_root(self) -> tuple[Path, Path | None]:
         if self.root is not None:

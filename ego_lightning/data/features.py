@@ -22,8 +22,9 @@ import hashlib
 import json
 import logging
 import time
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 import cv2
 import lightning as L
@@ -195,7 +196,7 @@ def ensure_feature_cache(
                 shape = list(feats.shape[1:])
                 with atomic_path(tmp / f"{clip_id}.npy") as p:
                     np.save(p, feats.astype(DTYPES[dtype]))
-                clips[clip_id] = int(len(feats))
+                clips[clip_id] = len(feats)
             atomic_write_json(tmp / META_NAME, {
                 "format": CACHE_FORMAT, "key": key, "hand_net_ckpt": str(Path(hand_net_ckpt).resolve()),
                 "hand_net_ckpt_sha1": ckpt_sha1, "data_root": str(videos.root.resolve()), "data_sha1": data_sha1,

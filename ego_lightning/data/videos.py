@@ -392,7 +392,8 @@ class InteractionVideoDataModule(L.LightningDataModule):
         if self.root is None:
             from ego_lightning.data.synthetic import ensure_synthetic
 
-            ensure_synthetic("videos", **self.synthetic)
+            _, secs = ensure_synthetic("videos", return_seconds=True, **self.synthetic)
+            self.generation_s += secs
 
     def resolve_root(self) -> Path:
         if self.root is not None:

@@ -22,8 +22,9 @@ import json
 import logging
 import shutil
 import time
+from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
-from typing import Any, Iterable, Mapping, Sequence
+from typing import Any
 
 import torch
 from filelock import FileLock
@@ -38,6 +39,8 @@ STAGE_FILE = "STAGE.json"
 IGNORED_KEYS = frozenset({"cache_dir", "data_dir", "num_workers", "persistent_workers", "pin_memory", "log_images",
                           "output_dir", "log_dir", "root_dir", "default_root_dir", "enable_progress_bar"})
 """Key names dropped (at any depth) before hashing: where things are written, not what is computed."""
+DEFAULT_HASH_IGNORE = ("regressor_epochs", "manipulation_epochs")
+"""Scale keys of later stages' schedules: they sit in every ``scale`` node but do not change an upstream stage."""
 TRAINER_SCHEDULE_KEYS = ("max_epochs", "min_epochs", "max_steps", "precision", "limit_train_batches",
                          "accumulate_grad_batches", "gradient_clip_val", "gradient_clip_algorithm", "deterministic")
 
@@ -157,8 +160,8 @@ def _hydra_choices() -> dict:
 
         if HydraConfig.initialized():
             return dict(HydraConfig.get().runtime.choices)
-    except Exception:  # noqa: BLE001 - outside a Hydra run there are no choices
-        pass
+    except Exception as e:  # noqa: BLE001 - outside a Hydra run there are no choices
+        log.debug("no Hydra runtime choices: %s", e)
     return {}
 
 
@@ -200,7 +203,8 @@ def _set_run_dir(up: DictConfig, run_dir: Path) -> None:
         up.paths.log_dir = str(run_dir)
 
 
-def ensure_stage(up: DictConfig, store: str | Path, stage: str, extra_ignored: Iterable[str] = ()) -> dict:
+def ensure_stage(up: DictConfig, store: str | Path, stage: str,
+                 extra_ignored: Iterable[str] = DEFAULT_HASH_IGNORE) -> dict:
     """Reuse the finished run of ``up``'s config from the store, or train it (once, under a file lock).
 
     Returns the store record plus ``"reused"`` (bool) and ``"seconds"`` (time spent here, waiting included).
@@ -239,8 +243,31 @@ def ensure_stage(up: DictConfig, store: str | Path, stage: str, extra_ignored: I
 
 
 # ----------------------------------------------------------------------------------------------- resolvers
+def register_run(cfg: DictConfig, stage: str, ckpt: str | Path | None, run_dir: str | Path,
+                 hash_ignore: Sequence[str] = DEFAULT_HASH_IGNORE) -> dict | None:
+    """Make a finished run (e.g. a plain ``+experiment=hand_net``) reusable from the store: writes a ``STAGE.json``
+    pointing at ``run_dir`` / ``ckpt`` under its config hash, unless a finished run with that key is there.
+    Returns the record (None without a checkpoint)."""
+    if not ckpt or not Path(ckpt).is_file():
+        return None
+    store = OmegaConf.select(cfg, "paths.stage_store")
+    if not store:
+        return None
+    deciding = deciding_config(cfg, hash_ignore)
+    key = config_hash(deciding)
+    if Path(run_dir).resolve() == stage_dir(store, stage, key).resolve():
+        return None  # trained by ensure_stage, which holds the lock and records it itself
+    lock = Path(store) / stage / f".{key}.lock"
+    lock.parent.mkdir(parents=True, exist_ok=True)
+    with FileLock(str(lock)):
+        existing = lookup(store, stage, key)
+        if existing is not None:
+            return existing
+        return record(store, stage, key, run_dir, ckpt, deciding, results=str(Path(run_dir) / "results.json"))
+
+
 def resolve_hand_net(cfg: DictConfig, experiment: str = "hand_net", overrides: Sequence[str] = (),
-                     hash_ignore: Sequence[str] = ()) -> dict:
+                     hash_ignore: Sequence[str] = DEFAULT_HASH_IGNORE) -> dict:
     """``upstream_resolver`` of the regressor experiments (contract: ``ego_lightning.train``).
 
     With ``cfg.hand_net_ckpt`` set, that checkpoint is checked and used. Otherwise the hand network that
@@ -272,5 +299,17 @@ def resolve_hand_net(cfg: DictConfig, experiment: str = "hand_net", overrides: S
             "data_kwargs": {"hand_net_ckpt": ckpt}, "timing": {"hand_net": secs}}
 
 
-__all__ = ["compose_upstream", "config_hash", "deciding_config", "ensure_stage", "load_hand_net_checked", "lookup",
-           "read_checkpoint_meta", "record", "resolve_hand_net", "stage_dir"]
+__all__ = [
+    "DEFAULT_HASH_IGNORE",
+    "compose_upstream",
+    "config_hash",
+    "deciding_config",
+    "ensure_stage",
+    "load_hand_net_checked",
+    "lookup",
+    "read_checkpoint_meta",
+    "record",
+    "register_run",
+    "resolve_hand_net",
+    "stage_dir",
+]

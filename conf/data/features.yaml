@@ -1,0 +1,22 @@
+# Interaction videos (SPEC §2.2) as K-windows of cached hand-network features F = g(X) (the regressor's input).
+_target_: ego_lightning.data.features.FeatureWindowDataModule
+hand_net_ckpt: null          # set by the upstream resolver
+root: null                   # an interaction-video folder; null = the synthetic clips
+k: 10
+delta: 30
+delta_from: window_end       # the paper; window_start = the authors' Caffe code
+train_stride: 1
+eval_stride: 1
+n_test: ${scale.test_clips}
+n_val: ${scale.val_clips}
+split_seed: ${data_seed}
+batch_size: ${scale.batch_size}
+num_workers: 0
+cache_dir: ${paths.data_dir}/cache/features   # one folder per (hand-network checkpoint, data, frame size)
+feature_dtype: float16
+feature_batch_size: 32
+skip_bad: false
+synthetic:
+  scale: ${scale}
+  seed: ${data_seed}
+  data_dir: ${paths.data_dir}

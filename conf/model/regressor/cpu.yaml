@@ -1,0 +1,10 @@
+# CPU default: the paper's layers at 1/8 width (32 filters, 128 in the 13x13-extent layer).
+preset: cpu
+hidden: 256
+num_convs: 7
+kernel_size: 5
+wide: 1024
+wide_kernel: dilated   # dilated | dense
+width: 0.125
+batch_norm: false
+residual: false

@@ -1,0 +1,127 @@
+"""The future regression network r (paper §III-B, SPEC §4).
+
+    r : [B, K·C_F, H_F, W_F]  (the K most recent feature maps F_{t-K+1} … F_t, concatenated oldest first)
+        →  F̂_{t+Δ}  [B, C_F, H_F, W_F]
+
+Layers (fully convolutional, spatial size preserved): ``num_convs`` (7) 5×5 convs with ``hidden`` (256) filters
+and ReLU; one layer with ``wide`` (1024) filters of 13×13 extent and ReLU, realised either as a dense 13×13 conv
+(``wide_kernel="dense"``, the paper's text) or as a 5×5 conv with dilation 3 (``"dilated"``, the authors' Caffe
+code: same 13×13 extent, ~7× fewer weights); then ``C_F`` 1×1 filters without ReLU (the representation F is a
+ReLU output, but the authors' last layer is linear). ``width`` multiplies ``hidden`` and ``wide`` (the ``cpu``
+preset), never the output, which must equal the hand network's bottleneck ``C_F``.
+
+``residual=True`` (off by default; not in the paper) predicts F_t + r(·) instead of r(·).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+from torch import Tensor, nn
+
+WIDE_KERNELS = ("dense", "dilated")
+
+
+def _scaled(c: int, width: float) -> int:
+    return max(4, round(c * width))
+
+
+class FutureRegressor(nn.Module):
+    """r of the paper; see the module docstring.
+
+    Args:
+        feature_channels: C_F of the hand network's F (input channels per frame, and output channels).
+        k: number of input frames K.
+        hidden, num_convs, kernel_size: the 5×5 layers (256, 7, 5 in the paper).
+        wide: filters of the 13×13 layer (1024); ``wide_kernel``: ``"dense"`` or ``"dilated"``.
+        width: multiplier on ``hidden`` and ``wide``.
+        batch_norm: BatchNorm after each hidden conv (not in the paper).
+        residual: predict the change from the newest input map.
+    """
+
+    def __init__(
+        self,
+        feature_channels: int,
+        k: int,
+        hidden: int = 256,
+        num_convs: int = 7,
+        kernel_size: int = 5,
+        wide: int = 1024,
+        wide_kernel: str = "dilated",
+        width: float = 1.0,
+        batch_norm: bool = False,
+        residual: bool = False,
+    ):
+        super().__init__()
+        if int(k) < 1:
+            raise ValueError(f"K must be >= 1, got {k}")
+        if wide_kernel not in WIDE_KERNELS:
+            raise ValueError(f"model.regressor.wide_kernel must be one of {WIDE_KERNELS}, got {wide_kernel!r}")
+        if kernel_size % 2 != 1:
+            raise ValueError(f"model.regressor.kernel_size must be odd for 'same' padding, got {kernel_size}")
+        if int(num_convs) < 1:
+            raise ValueError(f"model.regressor.num_convs must be >= 1, got {num_convs}")
+        self.feature_channels, self.k = int(feature_channels), int(k)
+        self.residual = bool(residual)
+        self.wide_kernel = wide_kernel
+        hid, wid = _scaled(hidden, width), _scaled(wide, width)
+        self.hidden_channels, self.wide_channels = hid, wid
+        layers: list[nn.Module] = []
+        cin = self.k * self.feature_channels
+        for _ in range(int(num_convs)):
+            layers += _block(nn.Conv2d(cin, hid, kernel_size, padding=kernel_size // 2, bias=not batch_norm), hid,
+                             batch_norm)
+            cin = hid
+        if wide_kernel == "dense":
+            wide_conv = nn.Conv2d(cin, wid, 13, padding=6, bias=not batch_norm)
+        else:
+            wide_conv = nn.Conv2d(cin, wid, 5, padding=6, dilation=3, bias=not batch_norm)
+        layers += _block(wide_conv, wid, batch_norm)
+        self.body = nn.Sequential(*layers)
+        self.out = nn.Conv2d(wid, self.feature_channels, 1)
+
+    def forward(self, x: Tensor) -> Tensor:
+        """``x``: ``[B, K·C_F, H, W]`` (or ``[B, K, C_F, H, W]``, oldest first) → ``[B, C_F, H, W]``."""
+        if x.dim() == 5:
+            x = x.flatten(1, 2)
+        if x.dim() != 4 or x.shape[1] != self.k * self.feature_channels:
+            raise ValueError(
+                f"r expects [B, K*C_F = {self.k}*{self.feature_channels}, H, W] (or [B, K, C_F, H, W]), "
+                f"got {tuple(x.shape)}"
+            )
+        y = self.out(self.body(x))
+        if self.residual:
+            y = y + x[:, -self.feature_channels:]
+        return y
+
+
+def _block(layer: nn.Module, channels: int, batch_norm: bool) -> list[nn.Module]:
+    out = [layer]
+    if batch_norm:
+        out.append(nn.BatchNorm2d(channels))
+    out.append(nn.ReLU(inplace=True))
+    return out
+
+
+def build_regressor(feature_channels: int, k: int, config: dict | None = None) -> FutureRegressor:
+    """A :class:`FutureRegressor` from a ``model/regressor`` config node (``preset`` is ignored)."""
+    cfg = {key: v for key, v in dict(config or {}).items() if key != "preset"}
+    try:
+        return FutureRegressor(feature_channels, k, **cfg)
+    except TypeError as e:
+        raise ValueError(f"model.regressor: {e}") from None
+
+
+def squared_l2(pred: Tensor, target: Tensor) -> Tensor:
+    """The paper's loss: ‖pred − target‖² summed over C, H, W, averaged over the batch. Shapes ``[B, C, H, W]``."""
+    if pred.shape != target.shape:
+        raise ValueError(f"prediction {tuple(pred.shape)} and target {tuple(target.shape)} differ in shape")
+    return (pred - target).pow(2).flatten(1).sum(1).mean()
+
+
+def receptive_field(num_convs: int = 7, kernel_size: int = 5) -> int:
+    """Receptive field (in F cells) of r: ``num_convs`` k×k convs then the 13×13-extent layer."""
+    return 1 + num_convs * (kernel_size - 1) + 12
+
+
+__all__: Sequence[str] = ("WIDE_KERNELS", "FutureRegressor", "build_regressor", "receptive_field", "squared_l2")

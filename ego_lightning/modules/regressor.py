@@ -1,0 +1,352 @@
+"""LightningModule of the future regression network r (stage ``regressor``, paper §III-B).
+
+Trains r on K-windows of cached hand-network features (:mod:`ego_lightning.data.features`): batches
+``{"inputs": [B, K, C_F, H_F, W_F] (oldest first), "target": [B, C_F, H_F, W_F], ...}``, loss the squared L2
+distance ‖r(F_{t-K+1} … F_t) − F_{t+Δ}‖² (summed over C, H, W; mean over the batch). g and h are frozen and live in
+the module (``hand_net``), so a regressor checkpoint alone predicts future boxes: Y_{t+Δ} = h(r([g(X_{t-K+1}), …,
+g(X_t)])) (:meth:`FutureRegressorModule.predict_boxes`).
+
+Evaluation (SPEC §5) on the clips' ground-truth boxes of t+Δ, for the regressor and for the no-motion reference
+h(F_t) (today's detections used as the future), each with its own score threshold chosen on the validation clips
+(one box per class per frame). Every validation logs ``val/loss``, ``val/loss_no_motion`` (the same loss of F_t),
+``val/loss_ratio`` (< 1: r beats standing still in feature space), ``val/f_measure``, ``val/dist_all``,
+``val/dist_right`` and the thresholds; the thresholds are buffers, so the best checkpoint carries its own. The
+test writes ``predictions/test.jsonl``, ``figures/future_boxes.png`` (Fig. 5-like), logs ``test/*`` and
+``test/no_motion/*``, and leaves :attr:`test_report` for ``results.json``.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import lightning as L
+import numpy as np
+import torch
+from torch import Tensor
+
+from ego_lightning.classes import HAND_CLASSES
+from ego_lightning.evaluation.metrics import (
+    FrameRecord,
+    apply_threshold,
+    choose_score_threshold,
+    evaluate,
+    format_table,
+    one_box_per_class,
+)
+from ego_lightning.evaluation.predictions import write_predictions
+from ego_lightning.models.hand_net import HandNet
+from ego_lightning.models.regressor import build_regressor, squared_l2
+
+log = logging.getLogger(__name__)
+
+STAGE = "regressor"
+METHOD = "method"
+NO_MOTION = "no_motion"
+
+
+def _plain(obj: Any) -> Any:
+    from omegaconf import DictConfig, ListConfig, OmegaConf
+
+    if isinstance(obj, (DictConfig, ListConfig)):
+        return OmegaConf.to_container(obj, resolve=True)
+    return obj
+
+
+class FutureRegressorModule(L.LightningModule):
+    """r with the frozen hand network; see the module docstring.
+
+    Args:
+        k, delta: window length K and horizon Δ (must match the data's).
+        regressor: the ``model/regressor`` config node (:class:`ego_lightning.models.regressor.FutureRegressor`).
+        hand_net_ckpt: the hand-network checkpoint g and h are taken from (set by the upstream resolver).
+        hand_net_config: the hand network's architecture (filled from ``hand_net_ckpt``; a regressor checkpoint
+            stores it, so loading one needs no other file).
+        optimizer: ``{"lr", "weight_decay"}`` of AdamW; scheduler: ``{"name": "onecycle" | "none", "pct_start"}``.
+        score_threshold: fixed threshold for both methods, or null to choose each on the validation clips.
+        figure_examples / figure_inputs: rows of the Fig. 5-like figure and input frames shown per row.
+        output_dir: where ``predictions/`` and ``figures/`` go (default: the trainer's root dir).
+    """
+
+    stage = STAGE
+
+    def __init__(
+        self,
+        k: int = 10,
+        delta: int = 30,
+        regressor: Mapping[str, Any] | None = None,
+        hand_net_ckpt: str | None = None,
+        hand_net_config: Mapping[str, Any] | None = None,
+        optimizer: Mapping[str, Any] | None = None,
+        scheduler: Mapping[str, Any] | None = None,
+        score_threshold: float | None = None,
+        threshold_candidates: Sequence[float] | None = None,
+        figure_examples: int = 3,
+        figure_inputs: int = 3,
+        output_dir: str | None = None,
+    ):
+        super().__init__()
+        regressor, optimizer, scheduler = _plain(regressor), _plain(optimizer), _plain(scheduler)
+        threshold_candidates, hand_net_config = _plain(threshold_candidates), _plain(hand_net_config)
+        state = None
+        if hand_net_config is None:
+            if not hand_net_ckpt:
+                raise ValueError("model.hand_net_ckpt is not set: the regressor needs a trained hand network "
+                                 "(run +experiment=k10, which resolves it, or pass hand_net_ckpt=PATH)")
+            from ego_lightning.utils.stages import load_hand_net_checked
+
+            net, meta, hp = load_hand_net_checked(hand_net_ckpt, "hand_net_ckpt")
+            hand_net_config = {key: hp[key] for key in ("backbone", "autoencoder", "detector", "image_size")}
+            hand_net_config.update(score_threshold=meta.get("score_threshold"), ckpt=str(hand_net_ckpt),
+                                   feature_shape=list(net.feature_shape()))
+            state = net.state_dict()
+        self.save_hyperparameters({
+            "k": int(k), "delta": int(delta), "regressor": regressor, "hand_net_ckpt": hand_net_ckpt,
+            "hand_net_config": hand_net_config, "optimizer": optimizer, "scheduler": scheduler,
+            "score_threshold": score_threshold, "threshold_candidates": threshold_candidates,
+            "figure_examples": figure_examples, "figure_inputs": figure_inputs, "output_dir": output_dir,
+        })
+        hc = hand_net_config
+        self.hand_net = HandNet.from_config(hc["backbone"], hc["autoencoder"], hc["detector"], hc["image_size"])
+        if state is not None:
+            self.hand_net.load_state_dict(state)
+        self.hand_net.requires_grad_(False).eval()
+        self.k, self.delta = int(k), int(delta)
+        c_f = self.hand_net.feature_shape()[0]
+        self.regressor = build_regressor(c_f, self.k, regressor)
+        self.optimizer_cfg = dict(optimizer or {"lr": 1e-3, "weight_decay": 1e-4})
+        self.scheduler_cfg = dict(scheduler or {"name": "onecycle", "pct_start": 0.1})
+        self.fixed_threshold = score_threshold
+        self.threshold_candidates = list(threshold_candidates) if threshold_candidates else None
+        t0 = float(score_threshold) if score_threshold is not None else 0.5
+        self.register_buffer("score_threshold", torch.tensor(t0))
+        self.register_buffer("no_motion_threshold", torch.tensor(t0))
+        self.register_buffer("thresholds_chosen", torch.tensor(score_threshold is not None))
+        self.test_report: dict = {}
+        self.timing: dict = {}
+        self._records: dict[str, dict[str, list]] = {}
+        self._nm_val: list[FrameRecord] | None = None
+
+    # ------------------------------------------------------------------------------------------ modes
+    def train(self, mode: bool = True):
+        super().train(mode)
+        self.hand_net.eval()  # frozen g and h: BatchNorm statistics never move
+        return self
+
+    # ------------------------------------------------------------------------------------------ forward
+    def forward(self, inputs: Tensor) -> Tensor:
+        """F̂_{t+Δ} ``[B, C_F, H_F, W_F]`` from cached features ``[B, K, C_F, H_F, W_F]`` (oldest first)."""
+        return self.regressor(inputs)
+
+    @torch.no_grad()
+    def predict_features(self, frames: Tensor) -> Tensor:
+        """F̂_{t+Δ} from K frames ``[B, K, 3, H, W]`` (or ``[K, 3, H, W]``), uint8 or float in [0, 1], oldest first."""
+        if frames.dim() == 4:
+            frames = frames.unsqueeze(0)
+        if frames.dim() != 5 or frames.shape[1] != self.k:
+            raise ValueError(f"frames must be [B, K={self.k}, 3, H, W] (oldest first), got {tuple(frames.shape)}")
+        b = frames.shape[0]
+        feats = self.hand_net.g(frames.flatten(0, 1))
+        return self.regressor(feats.view(b, self.k, *feats.shape[1:]))
+
+    @torch.no_grad()
+    def predict_boxes(self, frames: Tensor, score_threshold: float | None = None) -> list[list[dict]]:
+        """Future hand boxes Δ frames after the newest of ``frames`` (see :meth:`predict_features`): per window
+        one box dict per class at most (``score_threshold`` default: the one chosen on validation), in pixels of
+        the given frames."""
+        if frames.dim() == 4:
+            frames = frames.unsqueeze(0)
+        h, w = frames.shape[-2:]
+        nw, nh = self.hand_net.image_size
+        thr = float(self.score_threshold if score_threshold is None else score_threshold)
+        out = []
+        for d in self.hand_net.h(self.predict_features(frames)):
+            boxes = d["boxes"] * torch.tensor([w / nw, h / nh, w / nw, h / nh], device=d["boxes"].device)
+            out.append(one_box_per_class(boxes, d["scores"], d["labels"], thr))
+        return out
+
+    # ------------------------------------------------------------------------------------------ training
+    def training_step(self, batch: Mapping[str, Any], batch_idx: int) -> Tensor:
+        loss = squared_l2(self(batch["inputs"]), batch["target"])
+        self.log("train/loss", loss, on_step=True, on_epoch=True, prog_bar=True, batch_size=len(batch["target"]))
+        return loss
+
+    def configure_optimizers(self):
+        cfg = self.optimizer_cfg
+        lr = float(cfg.get("lr", 1e-3))
+        opt = torch.optim.AdamW(self.regressor.parameters(), lr=lr, weight_decay=float(cfg.get("weight_decay", 1e-4)))
+        name = str(self.scheduler_cfg.get("name", "onecycle")).lower()
+        if name in ("none", "null", "constant"):
+            return opt
+        if name != "onecycle":
+            raise ValueError(f"model.scheduler.name: {name!r} is not one of onecycle, none")
+        sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=lr, total_steps=max(1, int(self.trainer.estimated_stepping_batches)),
+                                                    pct_start=float(self.scheduler_cfg.get("pct_start", 0.1)))
+        return {"optimizer": opt, "lr_scheduler": {"scheduler": sched, "interval": "step"}}
+
+    # ------------------------------------------------------------------------------------------ evaluation
+    def on_validation_epoch_start(self) -> None:
+        self._records["val"] = {METHOD: [], NO_MOTION: [], "items": []}
+
+    def on_test_epoch_start(self) -> None:
+        self._records["test"] = {METHOD: [], NO_MOTION: [], "items": []}
+
+    def validation_step(self, batch, batch_idx: int) -> None:
+        self._eval_step(batch, "val", with_no_motion=self._nm_val is None)
+
+    def test_step(self, batch, batch_idx: int) -> None:
+        self._eval_step(batch, "test", with_no_motion=True)
+
+    def _eval_step(self, batch, split: str, with_no_motion: bool) -> None:
+        x, target = batch["inputs"], batch["target"]
+        pred = self(x)
+        b = len(target)
+        loss, nm_loss = squared_l2(pred, target), squared_l2(x[:, -1], target)
+        self.log(f"{split}/loss", loss, on_epoch=True, batch_size=b, prog_bar=split == "val")
+        self.log(f"{split}/loss_no_motion", nm_loss, on_epoch=True, batch_size=b)
+        rec = self._records[split]
+        rec["sums"] = rec.get("sums", 0.0) + float(loss) * b
+        rec["sums_nm"] = rec.get("sums_nm", 0.0) + float(nm_loss) * b
+        if "gt" not in batch:
+            return
+        rec[METHOD] += self._frame_records(batch, pred)
+        if with_no_motion:
+            rec[NO_MOTION] += self._frame_records(batch, x[:, -1])
+        if split == "test":
+            rec["items"] += [{"clip_id": c, "frame": int(f), "target_frame": int(tf), "gt": g, "gt_now": gn}
+                             for c, f, tf, g, gn in zip(batch["clip_id"], batch["frame"], batch["target_frame"],
+                                                        batch["gt"], batch["gt_now"])]
+
+    def _frame_records(self, batch, features: Tensor) -> list[FrameRecord]:
+        """Records of t+Δ whose ``pred`` holds each class's top detection of h(features) (any score), in pixels of
+        the clip's own frames."""
+        nw, nh = self.hand_net.image_size
+        out = []
+        for i, d in enumerate(self.hand_net.h(features)):
+            w, h = batch["image_size"][i]
+            scale = torch.tensor([w / nw, h / nh, w / nw, h / nh], device=d["boxes"].device)
+            top = one_box_per_class(d["boxes"] * scale, d["scores"], d["labels"], -math.inf)
+            out.append(FrameRecord(batch["clip_id"][i], int(batch["frame"][i]), int(batch["target_frame"][i]),
+                                   (int(w), int(h)), top, list(batch["gt"][i])))
+        return out
+
+    def on_validation_epoch_end(self) -> None:
+        rec = self._records.get("val") or {}
+        if not rec.get(METHOD):
+            return
+        if self._nm_val is None:
+            self._nm_val = rec[NO_MOTION]
+        if self.fixed_threshold is None:
+            self.score_threshold.fill_(choose_score_threshold(rec[METHOD], self.threshold_candidates))
+            self.no_motion_threshold.fill_(choose_score_threshold(self._nm_val, self.threshold_candidates))
+            self.thresholds_chosen.fill_(True)
+        m = evaluate(apply_threshold(rec[METHOD], float(self.score_threshold)))["metrics"]
+        self._log_metrics("val", m)
+        self.log("val/score_threshold", float(self.score_threshold))
+        self.log("val/no_motion_score_threshold", float(self.no_motion_threshold))
+        if rec.get("sums_nm", 0.0) > 0:
+            self.log("val/loss_ratio", rec["sums"] / rec["sums_nm"])
+
+    def _log_metrics(self, prefix: str, metrics: Mapping[str, Mapping]) -> None:
+        for key in ("precision", "recall", "f_measure", "dist_all", "dist_right"):
+            v = (metrics.get(key) or {}).get("mean")
+            if v is not None and math.isfinite(v):
+                self.log(f"{prefix}/{key}", float(v), prog_bar=key == "f_measure" and prefix == "val")
+
+    def on_test_epoch_end(self) -> None:
+        rec = self._records.get("test") or {}
+        if not rec.get(METHOD):
+            log.warning("test: no clip with ground-truth boxes; no metrics")
+            return
+        if not bool(self.thresholds_chosen):
+            log.warning("test: no validation ran with this checkpoint, score thresholds are the default %.2f",
+                        float(self.score_threshold))
+        thr_m, thr_nm = float(self.score_threshold), float(self.no_motion_threshold)
+        method = apply_threshold(rec[METHOD], thr_m)
+        no_motion = apply_threshold(rec[NO_MOTION], thr_nm)
+        rep_m, rep_nm = evaluate(method), evaluate(no_motion)
+        self._log_metrics("test", rep_m["metrics"])
+        self._log_metrics("test/no_motion", rep_nm["metrics"])
+        out_dir = Path(self.hparams.output_dir or (self.trainer.default_root_dir if self.trainer else "."))
+        pred_path = write_predictions(out_dir / "predictions" / "test.jsonl", method, no_motion)
+        fig_path = self._figure(out_dir, rec["items"], method)
+        name = f"regressor K={self.k}"
+        self.test_report = {
+            "metrics": rep_m["metrics"],
+            "metrics_per_class": rep_m["metrics_per_class"],
+            "references": {NO_MOTION: {"metrics": rep_nm["metrics"], "metrics_per_class": rep_nm["metrics_per_class"],
+                                       "score_threshold": thr_nm, "counts": rep_nm["counts"]}},
+            "extra": {
+                "k": self.k, "delta": self.delta,
+                "score_threshold": thr_m, "no_motion_score_threshold": thr_nm,
+                "score_threshold_source": "fixed" if self.fixed_threshold is not None else "validation",
+                "counts": rep_m["counts"], "n_frames": rep_m["n_frames"], "n_clips": rep_m["n_clips"],
+                "predictions": str(pred_path), "figure": str(fig_path) if fig_path else None,
+                "feature_shape": list(self.hand_net.feature_shape()), "image_size": list(self.hand_net.image_size),
+                "regressor": {"hidden": self.regressor.hidden_channels, "wide": self.regressor.wide_channels,
+                              "wide_kernel": self.regressor.wide_kernel,
+                              "parameters": int(sum(p.numel() for p in self.regressor.parameters()))},
+            },
+            "table": format_table({name: rep_m, "no motion": rep_nm}),
+        }
+        dm = getattr(self.trainer, "datamodule", None) if self.trainer else None
+        if dm is not None and getattr(dm, "cache", None) is not None:
+            self.test_report["upstream"] = {"feature_cache": {"dir": str(dm.cache.folder), "key": dm.cache.key,
+                                                              "reused": bool(dm.feature_cache_reused)}}
+            self.timing = {"feature_cache": float(dm.feature_cache_s)}
+
+    def _figure(self, out_dir: Path, items: list[dict], method: list[FrameRecord]) -> Path | None:
+        """The Fig. 5-like PNG (and TensorBoard image) of a few test windows; None when frames are unavailable."""
+        from ego_lightning.evaluation.figures import future_row, pick_examples, save_png, stack_rows
+
+        dm = getattr(self.trainer, "datamodule", None) if self.trainer else None
+        n = int(self.hparams.figure_examples)
+        if n <= 0 or dm is None or not hasattr(dm, "clip_frames") or not items:
+            return None
+        by_key = {(r.clip_id, r.frame): r for r in method}
+        rows = []
+        for it in pick_examples(items, n):
+            frames = dm.clip_frames(it["clip_id"])
+            t, tf = it["frame"], it["target_frame"]
+            shown = sorted({int(v) for v in np.linspace(t - self.k + 1, t, min(self.k, int(self.hparams.figure_inputs)))})
+            r = by_key[(it["clip_id"], t)]
+            fh, fw = frames[t].shape[:2]
+            scale = (fw / r.image_size[0], fh / r.image_size[1])
+            rows.append(future_row([frames[s] for s in shown], shown, frames[tf], tf, r.pred, it["gt"], scale))
+        img = stack_rows(rows)
+        path = save_png(out_dir / "figures" / "future_boxes.png", img)
+        from lightning.pytorch.loggers import TensorBoardLogger
+
+        for lg in self.loggers if self.trainer else []:
+            if isinstance(lg, TensorBoardLogger):
+                lg.experiment.add_image("test/future_boxes", torch.from_numpy(img).permute(2, 0, 1),
+                                        global_step=self.global_step)
+        return path
+
+    # ------------------------------------------------------------------------------------------ checkpoints
+    def on_save_checkpoint(self, checkpoint: dict) -> None:
+        checkpoint["ego_lightning"] = {
+            "stage": STAGE, "k": self.k, "delta": self.delta,
+            "score_threshold": float(self.score_threshold), "no_motion_threshold": float(self.no_motion_threshold),
+            "image_size": list(self.hand_net.image_size), "feature_shape": list(self.hand_net.feature_shape()),
+            "hand_net_ckpt": self.hparams.hand_net_config.get("ckpt"),
+        }
+
+    def on_load_checkpoint(self, checkpoint: dict) -> None:
+        stage = (checkpoint.get("ego_lightning") or {}).get("stage")
+        if stage != STAGE:
+            raise ValueError(f"checkpoint: not a regressor checkpoint (stage {stage!r}, expected {STAGE!r})")
+
+
+def load_regressor(path: str | Path, map_location: str | torch.device = "cpu") -> FutureRegressorModule:
+    """A trained :class:`FutureRegressorModule` (eval mode) from its checkpoint alone (g, h and r inside)."""
+    from ego_lightning.utils.stages import read_checkpoint_meta
+
+    read_checkpoint_meta(path, STAGE, "regressor checkpoint")
+    return FutureRegressorModule.load_from_checkpoint(str(path), map_location=map_location).eval()
+
+
+__all__ = ["HAND_CLASSES", "STAGE", "FutureRegressorModule", "load_regressor"]

@@ -1,0 +1,109 @@
+"""``python -m ego_lightning.tables [--outputs outputs] [--json out.json]`` — the paper's Tables I–III from runs.
+
+Reads every ``results.json`` under ``outputs/`` (runs and sweeps), groups the future-prediction runs by
+experiment, and prints one row per method of the paper (Table I: precision / recall / F-measure; Tables II–III:
+mean pixel distance, all hands / my right hand), with the no-motion reference. Each cell is the mean over that
+experiment's runs (seeds) of the per-run "mean ± std over test clips". A method without runs says "not yet":
+no number is made up.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from collections import defaultdict
+from pathlib import Path
+
+# paper row label -> experiment names that produce it (SPEC §6 order)
+PAPER_ROWS = (
+    ("Hand-crafted representation", ("hand_crafted",)),
+    ("Hands only", ("hands_only",)),
+    ("SSD with future annotations¹", ("ssd_future1",)),
+    ("SSD with future annotations²", ("ssd_future2",)),
+    ("Deep regressor K=1", ("k1",)),
+    ("Deep regressor K=5", ("k5",)),
+    ("Deep regressor K=10", ("k10",)),
+)
+KEYS = ("precision", "recall", "f_measure", "dist_all", "dist_right")
+
+
+def find_results(outputs: Path) -> list[dict]:
+    out = []
+    for p in sorted(outputs.rglob("results.json")):
+        try:
+            res = json.loads(p.read_text())
+        except (OSError, json.JSONDecodeError) as e:
+            print(f"warning: skipping unreadable {p}: {e}", file=sys.stderr)
+            continue
+        res["_path"] = str(p)
+        out.append(res)
+    return out
+
+
+def _is_future_run(res: dict) -> bool:
+    m = res.get("metrics") or {}
+    return all(isinstance(m.get(k), dict) for k in KEYS) and "no_motion" in (res.get("references") or {})
+
+
+def _avg(cells: list[dict]) -> dict:
+    means = [c["mean"] for c in cells if c and c.get("mean") is not None]
+    stds = [c["std"] for c in cells if c and c.get("std") is not None]
+    if not means:
+        return {"mean": None, "std": None, "runs": 0}
+    return {"mean": sum(means) / len(means), "std": sum(stds) / len(stds) if stds else None, "runs": len(means)}
+
+
+def build_tables(results: list[dict]) -> dict:
+    by_exp: dict[str, list[dict]] = defaultdict(list)
+    for r in results:
+        if _is_future_run(r):
+            by_exp[str(r.get("experiment"))].append(r)
+    rows = {}
+    for label, exps in PAPER_ROWS:
+        runs = [r for e in exps for r in by_exp.get(e, [])]
+        rows[label] = ({k: _avg([r["metrics"][k] for r in runs]) for k in KEYS} | {"seeds": sorted({r.get("seed") for r in runs})}
+                       if runs else None)
+    refs = [r["references"]["no_motion"]["metrics"] for rs in by_exp.values() for r in rs]
+    rows["No-motion reference"] = {k: _avg([m[k] for m in refs]) for k in KEYS} | {"seeds": []} if refs else None
+    return {"tables_i_iii": rows, "runs": {e: [r["_path"] for r in rs] for e, rs in by_exp.items()}}
+
+
+def _cell(c: dict | None) -> str:
+    if not c or c.get("mean") is None or (isinstance(c["mean"], float) and math.isnan(c["mean"])):
+        return "n/a"
+    return f"{c['mean']:.2f} ± {c['std']:.2f}" if c.get("std") is not None else f"{c['mean']:.2f}"
+
+
+def format_tables(tables: dict) -> str:
+    lines = ["Tables I-III (synthetic world; mean ± std over test clips, averaged over runs)",
+             f"{'method':32s} | {'P':>15s} | {'R':>15s} | {'F':>15s} | {'dist all':>15s} | {'dist right':>15s} | runs"]
+    for label, row in tables["tables_i_iii"].items():
+        if row is None:
+            lines.append(f"{label:32s} | {'not yet':>15s} |")
+            continue
+        runs = max(c["runs"] for k, c in row.items() if k in KEYS)
+        lines.append(f"{label:32s} | " + " | ".join(f"{_cell(row[k]):>15s}" for k in KEYS) + f" | {runs}")
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m ego_lightning.tables", description=__doc__)
+    p.add_argument("--outputs", type=Path, default=Path("outputs"))
+    p.add_argument("--json", type=Path, default=None, help="also write the tables as JSON (atomically)")
+    a = p.parse_args(argv)
+    if not a.outputs.is_dir():
+        print(f"error: {a.outputs} is not a folder of runs", file=sys.stderr)
+        return 2
+    tables = build_tables(find_results(a.outputs))
+    print(format_tables(tables))
+    if a.json:
+        from ego_lightning.utils.io import atomic_write_json
+
+        atomic_write_json(a.json, tables)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

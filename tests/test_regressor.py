@@ -1,0 +1,232 @@
+"""The future regression network r, its K-windows of cached features, the feature cache, and the module."""
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from hydra import compose, initialize_config_dir
+from hydra.core.global_hydra import GlobalHydra
+from omegaconf import OmegaConf
+
+from ego_lightning.config import CONF_DIR
+from ego_lightning.data.features import (
+    META_NAME,
+    FeatureCache,
+    FeatureWindows,
+    collate_windows,
+    ensure_feature_cache,
+)
+from ego_lightning.data.videos import ClipInfo, InteractionVideos, write_boxes, write_index
+from ego_lightning.models.regressor import FutureRegressor, build_regressor, squared_l2
+
+C_F, H_F, W_F = 8, 5, 8
+
+
+# ---------------------------------------------------------------------------------------------------- r
+@pytest.mark.parametrize("k", [1, 5, 10])
+@pytest.mark.parametrize("wide_kernel", ["dense", "dilated"])
+def test_shapes_for_each_k_and_both_13x13_variants(k, wide_kernel):
+    r = FutureRegressor(C_F, k, width=0.0625, wide_kernel=wide_kernel)
+    x = torch.randn(2, k, C_F, H_F, W_F)
+    y = r(x)
+    assert y.shape == (2, C_F, H_F, W_F)
+    assert torch.equal(r(x.flatten(1, 2)), y)  # [B, K*C, H, W] is the same input
+    wide = r.body[-2]
+    assert wide.in_channels == r.hidden_channels and wide.out_channels == r.wide_channels
+    # both variants span 13x13 feature cells
+    assert (wide.kernel_size[0] - 1) * wide.dilation[0] + 1 == 13
+
+
+def test_paper_widths_and_layer_count():
+    r = FutureRegressor(256, 10)  # the paper: F 256 channels, K = 10
+    convs = [m for m in r.modules() if isinstance(m, torch.nn.Conv2d)]
+    assert [c.out_channels for c in convs] == [256] * 7 + [1024, 256]
+    assert convs[0].in_channels == 2560
+    assert [c.kernel_size for c in convs[:7]] == [(5, 5)] * 7 and convs[-1].kernel_size == (1, 1)
+    dense = FutureRegressor(256, 10, wide_kernel="dense")
+    n = lambda m: sum(p.numel() for p in m.parameters())
+    assert n(dense) - n(r) == 256 * 1024 * (13 * 13 - 5 * 5)
+
+
+def test_output_depends_on_every_input_frame_oldest_first():
+    torch.manual_seed(0)
+    r = FutureRegressor(C_F, 3, width=0.0625)
+    x = torch.rand(1, 3, C_F, H_F, W_F, requires_grad=True)
+    r(x).sum().backward()
+    assert all(float(x.grad[0, i].abs().sum()) > 0 for i in range(3))
+    res = FutureRegressor(C_F, 3, width=0.0625, residual=True)
+    res.out.weight.data.zero_()
+    res.out.bias.data.zero_()
+    assert torch.equal(res(x), x[:, -1])  # residual adds the newest map (the last of the window)
+
+
+def test_bad_config_and_input_are_clear_errors():
+    with pytest.raises(ValueError, match="wide_kernel"):
+        FutureRegressor(C_F, 2, wide_kernel="13x13")
+    with pytest.raises(ValueError, match="model.regressor"):
+        build_regressor(C_F, 2, {"hiden": 3})
+    with pytest.raises(ValueError, match="K\\*C_F"):
+        FutureRegressor(C_F, 2, width=0.0625)(torch.zeros(1, 3 * C_F, H_F, W_F))
+
+
+def test_squared_l2_is_summed_per_sample_and_averaged_over_batch():
+    a = torch.zeros(2, 2, 3, 3)
+    b = torch.ones(2, 2, 3, 3)
+    b[1] *= 2
+    assert float(squared_l2(a, b)) == pytest.approx((18 + 72) / 2)
+
+
+# ---------------------------------------------------------------------------------------------------- windows
+def _fake_cache(tmp_path, lengths):
+    """A feature cache whose frame t of clip c holds the value t everywhere (so windows reveal their frames)."""
+    folder = tmp_path / "cache"
+    folder.mkdir()
+    for c, n in lengths.items():
+        np.save(folder / f"{c}.npy", np.broadcast_to(np.arange(n, dtype=np.float16)[:, None, None, None],
+                                                   (n, C_F, H_F, W_F)).copy())
+    (folder / META_NAME).write_text(json.dumps({"key": "x", "clips": lengths, "feature_shape": [C_F, H_F, W_F]}))
+    return FeatureCache(folder)
+
+
+@pytest.mark.parametrize("k,delta", [(1, 30), (5, 30), (10, 30), (3, 7)])
+def test_window_and_target_alignment(tmp_path, k, delta):
+    cache = _fake_cache(tmp_path, {"a": 60})
+    ds = FeatureWindows(cache, ["a"], k, delta)
+    assert len(ds) == 60 - delta - k + 1
+    for i in (0, len(ds) - 1):
+        it = ds[i]
+        t = it["frame"]
+        assert it["inputs"].shape == (k, C_F, H_F, W_F)
+        assert [float(v) for v in it["inputs"][:, 0, 0, 0]] == list(range(t - k + 1, t + 1))  # oldest first
+        assert it["target_frame"] == t + delta and float(it["target"][0, 0, 0]) == t + delta
+    assert ds[0]["frame"] == k - 1 and ds[len(ds) - 1]["target_frame"] == 59
+
+
+def test_window_start_reading_counts_delta_from_the_first_frame(tmp_path):
+    cache = _fake_cache(tmp_path, {"a": 50})
+    it = FeatureWindows(cache, ["a"], 10, 30, delta_from="window_start")[0]
+    assert [float(v) for v in it["inputs"][:, 0, 0, 0]] == list(range(10)) and it["target_frame"] == 30
+
+
+def test_short_clips_are_skipped_with_a_count(tmp_path, caplog):
+    cache = _fake_cache(tmp_path, {"long": 60, "short1": 20, "short2": 39})
+    with caplog.at_level("WARNING"):
+        ds = FeatureWindows(cache, ["long", "short1", "short2"], 10, 30, split="train")
+    assert ds.skipped == ["short1", "short2"]
+    assert "skipped 2 of 3 clips" in caplog.text
+    assert {w[0] for w in ds.windows} == {"long"}
+    with pytest.raises(ValueError, match="long enough"):
+        FeatureWindows(cache, ["short1"], 10, 30)
+
+
+def test_collate_keeps_metadata_as_lists(tmp_path):
+    cache = _fake_cache(tmp_path, {"a": 45})
+    ds = FeatureWindows(cache, ["a"], 2, 30, gt={"a": {32: [{"hand": "my_left", "box": [0, 0, 4, 4]}]}},
+                        sizes={"a": (64, 36)})
+    b = collate_windows([ds[0], ds[1]])
+    assert b["inputs"].shape == (2, 2, C_F, H_F, W_F) and b["target"].shape == (2, C_F, H_F, W_F)
+    assert b["frame"] == [1, 2] and b["gt"][0] == [] and b["gt"][1][0]["hand"] == "my_left"
+    assert b["image_size"] == [(64, 36), (64, 36)]
+
+
+# ---------------------------------------------------------------------------------------------------- cache
+def _hand_net_hparams():
+    GlobalHydra.instance().clear()
+    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
+        cfg = compose(config_name="train", overrides=["+experiment=hand_net", "scale=tiny"])
+    m = OmegaConf.to_container(cfg.model, resolve=True)
+    return {k: m[k] for k in ("backbone", "autoencoder", "detector", "image_size")}
+
+
+def make_hand_net_ckpt(path, seed=0, stage="hand_net"):
+    """A hand-network checkpoint as HandNetModule writes it (random weights)."""
+    from ego_lightning.models.hand_net import HandNet
+
+    torch.manual_seed(seed)
+    hp = _hand_net_hparams()
+    net = HandNet.from_config(hp["backbone"], hp["autoencoder"], hp["detector"], hp["image_size"])
+    torch.save({"state_dict": {f"net.{k}": v for k, v in net.state_dict().items()}, "hyper_parameters": hp,
+                "ego_lightning": {"stage": stage, "score_threshold": 0.5, "image_size": list(net.image_size),
+                                  "feature_shape": list(net.feature_shape())}}, path)
+    return Path(path)
+
+
+def _videos(tmp_path, lengths, size=(128, 72)):
+    root = tmp_path / "videos"
+    (root / "clips").mkdir(parents=True)
+    rng = np.random.default_rng(0)
+    import cv2
+
+    for c, n in lengths.items():
+        d = root / "clips" / c
+        d.mkdir()
+        for t in range(n):
+            cv2.imwrite(str(d / f"frame_{t:06d}.jpg"), rng.integers(0, 255, (size[1], size[0], 3), dtype=np.uint8))
+        write_boxes(root / "boxes" / f"{c}.csv", {t: [{"hand": "my_right", "box": [10, 10, 40, 40]}] for t in range(n)})
+    write_index(root, [ClipInfo(c, "clear_table", 30.0, n) for c, n in lengths.items()])
+    return InteractionVideos(root)
+
+
+def test_feature_cache_is_reused_and_invalidated_when_the_checkpoint_changes(tmp_path):
+    videos = _videos(tmp_path, {"c0": 6, "c1": 4})
+    ck = make_hand_net_ckpt(tmp_path / "a.ckpt", seed=0)
+    cache, secs, reused = ensure_feature_cache(videos, ck, tmp_path / "feat", (128, 72), batch_size=4)
+    assert not reused and secs > 0
+    assert cache.features("c0").shape == (6, *cache.feature_shape) and cache.clips == {"c0": 6, "c1": 4}
+    again, secs2, reused2 = ensure_feature_cache(videos, ck, tmp_path / "feat", (128, 72))
+    assert reused2 and secs2 == 0 and again.folder == cache.folder
+    # the features are g of the frames
+    from ego_lightning.utils.stages import load_hand_net_checked
+
+    net = load_hand_net_checked(ck)[0]
+    frame = torch.from_numpy(videos.frames("c1")[2]).permute(2, 0, 1)[None]
+    np.testing.assert_allclose(cache.features("c1")[2], net.g(frame)[0].numpy(), rtol=1e-2, atol=1e-2)
+    # a new checkpoint (other weights) gives a new cache
+    make_hand_net_ckpt(ck, seed=1)
+    other, _, reused3 = ensure_feature_cache(videos, ck, tmp_path / "feat", (128, 72))
+    assert not reused3 and other.folder != cache.folder
+    assert not np.allclose(other.features("c0")[0], cache.features("c0")[0])
+    # changed data (a new index) gives a new cache too
+    write_index(videos.root, [ClipInfo("c0", "clear_table", 30.0, 5)])
+    third, _, reused4 = ensure_feature_cache(InteractionVideos(videos.root), ck, tmp_path / "feat", (128, 72))
+    assert not reused4 and third.folder not in (cache.folder, other.folder)
+
+
+# ---------------------------------------------------------------------------------------------------- module
+def _module(tmp_path, k=2, **kw):
+    from ego_lightning.modules.regressor import FutureRegressorModule
+
+    ck = make_hand_net_ckpt(tmp_path / "hand.ckpt")
+    return FutureRegressorModule(k=k, delta=30, regressor={"width": 0.0625}, hand_net_ckpt=str(ck), **kw), ck
+
+
+def test_module_freezes_g_and_h_and_optimises_only_r(tmp_path):
+    m, _ = _module(tmp_path)
+    m.train()
+    assert not m.hand_net.training and all(not p.requires_grad for p in m.hand_net.parameters())
+    assert m.regressor.training
+    opt = torch.optim.AdamW(m.regressor.parameters())
+    assert sum(p.numel() for g in opt.param_groups for p in g["params"]) == sum(
+        p.numel() for p in m.regressor.parameters())
+
+
+def test_regressor_checkpoint_alone_predicts(tmp_path):
+    from ego_lightning.modules.regressor import load_regressor
+
+    m, ck = _module(tmp_path, k=3)
+    m.score_threshold.fill_(0.0)
+    ckpt = {"state_dict": m.state_dict(), "hyper_parameters": dict(m.hparams), "pytorch-lightning_version": "2.6.0"}
+    m.on_save_checkpoint(ckpt)
+    path = tmp_path / "reg.ckpt"
+    torch.save(ckpt, path)
+    ck.unlink()  # the hand-network file is gone: the regressor checkpoint holds g and h
+    loaded = load_regressor(path)
+    frames = torch.randint(0, 255, (2, 3, 3, 72, 128), dtype=torch.uint8)
+    m.eval()
+    assert torch.allclose(loaded.predict_features(frames), m.predict_features(frames), atol=1e-5)
+    boxes = loaded.predict_boxes(frames)
+    assert len(boxes) == 2 and all(len({b["hand"] for b in bs}) == len(bs) <= 4 for bs in boxes)
+    with pytest.raises(ValueError, match="K=3"):
+        loaded.predict_features(torch.zeros(1, 2, 3, 72, 128))
