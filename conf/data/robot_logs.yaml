@@ -11,3 +11,5 @@ synthetic:
   scale: ${scale}
   seed: ${data_seed}
   data_dir: ${paths.data_dir}
+normalise: true
+clip_to_limits: true

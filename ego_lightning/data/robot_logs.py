@@ -6,7 +6,14 @@ Layout::
     ROOT/camera.json         the calibration that projected the grippers (ego_lightning.sim.camera)
 
 A sample for one arm at time t is (Z_t: 7 joints, Y_t: (u, v), Y_{t+Δ}: (u, v), Z_{t+Δ}: 7 joints); the
-manipulation network maps the first three to the last. One network per arm: samples are per arm.
+manipulation network maps the first three to the last. One network per arm: samples are per arm, or both
+arms side by side (``arm="both"``: x ``[2, 11]``, y ``[2, 7]``, left then right) for a module holding one
+network per arm.
+
+Joint angles outside the URDF limits are clipped to them when the DataModule reads a log
+(``clip_to_limits=true``, the config default), with one warning per log naming the file and counting the clipped
+values per column (:func:`clip_to_limits`): Baxter's joint encoders can report a hair past a limit, and the
+simulator that scores the networks clips its targets the same way.
 """
 
 from __future__ import annotations
@@ -89,6 +96,27 @@ def write_log(path: str | Path, columns: dict[str, np.ndarray]) -> None:
         np.savetxt(tmp, arr, delimiter=",", header=",".join(LOG_COLUMNS), comments="", fmt="%.6f")
 
 
+def clip_to_limits(cols: dict[str, np.ndarray], limits: dict[str, dict[str, tuple[float, float]]],
+                   path: str | Path = "log") -> int:
+    """Clip every ``<arm>_<joint>`` column of ``cols`` (in place) to ``limits[arm][joint] = (lower, upper)``;
+    warn once, naming ``path`` and the count per column, and return the number of values clipped."""
+    counts = {}
+    for arm, joints in limits.items():
+        for j, (lo, hi) in joints.items():
+            c = f"{arm}_{j}"
+            if c not in cols:
+                continue
+            bad = int(np.count_nonzero((cols[c] < lo) | (cols[c] > hi)))
+            if bad:
+                counts[c] = bad
+                cols[c] = np.clip(cols[c], lo, hi)
+    total = sum(counts.values())
+    if total:
+        log.warning("%s: clipped %d joint value(s) outside the URDF limits to the limits (%s)", path, total,
+                    ", ".join(f"{c}: {n}" for c, n in counts.items()))
+    return total
+
+
 def arm_arrays(log_cols: dict[str, np.ndarray], arm: str) -> tuple[np.ndarray, np.ndarray]:
     """(joints (T, 7) in s0..w2 order, uv (T, 2)) of one arm."""
     z = np.stack([log_cols[f"{arm}_{j}"] for j in JOINTS], axis=1)
@@ -113,21 +141,27 @@ class RobotLogSamples(Dataset):
     """(Z_t, Y_t, Y_{t+Δ}) -> Z_{t+Δ} samples of one arm over a set of logs.
 
     ``x``: float32 [11] = Z_t (7, s0..w2), Y_t (u, v), Y_{t+Δ} (u, v); ``y``: float32 [7] = Z_{t+Δ}.
+    With ``arm="both"``: x [2, 11] and y [2, 7], rows left then right (the same instants).
     Normalised with ``norm`` when given.
     """
 
     def __init__(self, logs: Sequence[dict[str, np.ndarray]], arm: str, delta: int = 30,
                  norm: Normalisation | None = None):
-        if arm not in ARMS:
-            raise ValueError(f"arm must be one of {ARMS}, got {arm!r}")
+        if arm not in (*ARMS, "both"):
+            raise ValueError(f"arm must be one of {ARMS} or 'both', got {arm!r}")
+        arms = ARMS if arm == "both" else (arm,)
         xs, ys = [], []
         for cols in logs:
-            z, uv = arm_arrays(cols, arm)
-            n = len(z) - delta
+            n = len(cols["t"]) - delta
             if n <= 0:
                 continue
-            xs.append(np.concatenate([z[:n], uv[:n], uv[delta:]], axis=1))
-            ys.append(z[delta:])
+            px, py = [], []
+            for a in arms:
+                z, uv = arm_arrays(cols, a)
+                px.append(np.concatenate([z[:n], uv[:n], uv[delta:]], axis=1))
+                py.append(z[delta:])
+            xs.append(np.stack(px, axis=1) if arm == "both" else px[0])
+            ys.append(np.stack(py, axis=1) if arm == "both" else py[0])
         if not xs:
             raise ValueError(f"no robot log is longer than delta={delta} frames")
         self.x = np.concatenate(xs).astype(np.float32)
@@ -170,13 +204,15 @@ def split_logs(names: Sequence[str], seed: int, val_fraction: float = 0.1, test_
 
 
 class RobotLogDataModule(L.LightningDataModule):
-    """Robot logs of one arm as normalised (x, y) batches; statistics from the training logs only.
+    """Robot logs of one arm (or ``arm="both"``) as (x, y) batches, normalised with statistics from the
+    training logs only (``normalise=false`` leaves them raw; ``norm`` still holds the training statistics).
 
     With ``root`` unset, synthetic logs (Baxter URDF in PyBullet, operator-like motion) are generated once.
     """
 
     def __init__(self, root: str | None = None, arm: str = "right", delta: int = 30, batch_size: int = 256,
-                 num_workers: int = 0, split_seed: int = 0, skip_bad: bool = False, synthetic: dict | None = None):
+                 num_workers: int = 0, split_seed: int = 0, skip_bad: bool = False, synthetic: dict | None = None,
+                 normalise: bool = True, clip_to_limits: bool = False):
         super().__init__()
         self.save_hyperparameters(ignore=["synthetic"])
         self.root = root
@@ -184,12 +220,15 @@ class RobotLogDataModule(L.LightningDataModule):
         self.norm: Normalisation | None = None
         self.generation_s = 0.0
         self.datasets: dict[str, RobotLogSamples] = {}
+        self.root_dir: Path | None = None
+        self.clipped_values = 0
 
     def prepare_data(self) -> None:
         if self.root is None:
             from ego_lightning.data.synthetic import ensure_synthetic
 
-            ensure_synthetic("robot_logs", **self.synthetic)
+            _, secs = ensure_synthetic("robot_logs", return_seconds=True, **self.synthetic)
+            self.generation_s += secs
 
     def resolve_root(self) -> Path:
         if self.root is not None:
@@ -205,24 +244,34 @@ class RobotLogDataModule(L.LightningDataModule):
             return
         hp = self.hparams
         root = self.resolve_root()
+        self.root_dir = root
         bad = BadItems(hp.skip_bad, "robot logs")
+        limits = None
+        if hp.clip_to_limits:
+            from ego_lightning.sim.urdf import urdf_joint_limits
+
+            limits = urdf_joint_limits()
         logs = {}
         for p in list_logs(root):
             try:
                 logs[p.stem] = read_log(p)
             except DataFormatError as e:
                 bad.add(e)
+                continue
+            if limits is not None:
+                self.clipped_values += clip_to_limits(logs[p.stem], limits, p)
         bad.report()
         if not logs:
             raise ValueError(f"no usable robot log in {root}")
         self.split = split_logs(list(logs), hp.split_seed)
         train = RobotLogSamples([logs[n] for n in self.split["train"]], hp.arm, hp.delta)
         self.norm = train.fit_normalisation()
-        train.norm = self.norm
+        train.norm = self.norm if hp.normalise else None
         self.datasets = {"train": train}
         for s in ("val", "test"):
             names = self.split[s] or self.split["train"][:1]
-            self.datasets[s] = RobotLogSamples([logs[n] for n in names], hp.arm, hp.delta, self.norm)
+            self.datasets[s] = RobotLogSamples([logs[n] for n in names], hp.arm, hp.delta,
+                                               self.norm if hp.normalise else None)
 
     def _loader(self, split, shuffle):
         return DataLoader(self.datasets[split], batch_size=self.hparams.batch_size, shuffle=shuffle,

@@ -298,6 +298,14 @@ class Baxter:
         )
         return np.array(state[4], dtype=np.float64)
 
+    def link_position(self, link: str) -> np.ndarray:
+        """(3,) world position (metres) of the URDF link named ``link`` at the current joint state."""
+        if link not in self.link_index:
+            raise ValueError(f"{self.urdf_path}: no link named {link!r}")
+        state = p.getLinkState(self.body, self.link_index[link], computeForwardKinematics=True,
+                               physicsClientId=self.client)
+        return np.array(state[4], dtype=np.float64)
+
     def gripper_pose(self, arm: str) -> tuple[np.ndarray, np.ndarray]:
         """((3,) position, (3, 3) rotation) of the gripper tip frame in the world."""
         self._check_arm(arm)

@@ -30,7 +30,7 @@ from ego_lightning.classes import ARMS, JOINTS
 from ego_lightning.sim.baxter import TABLE, Baxter
 from ego_lightning.sim.camera import CameraCalibration, baxter_head_camera
 
-GENERATOR_VERSION = 1
+GENERATOR_VERSION = 2
 """Bump when the generated numbers change (data caches key on it)."""
 
 
@@ -50,11 +50,13 @@ class Box:
 
 
 WORKSPACE: dict[str, Box] = {
-    "left": Box(x=(0.48, 0.90), y=(-0.05, 0.60), z=(TABLE.top_z + 0.04, TABLE.top_z + 0.35)),
-    "right": Box(x=(0.48, 0.90), y=(-0.60, 0.05), z=(TABLE.top_z + 0.04, TABLE.top_z + 0.35)),
+    "left": Box(x=(0.48, 0.90), y=(-0.05, 0.60), z=(TABLE.top_z + 0.04, TABLE.top_z + 0.14)),
+    "right": Box(x=(0.48, 0.90), y=(-0.60, 0.05), z=(TABLE.top_z + 0.04, TABLE.top_z + 0.14)),
 }
 """Where each gripper's waypoints are drawn: over the table in front of the robot, each arm on its
-own side plus 5 cm past the middle, 4-35 cm above the table top."""
+own side plus 5 cm past the middle, 4-14 cm above the table top: the operator moves the grippers low over
+the table, where table-top activities happen (version 1 went up to 35 cm; a 2-D image target leaves the
+height free, and the higher band made the simulated pushes miss)."""
 
 REACH_POSE: dict[str, np.ndarray] = {
     "left": np.array([-0.6, -0.8, -0.1, 1.5, 0.1, 0.85, 0.0]),

@@ -1,0 +1,20 @@
+# @package _global_
+# The manipulation network m on the robot activity logs (paper §III-C), both arms, scored offline on held-out logs
+# (joint RMSE, reach error vs IK and no-motion) and in the simulator every few epochs (sim-rollout callback).
+#   python -m ego_lightning.train +experiment=manipulation [scale=tiny|default|paper] [model.target=absolute]
+defaults:
+  - override /data: robot_logs
+  - override /model: manipulation
+  - override /callbacks: sim_rollout
+
+experiment: manipulation
+tags: [manipulation]
+optimized_metric: val/joint_rmse
+optimized_mode: min
+
+data:
+  arm: both
+  normalise: false
+
+trainer:
+  max_epochs: ${scale.manipulation_epochs}

@@ -1,0 +1,40 @@
+# @package _global_
+# Table IV in the simulator: trains our manipulation network and the base control together (one network per arm
+# each) and, at the end of training, scores the paper's four combinations plus the oracle upper bound on
+# >= 20 seeded episodes per task. Rows whose perception is not built (ssd_future) or not given
+# (ours without callbacks.sim_rollout.perception_ckpt) say "not yet".
+#   python -m ego_lightning.train +experiment=table4 [callbacks.sim_rollout.perception_ckpt=.../regressor.ckpt]
+defaults:
+  - override /data: robot_logs
+  - override /model: manipulation
+  - override /callbacks: sim_rollout
+
+experiment: table4
+tags: [manipulation, table4]
+optimized_metric: val/joint_rmse
+optimized_mode: min
+
+model:
+  variants: [ours, base]
+
+data:
+  arm: both
+  normalise: false
+
+trainer:
+  max_epochs: ${scale.manipulation_epochs}
+
+callbacks:
+  sim_rollout:
+    every_n_epochs: 0
+    episodes: 20
+    combinations:
+      - {name: "Base SSD + Base control", perception: ssd_future, control: base}
+      - {name: "Base SSD + Our control", perception: ssd_future, control: ours}
+      - {name: "Our perception + Base control", perception: ours, control: base}
+      - {name: "Ours", perception: ours, control: ours}
+      - {name: "Oracle perception + Our control", perception: oracle, control: ours}
+      # references (not in the paper): PyBullet IK and a robot that never moves (so the score can fail)
+      - {name: "Oracle perception + Base control", perception: oracle, control: base}
+      - {name: "Oracle perception + IK", perception: oracle, control: ik}
+      - {name: "Oracle perception + hold still", perception: oracle, control: hold}

@@ -1,0 +1,151 @@
+"""The closed-loop episode as a plain function (no Lightning): robot-camera frame -> perception -> future
+``my_*`` locations -> control -> joint targets -> physics, at 30 Hz with 8 physics steps of 1/240 s each.
+
+The command sent to the position controller is a low-pass filter of the predicted future pose,
+``target <- (1 - alpha) * target + alpha * Ẑ_{t+Δ}`` (as Baxter's filtered ``move_to_joint_positions``),
+``alpha = 0.1`` by default (time constant 1/3 s at 30 Hz): ``alpha = 1/Δ`` would reach Ẑ_{t+Δ} about when the
+plan does but rounds off the motion (oracle + IK pushes the trivet ~15 cm instead of ~21 cm); ``alpha=1``
+sends Ẑ_{t+Δ} at once (the bare ``set_joint_positions``) and leads the plan by up to Δ. Targets are clipped to the URDF limits by :class:`~ego_lightning.sim.baxter.Baxter`.
+
+The push task drives the right arm (the left holds its start pose); clearing the table drives both.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ego_lightning.classes import ARMS, TASKS
+from ego_lightning.sim.baxter import Baxter
+from ego_lightning.sim.camera import CameraCalibration, baxter_head_camera
+from ego_lightning.sim.policies import Observation
+from ego_lightning.sim.robot_camera import hand_box_offsets, render_robot_frame, scene_state
+from ego_lightning.sim.scene import TaskScene, sample_layout
+
+ACTIVE_ARMS = {"push_trivet": ("right",), "clear_table": ("left", "right")}
+DEFAULT_FRAMES = {"push_trivet": 300, "clear_table": 360}
+
+
+@dataclass
+class EpisodeResult:
+    """One episode: ``task``, ``seed``, measured ``scores`` (``success`` and the task's progress measure),
+    ``hand_path_error_px`` (right gripper vs the demonstrator, 1280x720, mean over the active window),
+    ``steps`` and ``steps_per_s``; ``frames`` ([T, H, W, 3] uint8) when recorded."""
+
+    task: str
+    seed: int
+    scores: dict
+    hand_path_error_px: float
+    steps: int
+    steps_per_s: float
+    frames: np.ndarray | None = field(default=None, repr=False)
+
+    def record(self) -> dict:
+        return {"task": self.task, "seed": self.seed, **self.scores, "hand_path_error_px": self.hand_path_error_px,
+                "steps": self.steps, "steps_per_s": self.steps_per_s}
+
+
+def run_episode(robot: Baxter, task: str, seed: int, perception, control, *, num_frames: int | None = None,
+                image_size: tuple[int, int] = (256, 144), camera: CameraCalibration | None = None,
+                delta: int = 30, alpha: float = 0.1, record: bool = False,
+                perception_every: int = 1) -> EpisodeResult:
+    """Run one seeded episode of ``task`` on a loaded ``robot`` (its table on; reused across episodes).
+
+    ``perception_every`` = n runs the perception on every n-th control step and keeps its last prediction in
+    between (the paper's system predicted at ~10 Hz: ~100 ms per frame); control and physics run every step."""
+    if int(perception_every) < 1:
+        raise ValueError(f"perception_every must be >= 1, got {perception_every}")
+    if task not in TASKS:
+        raise ValueError(f"task must be one of {TASKS}, got {task!r}")
+    camera = (camera or baxter_head_camera()).resized(1280, 720)
+    num_frames = int(num_frames or DEFAULT_FRAMES[task])
+    alpha = float(alpha)
+    if not 0.0 < alpha <= 1.0:
+        raise ValueError(f"alpha must be in (0, 1], got {alpha}")
+    size = (int(image_size[0]), int(image_size[1]))
+    layout = sample_layout(task, seed, num_frames, camera, size)
+    scene = TaskScene(robot, layout, camera)
+    try:
+        perception.reset(scene)
+        control.reset(scene)
+        targets = {a: scene.start_pose[a].copy() for a in ARMS}
+        frames = []
+        errors = []
+        future: dict = {}
+        t0 = time.perf_counter()
+        for t in range(num_frames):
+            frame, offsets = None, {}
+            perceive = t % int(perception_every) == 0
+            if (perception.needs_frames and perceive) or record:
+                frame, state = render_robot_frame(scene, t, size, seed=int(seed) * 100003 + t)
+                if perception.needs_frames and perceive:
+                    offsets = hand_box_offsets(state, size)
+                if record:
+                    frames.append(frame)
+            joints = {a: robot.joint_positions(a) for a in ARMS}
+            grip = scene.gripper_px()
+            obs = Observation(t, frame if perception.needs_frames else None, grip, offsets, joints, scene)
+            if perceive:
+                future = perception.predict(obs)
+            for arm in ACTIVE_ARMS[task]:
+                yf = future.get(arm)
+                if yf is None or not np.all(np.isfinite(yf)):
+                    continue
+                zhat = control.act(arm, joints[arm], grip[arm], np.asarray(yf, dtype=np.float64))
+                if zhat is None:
+                    continue
+                targets[arm] = robot.clip(arm, (1.0 - alpha) * targets[arm] + alpha * np.asarray(zhat))
+            scene.step(targets)
+            if layout.start <= t <= layout.end:
+                errors.append(float(np.linalg.norm(scene.gripper_px()["right"] - scene.demo_px(t + 1)["right"])))
+        secs = time.perf_counter() - t0
+        return EpisodeResult(task, int(seed), scene.score(), float(np.mean(errors)) if errors else float("nan"),
+                             num_frames, num_frames / max(secs, 1e-9), np.stack(frames) if frames else None)
+    finally:
+        scene.close()
+
+
+def summarise(results: list[EpisodeResult]) -> dict[str, dict]:
+    """Per task: ``success_rate``, the task's progress measure and ``hand_path_error_px`` as
+    ``{"mean", "std", "n"}`` over episodes (keys ``<task>/<name>``)."""
+    out: dict[str, dict] = {}
+    for task in TASKS:
+        rs = [r for r in results if r.task == task]
+        if not rs:
+            continue
+        cols = {"success_rate": [r.scores["success"] for r in rs],
+                "hand_path_error_px": [r.hand_path_error_px for r in rs],
+                "steps_per_s": [r.steps_per_s for r in rs]}
+        key = "trivet_progress_cm" if task == "push_trivet" else "cleared_fraction"
+        cols[key] = [r.scores[key] for r in rs]
+        for name, vals in cols.items():
+            v = np.asarray(vals, dtype=np.float64)
+            v = v[np.isfinite(v)]
+            out[f"{task}/{name}"] = {"mean": float(v.mean()) if len(v) else None,
+                                     "std": float(v.std()) if len(v) else None, "n": len(v)}
+    return out
+
+
+def write_mp4(path: str | Path, frames: np.ndarray, fps: int = 30) -> Path:
+    """Write RGB frames [T, H, W, 3] uint8 as an mp4 (OpenCV, mp4v); returns the path."""
+    import cv2
+
+    from ego_lightning.utils.io import atomic_path
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    h, w = frames.shape[1:3]
+    with atomic_path(path) as tmp:  # the temp name ends in .mp4, so OpenCV picks the container
+        writer = cv2.VideoWriter(str(tmp), cv2.VideoWriter_fourcc(*"mp4v"), float(fps), (w, h))
+        if not writer.isOpened():
+            raise OSError(f"OpenCV cannot write mp4 to {path}")
+        for f in frames:
+            writer.write(cv2.cvtColor(f, cv2.COLOR_RGB2BGR))
+        writer.release()
+    return path
+
+
+__all__ = ["ACTIVE_ARMS", "DEFAULT_FRAMES", "EpisodeResult", "run_episode", "scene_state", "summarise", "write_mp4"]

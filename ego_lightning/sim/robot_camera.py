@@ -1,0 +1,101 @@
+"""The robot camera's picture: the physical scene drawn by the synthetic world's renderer (SPEC §3, §7).
+
+"A robot camera sees what a first-person human camera sees" (the paper's Eq. 6) holds by construction: the
+frame is :func:`ego_lightning.world.render_state` of a :class:`~ego_lightning.world.SceneState` whose
+
+- look and partner are the episode's scripted clip (the partner stands where the trivet must go),
+- objects are the physical bodies, each at the projection of its centre on the table plane, sized by its
+  projected width, turned by its yaw,
+- ``my_left`` / ``my_right`` hands are Baxter's grippers: the palm centre at the gripper tip's projection,
+  the fingers pointing away from the projected wrist (the arm enters the picture as a forearm would), sized
+  like a first-person hand at that depth,
+- camera: no ego-motion (``zoom=1``), so normalised scene coordinates are image coordinates.
+
+All positions are normalised image coordinates (x, y in [0, 1]); pixels of an image of ``size = (W, H)``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+
+from ego_lightning.classes import ARMS
+from ego_lightning.sim.baxter import TABLE
+from ego_lightning.sim.camera import CameraCalibration
+from ego_lightning.sim.scene import TaskScene
+from ego_lightning.world import CameraState, HandPose, SceneObject, SceneState, annotate_state, render_state, unit_px
+from ego_lightning.world.geometry import depth_scale
+
+HAND_NAMES = {"left": "my_left", "right": "my_right"}
+HAND_LENGTH = 0.27
+"""Hand length (units) of a gripper drawn near the camera; smaller across the table, as a human hand."""
+ROBOT_SKIN = (205, 150, 120)
+ROBOT_SLEEVE = (70, 70, 80)
+
+
+def scene_state(scene: TaskScene, t: int, size: tuple[int, int]) -> SceneState:
+    """The :class:`SceneState` of control step ``t`` (frame index) for an image of ``size = (W, H)``."""
+    cam = scene.camera
+    lay = scene.layout
+    clip_state = lay.clip.state(min(int(t), lay.clip.num_frames - 1))
+    look = clip_state.look
+    objects = []
+    for o in lay.objects:
+        pos, yaw = scene.object_pose(o)
+        base = np.array([pos[0], pos[1], TABLE.top_z])
+        lat = np.array([0.0, o.footprint if o.round else o.half[1], 0.0])
+        pts = cam.project(np.stack([base, base + lat, base - lat]))
+        x, y = pts[0, 0] / cam.width, pts[0, 1] / cam.height
+        width_px = float(np.linalg.norm(pts[1] - pts[2])) * size[0] / cam.width
+        size_units = width_px / unit_px(size) / depth_scale(look, y)
+        objects.append(SceneObject(kind=o.kind, x=float(x), y=float(y), size=float(size_units), angle=-float(yaw),
+                                   rgb=tuple(int(v) for v in o.rgb),
+                                   height=0.06 if o.kind == "box" else 0.0))
+    partner = replace(clip_state.partner, x=lay.partner_x, item_dx=0.0, item_dy=0.0)
+    hands = {name: None for name in ("my_left", "my_right")}
+    hands.update({k: v for k, v in clip_state.hands.items() if k.startswith("your")})
+    for arm in ARMS:
+        hands[HAND_NAMES[arm]] = gripper_hand(scene, arm, look)
+    return SceneState(look=look, objects=objects, partner=partner, hands=hands,
+                      camera=CameraState(dx=0.0, dy=0.0, roll=0.0, zoom=1.0), light_gain=clip_state.light_gain,
+                      light_tint=clip_state.light_tint, blur=0.6, noise=clip_state.noise, phase="robot",
+                      info={"t": int(t), "task": lay.task})
+
+
+def gripper_hand(scene: TaskScene, arm: str, look) -> HandPose | None:
+    """The :class:`HandPose` drawing ``arm``'s gripper, or None when its tip is behind the camera."""
+    cam: CameraCalibration = scene.camera
+    tip = scene.robot.gripper_position(arm)
+    wrist = scene.robot.link_position(f"{arm}_lower_forearm")
+    if not cam.in_front(tip[None])[0]:
+        return None
+    uv = cam.project(np.stack([tip, wrist]))
+    x, y = uv[0, 0] / cam.width, uv[0, 1] / cam.height
+    dx, dy = uv[0] - uv[1]
+    angle = math.atan2(dx, -dy)  # 0 = fingers up the image, clockwise positive
+    scale = HAND_LENGTH * min(1.1, max(0.55, depth_scale(look, y) / depth_scale(look, 0.88)))
+    return HandPose(x=float(x), y=float(y), angle=float(angle), scale=float(scale), spread=0.5, skin=ROBOT_SKIN,
+                    sleeve=ROBOT_SLEEVE, bare_forearm=0.3)
+
+
+def render_robot_frame(scene: TaskScene, t: int, size: tuple[int, int], seed: int = 0):
+    """(RGB uint8 [H, W, 3], SceneState) of the robot camera at control step ``t``."""
+    state = scene_state(scene, t, size)
+    return render_state(state, size, seed=seed).image, state
+
+
+def hand_box_offsets(state: SceneState, size: tuple[int, int]) -> dict[str, np.ndarray]:
+    """{arm: (2,) box centre minus palm centre of the drawn gripper hand, pixels of 1280x720}: a detector
+    reports box centres, the grippers are placed by their palms."""
+    boxes = annotate_state(state, size).boxes(size)
+    out = {}
+    for arm in ARMS:
+        name, pose = HAND_NAMES[arm], state.hands.get(HAND_NAMES[arm])
+        if pose is None or name not in boxes or len(boxes[name]) == 0:
+            continue
+        b = np.asarray(boxes[name], dtype=np.float64).reshape(-1)[:4]
+        centre = np.array([(b[0] + b[2]) / 2 / size[0], (b[1] + b[3]) / 2 / size[1]])
+        out[arm] = (centre - np.array([pose.x, pose.y])) * np.array([1280.0, 720.0])
+    return out

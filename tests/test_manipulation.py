@@ -1,0 +1,148 @@
+"""The manipulation network m and base control: layers, normalisation, overfitting a small log, offline metrics,
+checkpoints, joint-limit clipping."""
+
+from __future__ import annotations
+
+import lightning as L
+import numpy as np
+import pytest
+import torch
+
+from ego_lightning.classes import ARMS, JOINTS
+from ego_lightning.data import robot_logs as rl
+from ego_lightning.models.manipulation import ManipulationMLP, layer_widths
+from ego_lightning.modules.manipulation import ManipulationModule, load_manipulation
+from ego_lightning.utils.run import UserError
+
+
+@pytest.fixture(scope="module")
+def log_root(tmp_path_factory):
+    """Three operator logs of 150 frames (Baxter in PyBullet) and camera.json at 256x144."""
+    from ego_lightning.sim.baxter import Baxter
+    from ego_lightning.sim.camera import baxter_head_camera
+    from ego_lightning.sim.operator import generate_operator_log
+
+    root = tmp_path_factory.mktemp("robot_logs")
+    cam = baxter_head_camera(256, 144)
+    cam.to_json(root / "camera.json")
+    robot = Baxter(table=False)
+    try:
+        for i in range(3):
+            rl.write_log(root / "logs" / f"log_{i}.csv", generate_operator_log(i, 150, 30, cam, robot))
+    finally:
+        robot.close()
+    return root
+
+
+def _dm(root, **kw):
+    return rl.RobotLogDataModule(root=str(root), arm="both", normalise=False, batch_size=64, **kw)
+
+
+def _fit(root, epochs, tmp_path, **model_kw):
+    L.seed_everything(0)
+    dm = _dm(root)
+    model = ManipulationModule(reach_eval_samples=60, **model_kw)
+    trainer = L.Trainer(max_epochs=epochs, accelerator="cpu", logger=False, enable_progress_bar=False,
+                        enable_model_summary=False, default_root_dir=tmp_path, num_sanity_val_steps=0,
+                        enable_checkpointing=False, limit_val_batches=0 if epochs > 10 else 1.0)
+    trainer.fit(model, datamodule=dm)
+    return model, dm, trainer
+
+
+def test_paper_layers_and_inputs():
+    assert layer_widths(ManipulationMLP(11)) == [32, 32, 32, 16, 16, 16, 7]
+    m = ManipulationModule(variants=["ours", "base"])
+    assert set(m.nets) == {f"{v}_{a}" for v in ("ours", "base") for a in ARMS}  # one network per arm
+    assert m.nets["ours_right"].in_dim == 11 and m.nets["base_left"].in_dim == 2
+    with pytest.raises(ValueError, match="model.variants"):
+        ManipulationModule(variants=["mine"])
+    with pytest.raises(ValueError, match="model.target"):
+        ManipulationModule(target="delta")
+
+
+def test_both_arms_samples_and_training_statistics(log_root):
+    dm = _dm(log_root)
+    dm.setup()
+    x, y = dm.datasets["train"][0]
+    assert x.shape == (2, 11) and y.shape == (2, 7)
+    model = ManipulationModule()
+    trainer = L.Trainer(max_epochs=1, logger=False, enable_progress_bar=False, enable_model_summary=False,
+                        enable_checkpointing=False)
+    trainer.fit(model, datamodule=dm)  # setup copies the training split's statistics
+    train_x = dm.datasets["train"].x
+    np.testing.assert_allclose(model.x_mean_right.numpy(), train_x[:, 1].mean(0), rtol=1e-4, atol=1e-4)
+    assert model.camera["width"] == 256  # the logs' camera travels with the module
+
+
+def test_refuses_normalised_batches(log_root):
+    dm = rl.RobotLogDataModule(root=str(log_root), arm="both")
+    trainer = L.Trainer(max_epochs=1, logger=False, enable_progress_bar=False, enable_model_summary=False,
+                        enable_checkpointing=False)
+    with pytest.raises(ValueError, match="normalise=false"):
+        trainer.fit(ManipulationModule(), datamodule=dm)
+
+
+def test_m_overfits_a_small_log(log_root):
+    torch.manual_seed(0)
+    dm = _dm(log_root)
+    dm.setup()
+    ds = dm.datasets["train"]
+    x, y = torch.as_tensor(ds.x), torch.as_tensor(ds.y)
+    model = ManipulationModule()
+    model.fit_statistics(ds.x, ds.y)
+    opt = torch.optim.Adam(model.parameters(), lr=0.02)
+    for _ in range(200):  # the module's own loss, full batch
+        opt.zero_grad()
+        loss = model._loss((x, y))
+        loss.backward()
+        opt.step()
+    with torch.no_grad():
+        pred = torch.stack([model.predict_joints("ours", a, x[:, i, :7], x[:, i, 7:9], x[:, i, 9:11])
+                            for i, a in enumerate(ARMS)], 1)
+    rmse = float(((pred - y) ** 2).mean().sqrt())
+    still = float(((x[:, :, :7] - y) ** 2).mean().sqrt())
+    assert rmse < 0.5 * still, (rmse, still)
+
+
+def test_offline_report_and_checkpoint_round_trip(log_root, tmp_path):
+    model, dm, trainer = _fit(log_root, 3, tmp_path, variants=["ours", "base"])
+    trainer.test(model, datamodule=dm, verbose=False)
+    rep = model.test_report
+    assert {"joint_rmse", "reach_error_px"} <= set(rep["metrics"])
+    assert {"no_motion", "ik", "base"} <= set(rep["references"])
+    assert set(rep["metrics_per_class"]) == set(ARMS)
+    # PyBullet's IK towards the back-projected target lands on the commanded pixel (the reference row)
+    assert rep["references"]["ik"]["metrics"]["reach_error_px"]["mean"] < 5.0
+    ckpt = tmp_path / "m.ckpt"
+    trainer.save_checkpoint(ckpt)
+    back = load_manipulation(ckpt)
+    assert back.variants == ("ours", "base") and back.camera == model.camera
+    z = torch.zeros(1, 7)
+    y2 = torch.tensor([[100.0, 80.0]])
+    torch.testing.assert_close(back.predict_joints("base", "left", z, y2, y2),
+                               model.cpu().predict_joints("base", "left", z, y2, y2))
+
+
+def test_wrong_checkpoints_are_refused(tmp_path):
+    with pytest.raises(UserError, match="does not exist"):
+        load_manipulation(tmp_path / "none.ckpt")
+    torch.save({"state_dict": {}, "ego_lightning": {"stage": "hand_net"}}, tmp_path / "h.ckpt")
+    with pytest.raises(UserError, match="stage 'hand_net', expected 'manipulation'"):
+        load_manipulation(tmp_path / "h.ckpt")
+
+
+def test_out_of_limit_angles_are_clipped_with_a_counted_warning(log_root, tmp_path, caplog):
+    cols = rl.read_log(log_root / "logs" / "log_0.csv")
+    cols["right_e1"][:5] = -0.5  # e1's lower limit is -0.05
+    cols["left_s0"][7] = 2.5  # s0's upper limit is 1.7017
+    root = tmp_path / "bad"
+    rl.write_log(root / "logs" / "log_0.csv", cols)
+    rl.write_log(root / "logs" / "log_1.csv", rl.read_log(log_root / "logs" / "log_1.csv"))
+    dm = _dm(root, clip_to_limits=True)
+    with caplog.at_level("WARNING"):
+        dm.setup()
+    assert "log_0.csv: clipped 6 joint value(s) outside the URDF limits" in caplog.text
+    assert "right_e1: 5" in caplog.text and "left_s0: 1" in caplog.text
+    assert dm.clipped_values == 6
+    assert float(np.min(dm.datasets["train"].x[:, 1, JOINTS.index("e1")])) >= -0.05 - 1e-6 or \
+        "log_0" not in dm.split["train"]
