@@ -4,7 +4,10 @@
 ``(image: tv_tensors.Image uint8 [3, H, W], target: {"boxes": tv_tensors.BoundingBoxes XYXY, "labels": [N], ...})
 → (image [3, size_h, size_w], target)``. Steps, each from torchvision except the flip:
 
-1. photometric distortion (``RandomPhotometricDistort``: brightness, contrast, saturation, hue, channel order);
+1. photometric distortion: ``photometric="jitter"`` (default) is ``ColorJitter`` (brightness, contrast,
+   saturation, hue) applied with probability ``photometric_p``; ``"ssd"`` is SSD's full
+   ``RandomPhotometricDistort``, which also permutes the colour channels — it turns skin green or blue and so
+   removes the main cue for hands, which slows learning on a short CPU schedule; ``"none"`` skips it;
 2. expand (``RandomZoomOut``: the image on a canvas up to ``expand_max`` × its size, filled with the mean colour);
 3. SSD's IoU crop (``RandomIoUCrop``; skipped for an image without hands, which it cannot constrain), with
    aspect limits relative to the image's own aspect so a 16:9 frame is not squeezed more than 2×;
@@ -64,7 +67,9 @@ class SSDTrainTransform:
 
     Args:
         size: (W, H) of the network input (``${scale.image_size}``).
-        photometric_p: probability of each photometric distortion.
+        photometric: "jitter" | "ssd" | "none" (see the module docstring).
+        photometric_p: probability of the photometric distortion (for "ssd": of each of its steps).
+        brightness, contrast, saturation, hue: ``ColorJitter`` ranges of "jitter".
         expand_p, expand_max: probability and largest canvas factor of the zoom-out (SSD: 0.5, 4).
         crop_p: probability of trying SSD's IoU crop (SSD: always; a sampled "no crop" option is included).
         crop_min_scale: smallest crop side as a fraction of the image side.
@@ -74,7 +79,12 @@ class SSDTrainTransform:
     def __init__(
         self,
         size: Sequence[int],
+        photometric: str = "jitter",
         photometric_p: float = 0.5,
+        brightness: float = 0.125,
+        contrast: float = 0.5,
+        saturation: float = 0.5,
+        hue: float = 0.0,
         expand_p: float = 0.5,
         expand_max: float = 2.0,
         crop_p: float = 1.0,
@@ -85,7 +95,17 @@ class SSDTrainTransform:
             raise ValueError(f"SSDTrainTransform.size must be (W, H) > 0, got {size!r}")
         self.size = (int(size[0]), int(size[1]))
         aspect = self.size[0] / self.size[1]
-        self.photometric = v2.RandomPhotometricDistort(p=photometric_p)
+        if photometric == "ssd":
+            self.photometric = v2.RandomPhotometricDistort(p=photometric_p)
+        elif photometric == "jitter":
+            self.photometric = v2.RandomApply(
+                [v2.ColorJitter(brightness=brightness, contrast=contrast, saturation=saturation, hue=hue)],
+                p=photometric_p,
+            )
+        elif photometric == "none":
+            self.photometric = None
+        else:
+            raise ValueError(f"SSDTrainTransform.photometric: {photometric!r} is not one of jitter, ssd, none")
         self.expand = (
             v2.RandomZoomOut(fill={tv_tensors.Image: MEAN_FILL, "others": 0}, side_range=(1.0, float(expand_max)),
                              p=expand_p)
@@ -104,7 +124,8 @@ class SSDTrainTransform:
             raise TypeError("SSDTrainTransform: target['boxes'] must be tv_tensors.BoundingBoxes (XYXY)")
         target = dict(target)
         target["labels"] = torch.as_tensor(target["labels"]).long()
-        image, target = self.photometric(image, target)
+        if self.photometric is not None:
+            image, target = self.photometric(image, target)
         if self.expand is not None:
             image, target = self.expand(image, target)
         if len(target["boxes"]) and self.crop_p > 0 and torch.rand(()) < self.crop_p:
