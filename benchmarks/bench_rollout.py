@@ -5,7 +5,7 @@ The networks are built from the CPU presets (conf/model/backbone/cpu.yaml, conf/
 FutureRegressor with K=10 at width 0.25, the paper's manipulation MLP) with untrained weights: speed does not
 depend on the weights. Perception runs g on the newest frame only (a ring buffer of K feature maps).
 
-    .venv/bin/python benchmarks/bench_rollout.py [--steps 150] [--size 256 144] [--k 10]
+    .venv/bin/python benchmarks/bench_rollout.py [--steps 150] [--size 256 144] [--k 10] [--threads 1]
 """
 
 from __future__ import annotations
@@ -33,7 +33,7 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=150, help="control steps (30 Hz) per measurement")
     ap.add_argument("--size", type=int, nargs=2, default=(256, 144), help="robot-camera frame (W, H)")
     ap.add_argument("--k", type=int, default=10)
-    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--threads", type=int, default=1, help="torch threads (the real-time claim: 1)")
     ap.add_argument("--perception-every", type=int, default=1, help="run the perception every n control steps")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
@@ -57,15 +57,19 @@ def main() -> None:
     reg = FutureRegressor(net.feature_shape()[0], args.k, width=0.25)
     perception = FuturePerception(FeatureRingPredictor(net, reg, args.k), k=1)
     module = ManipulationModule().eval()
+    timings: dict = {}
     res = run_episode(robot, "push_trivet", 0, perception, NetworkControl(module, "ours", servo_gain=0.1),
-                      num_frames=args.steps, image_size=size, perception_every=args.perception_every)
+                      num_frames=args.steps, image_size=size, perception_every=args.perception_every,
+                      timings=timings)
     robot.close()
 
     rt = args.steps / FPS / physics_s
     print(f"physics + projection (8 x 1/240 s per step, rods, 2 objects): {args.steps / physics_s:,.0f} steps/s = "
           f"{rt:.1f}x real time (target >= 10x)")
     print(f"closed loop, render {size[0]}x{size[1]} + CPU-preset g/r/h (K={args.k}) + m: {res.steps_per_s:.1f} "
-          f"control steps/s with perception every {args.perception_every} step(s) (target >= 30)")
+          f"control steps/s with perception every {args.perception_every} step(s), {args.threads} thread(s) "
+          "(target >= 30)")
+    print("  per control step: " + ", ".join(f"{k} {1000 * v / args.steps:.1f} ms" for k, v in timings.items()))
 
 
 if __name__ == "__main__":

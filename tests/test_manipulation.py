@@ -146,3 +146,39 @@ def test_out_of_limit_angles_are_clipped_with_a_counted_warning(log_root, tmp_pa
     assert dm.clipped_values == 6
     assert float(np.min(dm.datasets["train"].x[:, 1, JOINTS.index("e1")])) >= -0.05 - 1e-6 or \
         "log_0" not in dm.split["train"]
+
+
+def test_joint_noise_copies_are_consistent_perturbed_poses(log_root):
+    """Closed loop the robot's pose leaves the operator's postures; the augmentation shows m perturbed poses whose
+    Y_t is their own gripper's projection and whose target is still the logged Z_{t+Δ}."""
+    from ego_lightning.sim.baxter import Baxter
+    from ego_lightning.sim.camera import CameraCalibration
+
+    plain = _dm(log_root)
+    plain.setup()
+    dm = _dm(log_root, joint_noise_copies=2, joint_noise_std=0.15)
+    dm.setup()
+    x0, y0 = plain.datasets["train"].x, plain.datasets["train"].y
+    x, y = dm.datasets["train"].x, dm.datasets["train"].y
+    n = len(x0)
+    assert x.shape == (3 * n, 2, 11) and y.shape == (3 * n, 2, 7)
+    np.testing.assert_array_equal(x[:n], x0)  # the originals come first, untouched
+    np.testing.assert_array_equal(y, np.concatenate([y0] * 3))  # targets unchanged
+    np.testing.assert_array_equal(x[n:, :, 9:11], np.concatenate([x0[:, :, 9:11]] * 2))  # Y_{t+Δ} unchanged
+    dz = x[n:, :, :7] - np.concatenate([x0[:, :, :7]] * 2)
+    assert 0.08 < dz.std() < 0.16  # perturbed (clipping at the limits shrinks the spread a little)
+    np.testing.assert_array_equal(dm.datasets["val"].x, plain.datasets["val"].x)  # val/test as logged
+    np.testing.assert_allclose(dm.norm.x_mean, plain.norm.x_mean)
+    cam = CameraCalibration.from_json(log_root / "camera.json")
+    robot = Baxter(table=False)
+    try:
+        for i, a in enumerate(ARMS):
+            rows = x[n:: max(1, n // 7), i]
+            assert np.all(rows[:, :7] >= robot.lower_limits(a) - 1e-6)
+            assert np.all(rows[:, :7] <= robot.upper_limits(a) + 1e-6)
+            uv = cam.project(robot.forward_kinematics(a, rows[:, :7].astype(np.float64)))
+            np.testing.assert_allclose(rows[:, 7:9], uv, atol=0.05)
+    finally:
+        robot.close()
+    with pytest.raises(ValueError, match="joint_noise"):
+        rl.joint_noise_samples(x0, y0, ARMS, -1, 0.1, cam)

@@ -171,3 +171,56 @@ def test_callback_runs_on_a_tiny_trainer_and_logs_its_keys(tmp_path):
     assert combos["ssd_future_ours"]["status"].startswith("not yet")
     assert "not yet" in model.test_report["extra"]["sim_rollout"]["table"]
     assert list((tmp_path / "run" / "sim_rollout").glob("*.mp4"))
+
+
+def test_feature_ring_runs_g_on_the_newest_frame_and_keeps_the_last_k_maps():
+    """The ring buffer gives r exactly [g(X_{t-K+1}), ..., g(X_t)] (the first call repeats the newest map)."""
+    from collections import deque
+
+    from ego_lightning.sim.policies import FeatureRingPredictor
+
+    class G:
+        image_size = (8, 4)
+        calls = 0
+
+        def eval(self):
+            return self
+
+        def g(self, x):
+            G.calls += 1
+            assert x.shape[0] == 1  # the newest frame only
+            return x.mean(1, keepdim=True).repeat(1, 3, 1, 1) + torch.arange(3.0)[None, :, None, None]
+
+        def h(self, f):
+            return [{"boxes": torch.tensor([[0.0, 0.0, 4.0, 2.0]]), "scores": torch.tensor([0.9]),
+                     "labels": torch.tensor([2])}]
+
+    class R:
+        def eval(self):
+            return self
+
+        def __call__(self, x):
+            self.last = x.clone()
+            return x
+
+    k, g, r = 4, G(), R()
+    pred, ref = FeatureRingPredictor(g, r, k), deque(maxlen=k)
+    for t in range(7):
+        frame = torch.rand(1, 3, 4, 8)
+        out = pred(frame)
+        ref.append(g.g(frame))
+        while len(ref) < k:
+            ref.appendleft(ref[0])
+        torch.testing.assert_close(r.last, torch.cat(list(ref), 1), rtol=0, atol=0)
+    assert G.calls == 14 and out["my_right"][0] == [0.0, 0.0, 4.0, 2.0]
+    pred.reset()
+    frame = torch.rand(1, 3, 4, 8)
+    pred(frame)
+    torch.testing.assert_close(r.last, g.g(frame).repeat(1, k, 1, 1), rtol=0, atol=0)
+
+
+def test_episode_reports_where_the_time_goes(robot):
+    timings: dict = {}
+    res = run_episode(robot, "push_trivet", 3, OraclePerception(30), HoldControl(), num_frames=30, timings=timings)
+    assert set(timings) == {"render", "perception", "control", "physics"}
+    assert timings["physics"] > 0 and sum(timings.values()) <= res.steps / res.steps_per_s + 1e-3

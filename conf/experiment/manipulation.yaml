@@ -15,6 +15,10 @@ optimized_mode: min
 data:
   arm: both
   normalise: false
+  # Joint-noise augmentation (ego_lightning.data.robot_logs): copies of every training sample with Z_t
+  # perturbed and Y_t re-projected, so m learns to come back to the operator's postures in closed loop.
+  joint_noise_copies: 3
+  joint_noise_std: 0.15
 
 trainer:
   max_epochs: ${scale.manipulation_epochs}

@@ -10,6 +10,8 @@ test_clips: 15
 logs: 20
 log_frames: 600
 hand_net_epochs: 12
+hand_net_bypass_epochs: 4      # warm start: auto-encoder left out
+hand_net_recon_epochs: 1       # then the auto-encoder alone
 regressor_epochs: 10
 manipulation_epochs: 30
 batch_size: 16

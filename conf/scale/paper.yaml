@@ -10,6 +10,8 @@ test_clips: 15
 logs: 50
 log_frames: 1800
 hand_net_epochs: 100
+hand_net_bypass_epochs: 20      # warm start: auto-encoder left out
+hand_net_recon_epochs: 5       # then the auto-encoder alone
 regressor_epochs: 50
 manipulation_epochs: 100
 batch_size: 8

@@ -10,6 +10,8 @@ test_clips: 4
 logs: 4                        # robot logs
 log_frames: 120
 hand_net_epochs: 2
+hand_net_bypass_epochs: 1      # warm start: auto-encoder left out
+hand_net_recon_epochs: 0       # then the auto-encoder alone
 regressor_epochs: 2
 manipulation_epochs: 5
 batch_size: 8

@@ -6,6 +6,7 @@ strategy:
   _target_: lightning.pytorch.strategies.DDPStrategy
   start_method: spawn
   process_group_backend: null
+  find_unused_parameters: true   # the hand network's warm start leaves parts unused in some epochs
 accelerator: cpu
 devices: 2
 num_nodes: 1

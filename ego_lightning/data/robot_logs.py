@@ -14,6 +14,13 @@ Joint angles outside the URDF limits are clipped to them when the DataModule rea
 (``clip_to_limits=true``, the config default), with one warning per log naming the file and counting the clipped
 values per column (:func:`clip_to_limits`): Baxter's joint encoders can report a hair past a limit, and the
 simulator that scores the networks clips its targets the same way.
+
+Joint-noise augmentation (training split only; ``joint_noise_copies`` > 0): each training sample is repeated
+with Z_t perturbed by Gaussian noise (``joint_noise_std`` rad, clipped to the URDF limits) and Y_t recomputed
+as the projection of the perturbed pose's gripper (forward kinematics in PyBullet, the logs' ``camera.json``),
+the target Z_{t+Δ} unchanged. Closed loop, the robot's own pose drifts off the operator's postures (7 joints
+for a 2-D target: a 5-D null space) and a network trained on the logs alone never learns to come back; with
+these samples it learns to return to the demonstrated posture (DART-style noise injection; Laskey et al. 2017).
 """
 
 from __future__ import annotations
@@ -183,6 +190,40 @@ class RobotLogSamples(Dataset):
         return torch.as_tensor(x, dtype=torch.float32), torch.as_tensor(y, dtype=torch.float32)
 
 
+def joint_noise_samples(x: np.ndarray, y: np.ndarray, arms: Sequence[str], copies: int, std: float, camera,
+                        seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """``copies`` perturbed repeats of raw samples appended to them (see the module docstring).
+
+    x: [N, 11] (one arm, ``arms=(arm,)``) or [N, 2, 11] (``arms=ARMS``: rows left, right) = (Z_t, Y_t,
+    Y_{t+Δ}); y: [N, 7] or [N, 2, 7]; ``camera``: a :class:`~ego_lightning.sim.camera.CameraCalibration` in the
+    pixels of Y. Returns x [(1+copies) N, ...], y [(1+copies) N, ...] float32; the first N rows are the
+    originals. Same seed -> same arrays."""
+    from ego_lightning.sim.baxter import Baxter
+
+    if copies < 0 or std < 0:
+        raise ValueError(f"joint_noise_copies and joint_noise_std must be >= 0, got {copies}, {std}")
+    xb = x if x.ndim == 3 else x[:, None]
+    if xb.shape[1] != len(arms) or xb.shape[-1] != 11:
+        raise ValueError(f"x must be [N, {len(arms)}, 11] or [N, 11] for arms {tuple(arms)}, got {x.shape}")
+    rng = np.random.default_rng(seed)
+    xs = [xb]
+    if copies:
+        fk = Baxter(table=False)
+        try:
+            for _ in range(int(copies)):
+                xa = xb.copy()
+                for i, a in enumerate(arms):
+                    z = fk.clip(a, xb[:, i, :7] + rng.normal(0.0, std, size=(len(xb), 7)))
+                    xa[:, i, :7] = z
+                    xa[:, i, 7:9] = camera.project(fk.forward_kinematics(a, z))
+                xs.append(xa)
+        finally:
+            fk.close()
+    xo = np.concatenate(xs).astype(np.float32)
+    yo = np.concatenate([y] * (1 + int(copies))).astype(np.float32)
+    return (xo if x.ndim == 3 else xo[:, 0]), yo
+
+
 def list_logs(root: str | Path) -> list[Path]:
     folder = Path(root) / "logs"
     if not folder.is_dir():
@@ -207,12 +248,17 @@ class RobotLogDataModule(L.LightningDataModule):
     """Robot logs of one arm (or ``arm="both"``) as (x, y) batches, normalised with statistics from the
     training logs only (``normalise=false`` leaves them raw; ``norm`` still holds the training statistics).
 
+    ``joint_noise_copies`` > 0 adds that many joint-noise copies (``joint_noise_std`` rad) of every training
+    sample (:func:`joint_noise_samples`, the projection of ``ROOT/camera.json``; seeded by ``split_seed``) to
+    ``datasets["train"]``; :attr:`norm` stays that of the original training samples. Val and test stay as logged.
+
     With ``root`` unset, synthetic logs (Baxter URDF in PyBullet, operator-like motion) are generated once.
     """
 
     def __init__(self, root: str | None = None, arm: str = "right", delta: int = 30, batch_size: int = 256,
                  num_workers: int = 0, split_seed: int = 0, skip_bad: bool = False, synthetic: dict | None = None,
-                 normalise: bool = True, clip_to_limits: bool = False):
+                 normalise: bool = True, clip_to_limits: bool = False, joint_noise_copies: int = 0,
+                 joint_noise_std: float = 0.15):
         super().__init__()
         self.save_hyperparameters(ignore=["synthetic"])
         self.root = root
@@ -266,6 +312,16 @@ class RobotLogDataModule(L.LightningDataModule):
         self.split = split_logs(list(logs), hp.split_seed)
         train = RobotLogSamples([logs[n] for n in self.split["train"]], hp.arm, hp.delta)
         self.norm = train.fit_normalisation()
+        if hp.joint_noise_copies:
+            cam_path = root / "camera.json"
+            if not cam_path.is_file():
+                raise DataFormatError(cam_path, "missing: joint-noise augmentation projects with the logs' camera")
+            from ego_lightning.sim.camera import CameraCalibration
+
+            arms = ARMS if hp.arm == "both" else (hp.arm,)
+            train.x, train.y = joint_noise_samples(train.x, train.y, arms, int(hp.joint_noise_copies),
+                                                   float(hp.joint_noise_std), CameraCalibration.from_json(cam_path),
+                                                   seed=int(hp.split_seed))
         train.norm = self.norm if hp.normalise else None
         self.datasets = {"train": train}
         for s in ("val", "test"):

@@ -10,7 +10,11 @@ Holds one :class:`~ego_lightning.models.manipulation.ManipulationMLP` per (varia
 Batches come from :class:`~ego_lightning.data.robot_logs.RobotLogDataModule` with ``arm=both`` and
 ``normalise=false``: x ``[B, 2, 11]``, y ``[B, 2, 7]`` raw (radians, pixels of the logs' ``camera.json``). The
 module normalises with training-split statistics it copies from the datamodule at fit time (buffers, so a
-checkpoint carries them), and stores the logs' camera calibration in the checkpoint.
+checkpoint carries them), and stores the logs' camera calibration in the checkpoint. The experiments
+(``+experiment=manipulation|table4``) turn on the datamodule's joint-noise augmentation
+(``data.joint_noise_copies``): trained on the logs alone, ``ours`` drifts off the operator's postures in closed
+loop (its input Z_t is the robot's own pose; 7 joints for a 2-D target leave a 5-D null space) and pushed the
+trivet in 55 % of the oracle episodes; with perturbed-pose samples it learns to come back (90-95 %).
 
 Logged: ``train/loss``, ``val/loss``, ``val/joint_rmse`` (rad, the first variant; the checkpoint monitor). Test
 (``test_report`` for results.json): ``metrics.joint_rmse`` and ``metrics.reach_error_px`` of the first variant

@@ -51,11 +51,14 @@ class EpisodeResult:
 def run_episode(robot: Baxter, task: str, seed: int, perception, control, *, num_frames: int | None = None,
                 image_size: tuple[int, int] = (256, 144), camera: CameraCalibration | None = None,
                 delta: int = 30, alpha: float = 0.1, record: bool = False,
-                perception_every: int = 1) -> EpisodeResult:
+                perception_every: int = 1, timings: dict | None = None) -> EpisodeResult:
     """Run one seeded episode of ``task`` on a loaded ``robot`` (its table on; reused across episodes).
 
     ``perception_every`` = n runs the perception on every n-th control step and keeps its last prediction in
-    between (the paper's system predicted at ~10 Hz: ~100 ms per frame); control and physics run every step."""
+    between (the paper's system predicted at ~10 Hz: ~100 ms per frame); control and physics run every step.
+    ``timings``: a dict that receives the seconds spent per phase over the episode, added to what it holds
+    (``render`` (frame and box offsets), ``perception``, ``control``, ``physics`` (stepping, joint and gripper
+    read-out, path error))."""
     if int(perception_every) < 1:
         raise ValueError(f"perception_every must be >= 1, got {perception_every}")
     if task not in TASKS:
@@ -75,8 +78,11 @@ def run_episode(robot: Baxter, task: str, seed: int, perception, control, *, num
         frames = []
         errors = []
         future: dict = {}
-        t0 = time.perf_counter()
+        clock = time.perf_counter
+        spent = {"render": 0.0, "perception": 0.0, "control": 0.0, "physics": 0.0}
+        t0 = clock()
         for t in range(num_frames):
+            c0 = clock()
             frame, offsets = None, {}
             perceive = t % int(perception_every) == 0
             if (perception.needs_frames and perceive) or record:
@@ -85,11 +91,14 @@ def run_episode(robot: Baxter, task: str, seed: int, perception, control, *, num
                     offsets = hand_box_offsets(state, size)
                 if record:
                     frames.append(frame)
+            c1 = clock()
             joints = {a: robot.joint_positions(a) for a in ARMS}
             grip = scene.gripper_px()
             obs = Observation(t, frame if perception.needs_frames else None, grip, offsets, joints, scene)
+            c2 = clock()
             if perceive:
                 future = perception.predict(obs)
+            c3 = clock()
             for arm in ACTIVE_ARMS[task]:
                 yf = future.get(arm)
                 if yf is None or not np.all(np.isfinite(yf)):
@@ -98,10 +107,19 @@ def run_episode(robot: Baxter, task: str, seed: int, perception, control, *, num
                 if zhat is None:
                     continue
                 targets[arm] = robot.clip(arm, (1.0 - alpha) * targets[arm] + alpha * np.asarray(zhat))
+            c4 = clock()
             scene.step(targets)
             if layout.start <= t <= layout.end:
                 errors.append(float(np.linalg.norm(scene.gripper_px()["right"] - scene.demo_px(t + 1)["right"])))
-        secs = time.perf_counter() - t0
+            c5 = clock()
+            spent["render"] += c1 - c0
+            spent["perception"] += c3 - c2
+            spent["control"] += c4 - c3
+            spent["physics"] += (c2 - c1) + (c5 - c4)
+        secs = clock() - t0
+        if timings is not None:
+            for k, v in spent.items():
+                timings[k] = timings.get(k, 0.0) + v
         return EpisodeResult(task, int(seed), scene.score(), float(np.mean(errors)) if errors else float("nan"),
                              num_frames, num_frames / max(secs, 1e-9), np.stack(frames) if frames else None)
     finally:

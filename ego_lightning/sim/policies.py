@@ -94,13 +94,14 @@ class FuturePerception:
             self.predictor.reset()
 
     def predict(self, obs: Observation) -> dict[str, np.ndarray | None]:
-        img = torch.from_numpy(np.ascontiguousarray(obs.frame)).permute(2, 0, 1).float().div_(255.0)
-        self.window.append(img)
-        if len(self.window) < self.k:
-            return {}
-        h, w = obs.frame.shape[:2]
-        with torch.no_grad():
-            dets = self.predictor(torch.stack(list(self.window)))
+        with torch.inference_mode():
+            img = torch.from_numpy(np.ascontiguousarray(obs.frame)).permute(2, 0, 1).float().div_(255.0)
+            self.window.append(img)
+            if len(self.window) < self.k:
+                return {}
+            h, w = obs.frame.shape[:2]
+            window = img[None] if self.k == 1 else torch.stack(list(self.window))
+            dets = self.predictor(window)
         out: dict[str, np.ndarray | None] = {}
         for arm in ARMS:
             hit = dets.get(f"my_{arm}")
@@ -116,25 +117,48 @@ class FeatureRingPredictor:
     """h(r([g(X_{t-K+1}), ..., g(X_t)])) with a ring buffer of feature maps: each call runs g on the newest frame
     of the window only (the calls come one frame apart, as :class:`FuturePerception` makes them), as the
     authors' online code does. ``hand_net``: :class:`~ego_lightning.models.hand_net.HandNet`; ``regressor``:
-    :class:`~ego_lightning.models.regressor.FutureRegressor` with ``k`` input maps."""
+    :class:`~ego_lightning.models.regressor.FutureRegressor` with ``k`` input maps.
+
+    The K maps live in two preallocated tensors [1, K*C, h, w] (oldest first) used in turn: each call copies
+    the newer K-1 maps of one into the other and writes g of the newest frame into its last slot, so there is
+    no per-step concatenation or allocation of the window; the networks are put in eval mode once, here, and
+    run under ``torch.inference_mode``.
+    """
 
     def __init__(self, hand_net, regressor, k: int):
         self.g_h, self.r, self.k = hand_net.eval(), regressor.eval(), int(k)
-        self.feats: deque = deque(maxlen=self.k)
+        self._bufs: list[torch.Tensor] = []  # two [1, K*C, h, w]; _bufs[0] is the current window
+        self.filled = 0
+        self._scale: dict = {}
 
     def reset(self) -> None:
-        self.feats.clear()
+        self.filled = 0
 
     def __call__(self, window: torch.Tensor) -> dict:
-        with torch.no_grad():
-            self.feats.append(self.g_h.g(window[-1:]))
-            while len(self.feats) < self.k:  # first call: fill with the newest map
-                self.feats.appendleft(self.feats[0])
-            f_future = self.r(torch.cat(list(self.feats), dim=1))
+        with torch.inference_mode():
+            f = self.g_h.g(window[-1:])  # [1, C, h, w]
+            c = f.shape[1]
+            shape = (1, self.k * c, *f.shape[2:])
+            if not self._bufs or tuple(self._bufs[0].shape) != shape:
+                self._bufs = [torch.empty(shape, dtype=f.dtype), torch.empty(shape, dtype=f.dtype)]
+                self.filled = 0
+            if self.filled == 0:  # first call: every slot holds the newest map
+                buf = self._bufs[0]
+                buf.copy_(f.expand(self.k, -1, -1, -1).reshape(shape))
+            else:
+                src, buf = self._bufs
+                buf[:, : shape[1] - c].copy_(src[:, c:])
+                buf[:, shape[1] - c:].copy_(f)
+                self._bufs.reverse()
+            self.filled = min(self.filled + 1, self.k)
+            f_future = self.r(buf)
             h, w = window.shape[-2:]
             det = self.g_h.h(f_future)[0]
-            sx, sy = w / self.g_h.image_size[0], h / self.g_h.image_size[1]
-            det = {**det, "boxes": det["boxes"] * torch.tensor([sx, sy, sx, sy])}
+            key = (h, w)
+            if key not in self._scale:
+                sx, sy = w / self.g_h.image_size[0], h / self.g_h.image_size[1]
+                self._scale[key] = torch.tensor([sx, sy, sx, sy])
+            det = {**det, "boxes": det["boxes"] * self._scale[key]}
         return top_boxes(det)
 
 
@@ -207,7 +231,7 @@ class NetworkControl:
         self._integral = {a: np.zeros(2) for a in ARMS}
 
     def act(self, arm: str, z_t: np.ndarray, y_t: np.ndarray, y_future: np.ndarray) -> np.ndarray:
-        f = lambda a: torch.as_tensor(np.asarray(a, np.float32)[None], device=self.module.device)
+        f = lambda a: torch.from_numpy(np.asarray(a, np.float32)[None]).to(self.module.device)  # noqa: E731
         if self.servo_gain > 0:
             past = self._past[arm]
             if len(past) == past.maxlen:
@@ -216,7 +240,7 @@ class NetworkControl:
                                               self.servo_limit)
             past.append(np.asarray(y_future, dtype=np.float64).copy())
             y_future = y_future + self._integral[arm]
-        with torch.no_grad():
+        with torch.inference_mode():
             out = self.module.predict_joints(self.variant, arm, f(z_t), f(y_t * self.scale), f(y_future * self.scale))
         return out[0].cpu().numpy().astype(np.float64)
 
