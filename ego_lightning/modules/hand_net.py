@@ -130,7 +130,7 @@ class HandNetModule(L.LightningModule):
         phase = self.training_phase()
         if phase == "recon":
             recon = self.net.reconstruction_loss(images)
-            self.log("train/loss_recon", recon, on_step=True, on_epoch=True, batch_size=b)
+            self.log("train/loss_recon", recon, on_step=False, on_epoch=True, batch_size=b)
             return recon
         self.net.body.bypass_autoencoder = phase == "bypass"
         try:

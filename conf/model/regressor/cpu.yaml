@@ -7,4 +7,4 @@ wide: 1024
 wide_kernel: dilated   # dilated | dense
 width: 0.125
 batch_norm: false
-residual: false
+residual: true         # predict F_{t+Δ} − F_t (not in the paper; without it r loses to no motion, see README)
