@@ -1,7 +1,7 @@
 """``python -m ego_lightning.tables [--outputs outputs] [--json out.json]`` — the paper's Tables I–III from runs.
 
 Reads every ``results.json`` under ``outputs/`` (runs and sweeps), groups the future-prediction runs by
-experiment, and prints one row per method of the paper (Table I: precision / recall / F-measure; Tables II–III:
+experiment (the latest run of each experiment and seed), and prints one row per method of the paper (Table I: precision / recall / F-measure; Tables II–III:
 mean pixel distance, all hands / my right hand), with the no-motion reference. Each cell is the mean over that
 experiment's runs (seeds) of the per-run "mean ± std over test clips". A method without runs says "not yet":
 no number is made up.
@@ -37,7 +37,7 @@ def find_results(outputs: Path) -> list[dict]:
         except (OSError, json.JSONDecodeError) as e:
             print(f"warning: skipping unreadable {p}: {e}", file=sys.stderr)
             continue
-        res["_path"] = str(p)
+        res["_path"], res["_mtime"] = str(p), p.stat().st_mtime
         out.append(res)
     return out
 
@@ -56,10 +56,13 @@ def _avg(cells: list[dict]) -> dict:
 
 
 def build_tables(results: list[dict]) -> dict:
-    by_exp: dict[str, list[dict]] = defaultdict(list)
-    for r in results:
+    latest: dict[tuple, dict] = {}  # a rerun of an (experiment, seed) supersedes the earlier one
+    for r in sorted(results, key=lambda r: r.get("_mtime", 0.0)):
         if _is_future_run(r):
-            by_exp[str(r.get("experiment"))].append(r)
+            latest[(str(r.get("experiment")), r.get("seed"))] = r
+    by_exp: dict[str, list[dict]] = defaultdict(list)
+    for (exp, _), r in latest.items():
+        by_exp[exp].append(r)
     rows = {}
     for label, exps in PAPER_ROWS:
         runs = [r for e in exps for r in by_exp.get(e, [])]
