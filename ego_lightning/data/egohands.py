@@ -26,6 +26,7 @@ import torch
 from torch.utils.data import DataLoader, Dataset
 
 from ego_lightning.classes import EGOHANDS_FIELDS, HAND_CLASSES
+from ego_lightning.data.cached import SyntheticOrRoot
 from ego_lightning.data.errors import BadItems, DataFormatError
 
 log = logging.getLogger(__name__)
@@ -392,7 +393,7 @@ class EgoHandsIndex:
         return out
 
 
-class EgoHandsDataModule(L.LightningDataModule):
+class EgoHandsDataModule(SyntheticOrRoot, L.LightningDataModule):
     """EgoHands train/val/test loaders (MainSplit). With ``root`` unset, synthetic EgoHands is generated
     once into the data cache (SPEC §3) and reused.
 
@@ -427,23 +428,14 @@ class EgoHandsDataModule(L.LightningDataModule):
         self.split_seed = split_seed
         self.synthetic = dict(synthetic or {})
         self.index: EgoHandsIndex | None = None
+        self.synthetic_kind = "egohands"
         self.generation_s = 0.0
 
-    def prepare_data(self) -> None:
-        if self.root is None:
-            from ego_lightning.data.synthetic import ensure_synthetic
-
-            _, secs = ensure_synthetic("egohands", return_seconds=True, **self.synthetic)
-            self.generation_s += secs
-
     def _resolve_root(self) -> tuple[Path, Path | None]:
-        if self.root is not None:
-            return Path(self.root), Path(self.all_frames_dir) if self.all_frames_dir else None
-        from ego_lightning.data.synthetic import ensure_synthetic
-
-        out, secs = ensure_synthetic("egohands", return_seconds=True, **self.synthetic)
-        self.generation_s += secs
-        return out, (Path(self.all_frames_dir) if self.all_frames_dir else out / "all_frames")
+        root = self.data_root()
+        if self.all_frames_dir:
+            return root, Path(self.all_frames_dir)
+        return root, (root / "all_frames" if self.root is None else None)
 
     def setup(self, stage: str | None = None) -> None:
         if self.index is not None:

@@ -33,6 +33,7 @@ import torch
 from filelock import FileLock
 from torch.utils.data import DataLoader, Dataset
 
+from ego_lightning.data.cached import SyntheticOrRoot
 from ego_lightning.data.errors import DataFormatError
 from ego_lightning.data.videos import ClipFrames, InteractionVideos, split_clips, window_indices
 from ego_lightning.utils.io import atomic_dir, atomic_path, atomic_write_json
@@ -268,7 +269,7 @@ def collate_windows(items: list[dict]) -> dict[str, Any]:
 
 
 # ----------------------------------------------------------------------------------------------- datamodule
-class FeatureWindowDataModule(L.LightningDataModule):
+class FeatureWindowDataModule(SyntheticOrRoot, L.LightningDataModule):
     """The interaction videos (SPEC §2.2) as K-windows of cached hand-network features.
 
     Args:
@@ -304,28 +305,14 @@ class FeatureWindowDataModule(L.LightningDataModule):
         super().__init__()
         self.save_hyperparameters(ignore=["synthetic"])
         self.synthetic = dict(synthetic or {})
+        self.root = root
+        self.synthetic_kind = "videos"
         self.videos: InteractionVideos | None = None
         self.cache: FeatureCache | None = None
         self.generation_s = 0.0
         self.feature_cache_s = 0.0
         self.feature_cache_reused: bool | None = None
         self._image_size: tuple[int, int] | None = None
-
-    def prepare_data(self) -> None:
-        if self.hparams.root is None:
-            from ego_lightning.data.synthetic import ensure_synthetic
-
-            _, secs = ensure_synthetic("videos", return_seconds=True, **self.synthetic)
-            self.generation_s += secs
-
-    def _root(self) -> Path:
-        if self.hparams.root is not None:
-            return Path(self.hparams.root)
-        from ego_lightning.data.synthetic import ensure_synthetic
-
-        out, secs = ensure_synthetic("videos", return_seconds=True, **self.synthetic)
-        self.generation_s += secs
-        return out
 
     def setup(self, stage: str | None = None) -> None:
         if self.cache is not None:
@@ -338,7 +325,7 @@ class FeatureWindowDataModule(L.LightningDataModule):
 
         meta = read_checkpoint_meta(hp.hand_net_ckpt, "hand_net", "data.hand_net_ckpt")
         self._image_size = tuple(int(v) for v in meta["image_size"])
-        self.videos = InteractionVideos(self._root(), None, None, hp.skip_bad)
+        self.videos = InteractionVideos(self.data_root(), None, None, hp.skip_bad)
         cache_dir = Path(hp.cache_dir) if hp.cache_dir else self.videos.root.parent / ".features"
         self.cache, self.feature_cache_s, self.feature_cache_reused = ensure_feature_cache(
             self.videos, hp.hand_net_ckpt, cache_dir, self._image_size, dtype=hp.feature_dtype,

@@ -37,6 +37,7 @@ import torch
 from torch.utils.data import DataLoader, Dataset
 
 from ego_lightning.classes import ARMS, JOINTS
+from ego_lightning.data.cached import SyntheticOrRoot
 from ego_lightning.data.errors import BadItems, DataFormatError
 
 log = logging.getLogger(__name__)
@@ -244,7 +245,9 @@ def split_logs(names: Sequence[str], seed: int, val_fraction: float = 0.1, test_
             "train": pick(slice(n_test + n_val, None))}
 
 
-class RobotLogDataModule(L.LightningDataModule):
+class RobotLogDataModule(SyntheticOrRoot, L.LightningDataModule):
+    synthetic_kind = "robot_logs"
+
     """Robot logs of one arm (or ``arm="both"``) as (x, y) batches, normalised with statistics from the
     training logs only (``normalise=false`` leaves them raw; ``norm`` still holds the training statistics).
 
@@ -269,27 +272,11 @@ class RobotLogDataModule(L.LightningDataModule):
         self.root_dir: Path | None = None
         self.clipped_values = 0
 
-    def prepare_data(self) -> None:
-        if self.root is None:
-            from ego_lightning.data.synthetic import ensure_synthetic
-
-            _, secs = ensure_synthetic("robot_logs", return_seconds=True, **self.synthetic)
-            self.generation_s += secs
-
-    def resolve_root(self) -> Path:
-        if self.root is not None:
-            return Path(self.root)
-        from ego_lightning.data.synthetic import ensure_synthetic
-
-        out, secs = ensure_synthetic("robot_logs", return_seconds=True, **self.synthetic)
-        self.generation_s += secs
-        return out
-
     def setup(self, stage: str | None = None) -> None:
         if self.datasets:
             return
         hp = self.hparams
-        root = self.resolve_root()
+        root = self.data_root()
         self.root_dir = root
         bad = BadItems(hp.skip_bad, "robot logs")
         limits = None

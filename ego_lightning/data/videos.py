@@ -27,6 +27,7 @@ import torch
 from torch.utils.data import DataLoader, Dataset
 
 from ego_lightning.classes import HAND_CLASSES, TASKS
+from ego_lightning.data.cached import SyntheticOrRoot
 from ego_lightning.data.errors import BadItems, DataFormatError
 
 log = logging.getLogger(__name__)
@@ -358,7 +359,9 @@ class FrameWindows(Dataset):
         }
 
 
-class InteractionVideoDataModule(L.LightningDataModule):
+class InteractionVideoDataModule(SyntheticOrRoot, L.LightningDataModule):
+    synthetic_kind = "videos"
+
     """Interaction videos as K-frame windows (train / val / test clips of a seeded split, SPEC §2.2).
 
     With ``root`` unset, the synthetic interaction clips are generated once into the data cache and reused.
@@ -388,27 +391,11 @@ class InteractionVideoDataModule(L.LightningDataModule):
         self.videos: InteractionVideos | None = None
         self.generation_s = 0.0
 
-    def prepare_data(self) -> None:
-        if self.root is None:
-            from ego_lightning.data.synthetic import ensure_synthetic
-
-            _, secs = ensure_synthetic("videos", return_seconds=True, **self.synthetic)
-            self.generation_s += secs
-
-    def resolve_root(self) -> Path:
-        if self.root is not None:
-            return Path(self.root)
-        from ego_lightning.data.synthetic import ensure_synthetic
-
-        out, secs = ensure_synthetic("videos", return_seconds=True, **self.synthetic)
-        self.generation_s += secs
-        return out
-
     def setup(self, stage: str | None = None) -> None:
         if self.videos is not None:
             return
         hp = self.hparams
-        root = self.resolve_root()
+        root = self.data_root()
         cache = Path(hp.cache_dir) if hp.cache_dir else root.parent / ".decoded"
         self.videos = InteractionVideos(root, hp.image_size, cache, hp.skip_bad)
         self.split = split_clips(list(self.videos.clips), hp.n_test, hp.n_val, hp.split_seed)

@@ -1,0 +1,29 @@
+"""What every DataModule here shares: a ``root`` on disk, or (``root`` null) the cached synthetic dataset."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+
+class SyntheticOrRoot:
+    """Mixin for a LightningDataModule with attributes ``root`` (a folder, or None), ``synthetic`` (the keyword
+    arguments of :func:`ego_lightning.data.synthetic.ensure_synthetic`) and ``generation_s``.
+
+    ``prepare_data`` generates the synthetic ``synthetic_kind`` once (cached, locked); ``data_root()`` is the
+    folder to read, adding any generation time to ``generation_s`` (reported in ``results.json``'s timing).
+    """
+
+    synthetic_kind: str = ""
+
+    def prepare_data(self) -> None:
+        if self.root is None:
+            self.data_root()
+
+    def data_root(self) -> Path:
+        if self.root is not None:
+            return Path(self.root)
+        from ego_lightning.data.synthetic import ensure_synthetic
+
+        out, secs = ensure_synthetic(self.synthetic_kind, return_seconds=True, **self.synthetic)
+        self.generation_s += secs
+        return out
