@@ -190,7 +190,7 @@ class SimRollout(Callback):
 
 def table4_text(results: dict, tasks: Sequence[str]) -> str:
     """A plain-text Table IV: success rate per task (mean over episodes) and the task measures, or "not yet"."""
-    head = f"{'combination':<36}" + "".join(f"{t + ' success':>22}" for t in tasks) + f"{'trivet cm':>11}{'cleared':>9}"
+    head = f"{'combination':<36}" + "".join(f"{t + ' success':>22}" for t in tasks) + f"{'trivet cm':>16}{'cleared':>14}"
     lines = [head]
     for r in results.values():
         name = str(r.get("name") or "")
@@ -199,8 +199,8 @@ def table4_text(results: dict, tasks: Sequence[str]) -> str:
             continue
         m = r["metrics"]
         cells = "".join(f"{_fmt(m.get(f'{t}/success_rate')):>22}" for t in tasks)
-        lines.append(f"{name:<36}{cells}{_fmt(m.get('push_trivet/trivet_progress_cm')):>11}"
-                     f"{_fmt(m.get('clear_table/cleared_fraction')):>9}")
+        lines.append(f"{name:<36}{cells}{_fmt(m.get('push_trivet/trivet_progress_cm')):>16}"
+                     f"{_fmt(m.get('clear_table/cleared_fraction')):>14}")
     return "\n".join(lines)
 
 
