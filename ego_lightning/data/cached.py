@@ -11,6 +11,7 @@ class SyntheticOrRoot:
 
     ``prepare_data`` generates the synthetic ``synthetic_kind`` once (cached, locked); ``data_root()`` is the
     folder to read, adding any generation time to ``generation_s`` (reported in ``results.json``'s timing).
+    The three loaders come from the DataModule's ``_loader(split, shuffle)``.
     """
 
     synthetic_kind: str = ""
@@ -27,3 +28,12 @@ class SyntheticOrRoot:
         out, secs = ensure_synthetic(self.synthetic_kind, return_seconds=True, **self.synthetic)
         self.generation_s += secs
         return out
+
+    def train_dataloader(self):
+        return self._loader("train", True)
+
+    def val_dataloader(self):
+        return self._loader("val", False)
+
+    def test_dataloader(self):
+        return self._loader("test", False)

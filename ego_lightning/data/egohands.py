@@ -471,12 +471,3 @@ class EgoHandsDataModule(SyntheticOrRoot, L.LightningDataModule):
             collate_fn=detection_collate,
             persistent_workers=self.num_workers > 0,
         )
-
-    def train_dataloader(self) -> DataLoader:
-        return self._loader("train", True)
-
-    def val_dataloader(self) -> DataLoader:
-        return self._loader("val", False)
-
-    def test_dataloader(self) -> DataLoader:
-        return self._loader("test", False)

@@ -363,12 +363,3 @@ class FeatureWindowDataModule(SyntheticOrRoot, L.LightningDataModule):
         return DataLoader(self.datasets[split], batch_size=self.hparams.batch_size, shuffle=shuffle,
                           num_workers=self.hparams.num_workers, collate_fn=collate_windows,
                           persistent_workers=self.hparams.num_workers > 0)
-
-    def train_dataloader(self):
-        return self._loader("train", True)
-
-    def val_dataloader(self):
-        return self._loader("val", False)
-
-    def test_dataloader(self):
-        return self._loader("test", False)
