@@ -16,6 +16,7 @@ from ego_lightning.evaluation import (
     map50,
     no_motion_records,
     one_box_per_class,
+    paired_distances,
     read_predictions,
     recompute_metrics,
     threshold_curve,
@@ -120,6 +121,22 @@ def test_distance_only_where_both_present_and_right_hand_only():
     assert m(res, "dist_all") == {"mean": pytest.approx(27.5), "std": pytest.approx(22.5), "n": 2}
     assert res["metrics_per_class"]["my_left"]["dist"]["mean"] == pytest.approx(50.0)
     assert res["metrics_per_class"]["your_left"]["dist"]["n"] == 0
+
+
+def test_paired_distances_count_only_pairs_both_methods_have():
+    gt = [G("my_right", SQ), G("your_left", [100, 100, 110, 110])]
+    a = [rec([P("my_right", [3, 4, 13, 14]), P("your_left", [100, 400, 110, 410])], gt, frame=0),
+         rec([P("my_right", [6, 8, 16, 18])], gt, frame=1)]
+    b = [rec([P("my_right", [0, 1, 10, 11])], gt, frame=0),  # no your_left: that pair is left out
+         rec([P("my_right", [30, 40, 40, 50])], gt, frame=1)]
+    # SPEC §5 counts a's far your_left pair (300 px) in its dist_all; the paired view drops it
+    assert m(evaluate(a), "dist_all")["n"] == 3 and m(evaluate(b), "dist_all")["n"] == 2
+    res = paired_distances(a, b)
+    assert res["dist_all"]["a"]["n"] == res["dist_all"]["b"]["n"] == 2
+    assert res["dist_all"]["a"]["mean"] == pytest.approx(7.5) and res["dist_all"]["b"]["mean"] == pytest.approx(25.5)
+    assert res["dist_right"]["a"]["mean"] == pytest.approx(7.5)
+    with pytest.raises(KeyError, match="frame 1"):
+        paired_distances(a, b[:1])
 
 
 def test_distance_is_scaled_to_1280x720():

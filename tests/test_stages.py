@@ -45,6 +45,15 @@ def test_hash_ignores_paths_workers_and_logging_but_not_what_decides_the_result(
     assert k1 == stages.config_hash(stages.deciding_config(_cfg(**{"scale.regressor_epochs": 9}), ["regressor_epochs"]))
 
 
+def test_hand_net_key_ignores_the_interaction_clips_but_the_regressor_key_does_not():
+    base = _cfg(**{"scale.clips": 47, "scale.val_clips": 4})
+    more = _cfg(**{"scale.clips": 120, "scale.val_clips": 10})
+    key = lambda cfg, stage: stages.config_hash(stages.deciding_config(cfg, stages.hash_ignore_of(stage)))
+    assert key(base, "hand_net") == key(more, "hand_net")
+    assert key(base, "regressor") != key(more, "regressor")
+    assert key(base, "hand_net") != key(_cfg(**{"scale.clips": 47, "scale.egohands_frames_per_video": 9}), "hand_net")
+
+
 def test_stage_trains_once_under_the_lock_and_is_reused(tmp_path, monkeypatch):
     import ego_lightning.train as train_mod
 

@@ -106,7 +106,7 @@ def test_interrupted_generation_is_redone(tmp_path, monkeypatch):
     monkeypatch.setitem(synthetic.WRITERS, "robot_logs", broken)
     with pytest.raises(KeyboardInterrupt):
         synthetic.ensure_synthetic("robot_logs", "tiny", 0, tmp_path)
-    key_dir = tmp_path / "synthetic" / synthetic.cache_key("tiny", 0)
+    key_dir = tmp_path / "synthetic" / synthetic.cache_key("tiny", 0, "robot_logs")
     assert not (key_dir / "robot_logs").exists()  # nothing that looks complete
     monkeypatch.undo()
     out, secs = synthetic.ensure_synthetic("robot_logs", "tiny", 0, tmp_path, return_seconds=True)
@@ -115,12 +115,16 @@ def test_interrupted_generation_is_redone(tmp_path, monkeypatch):
     assert out2 == out and secs2 == 0.0  # cached
 
 
-def test_cache_key_changes_with_scale_values_and_seed():
+def test_cache_key_changes_with_the_scale_values_of_its_kind_and_seed():
     sc = dict(load_scale("tiny"))
-    k0 = synthetic.cache_key(sc, 0)
-    assert k0 == synthetic.cache_key("tiny", 0) and k0 != synthetic.cache_key("tiny", 1)
+    k0 = {kind: synthetic.cache_key(sc, 0, kind) for kind in synthetic.KINDS}
+    assert len(set(k0.values())) == 3
+    assert k0["videos"] == synthetic.cache_key("tiny", 0, "videos") != synthetic.cache_key("tiny", 1, "videos")
     sc["clips"] = 13
-    assert synthetic.cache_key(sc, 0) != k0
+    assert synthetic.cache_key(sc, 0, "videos") != k0["videos"]
+    assert synthetic.cache_key(sc, 0, "egohands") == k0["egohands"]  # more clips leave EgoHands (and hand nets) alone
+    sc["image_size"] = [64, 36]
+    assert all(synthetic.cache_key(sc, 0, kind) != k0[kind] for kind in synthetic.KINDS)
 
 
 def cli(*args):

@@ -5,7 +5,7 @@ root: null                   # an interaction-video folder; null = the synthetic
 k: 10
 delta: 30
 delta_from: window_end       # the paper; window_start = the authors' Caffe code
-train_stride: 1
+train_stride: ${oc.select:scale.regressor_train_stride,1}   # every n-th window per training epoch
 eval_stride: 1
 n_test: ${scale.test_clips}
 n_val: ${scale.val_clips}

@@ -13,6 +13,7 @@ hand_net_epochs: 100
 hand_net_bypass_epochs: 20      # warm start: auto-encoder left out
 hand_net_recon_epochs: 5       # then the auto-encoder alone
 regressor_epochs: 50
+regressor_train_stride: 1
 manipulation_epochs: 100
 batch_size: 8
 limit_batches: 1.0

@@ -13,6 +13,7 @@ hand_net_epochs: 2
 hand_net_bypass_epochs: 1      # warm start: auto-encoder left out
 hand_net_recon_epochs: 0       # then the auto-encoder alone
 regressor_epochs: 2
+regressor_train_stride: 1
 manipulation_epochs: 5
 batch_size: 8
 limit_batches: 1.0

@@ -185,10 +185,22 @@ def generate(kind: str, scale: str | Mapping, seed: int, out_dir: str | Path, **
     return target
 
 
-def cache_key(scale: str | Mapping, seed: int) -> str:
+KIND_SCALE_KEYS = {
+    "egohands": ("image_size", "egohands_frames_per_video"),
+    "videos": ("image_size", "clips", "clip_frames"),
+    "robot_logs": ("image_size", "logs", "log_frames"),
+}
+"""The scale keys each kind's content depends on (each writer draws from its own seeded stream)."""
+
+
+def cache_key(scale: str | Mapping, seed: int, kind: str) -> str:
+    """Folder name of ``kind``'s cached dataset: its generator version, scale name, data seed and a hash of the
+    scale keys it depends on, so e.g. more interaction clips leave the EgoHands set (and hand networks) alone."""
+    if kind not in KIND_SCALE_KEYS:
+        raise ValueError(f"unknown kind {kind!r}: expected one of {KINDS}")
     sc = _scale_dict(scale)
-    digest = hashlib.sha1(json.dumps(sc, sort_keys=True).encode()).hexdigest()[:8]
-    return f"{generator_version()}-{sc['name']}-seed{seed}-{digest}"
+    digest = hashlib.sha1(json.dumps({k: sc[k] for k in KIND_SCALE_KEYS[kind]}, sort_keys=True).encode())
+    return f"{kind}-{generator_version()}-{sc['name']}-seed{seed}-{digest.hexdigest()[:8]}"
 
 
 def ensure_synthetic(kind: str, scale: str | Mapping = "default", seed: int = 0, data_dir: str | Path = "data",
@@ -197,7 +209,7 @@ def ensure_synthetic(kind: str, scale: str | Mapping = "default", seed: int = 0,
 
     Returns the folder (and the seconds spent generating, 0 when cached, with ``return_seconds``).
     """
-    root = Path(data_dir) / "synthetic" / cache_key(scale, seed)
+    root = Path(data_dir) / "synthetic" / cache_key(scale, seed, kind)
     target = root / kind
     secs = 0.0
     if not (target / "GENERATED.json").is_file():

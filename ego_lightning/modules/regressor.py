@@ -12,7 +12,9 @@ h(F_t) (today's detections used as the future), each with its own score threshol
 ``val/loss_ratio`` (< 1: r beats standing still in feature space), ``val/f_measure``, ``val/dist_all``,
 ``val/dist_right`` and the thresholds; the thresholds are buffers, so the best checkpoint carries its own. The
 test writes ``predictions/test.jsonl``, ``figures/future_boxes.png`` (Fig. 5-like), logs ``test/*`` and
-``test/no_motion/*``, and leaves :attr:`test_report` for ``results.json``.
+``test/no_motion/*``, and leaves :attr:`test_report` for ``results.json``. Because SPEC §5 counts each method's
+distances on its own (frame, class) pairs, the report adds both methods' distances on the pairs both predict
+(``references.no_motion.paired_distances``): there, finding more (and harder) hands than the reference costs nothing.
 """
 
 from __future__ import annotations
@@ -36,6 +38,7 @@ from ego_lightning.evaluation.metrics import (
     evaluate,
     format_table,
     one_box_per_class,
+    paired_distances,
 )
 from ego_lightning.evaluation.predictions import write_predictions
 from ego_lightning.models.hand_net import HandNet
@@ -274,11 +277,13 @@ class FutureRegressorModule(L.LightningModule):
         pred_path = write_predictions(out_dir / "predictions" / "test.jsonl", method, no_motion)
         fig_path = self._figure(out_dir, rec["items"], method)
         name = f"regressor K={self.k}"
+        paired = {key: {METHOD: v["a"], NO_MOTION: v["b"]} for key, v in paired_distances(method, no_motion).items()}
         self.test_report = {
             "metrics": rep_m["metrics"],
             "metrics_per_class": rep_m["metrics_per_class"],
             "references": {NO_MOTION: {"metrics": rep_nm["metrics"], "metrics_per_class": rep_nm["metrics_per_class"],
-                                       "score_threshold": thr_nm, "counts": rep_nm["counts"]}},
+                                       "score_threshold": thr_nm, "counts": rep_nm["counts"],
+                                       "paired_distances": paired}},
             "extra": {
                 "k": self.k, "delta": self.delta,
                 "score_threshold": thr_m, "no_motion_score_threshold": thr_nm,
@@ -290,7 +295,7 @@ class FutureRegressorModule(L.LightningModule):
                               "wide_kernel": self.regressor.wide_kernel,
                               "parameters": int(sum(p.numel() for p in self.regressor.parameters()))},
             },
-            "table": format_table({name: rep_m, "no motion": rep_nm}),
+            "table": format_table({name: rep_m, "no motion": rep_nm}) + "\n" + _paired_line(paired),
         }
         dm = getattr(self.trainer, "datamodule", None) if self.trainer else None
         if dm is not None and getattr(dm, "cache", None) is not None:
@@ -339,6 +344,17 @@ class FutureRegressorModule(L.LightningModule):
         stage = (checkpoint.get("ego_lightning") or {}).get("stage")
         if stage != STAGE:
             raise ValueError(f"checkpoint: not a regressor checkpoint (stage {stage!r}, expected {STAGE!r})")
+
+
+def _paired_line(paired: Mapping[str, Mapping]) -> str:
+    """One line comparing both methods' distances on the (frame, class) pairs both have a box for."""
+    def fmt(key: str) -> str:
+        a, b = paired[key][METHOD], paired[key][NO_MOTION]
+        if not a["n"]:
+            return f"{key} n/a"
+        return f"{key} {a['mean']:.2f} vs {b['mean']:.2f} (n={a['n']})"
+
+    return f"on the pairs both predict (regressor vs no motion): {fmt('dist_all')}, {fmt('dist_right')}"
 
 
 def load_regressor(path: str | Path, map_location: str | torch.device = "cpu") -> FutureRegressorModule:

@@ -39,8 +39,22 @@ STAGE_FILE = "STAGE.json"
 IGNORED_KEYS = frozenset({"cache_dir", "data_dir", "num_workers", "persistent_workers", "pin_memory", "log_images",
                           "output_dir", "log_dir", "root_dir", "default_root_dir", "enable_progress_bar"})
 """Key names dropped (at any depth) before hashing: where things are written, not what is computed."""
-DEFAULT_HASH_IGNORE = ("regressor_epochs", "manipulation_epochs")
+DEFAULT_HASH_IGNORE = ("regressor_epochs", "regressor_train_stride", "manipulation_epochs")
 """Scale keys of later stages' schedules: they sit in every ``scale`` node but do not change an upstream stage."""
+_VIDEO_KEYS = ("clips", "clip_frames", "val_clips", "test_clips")
+_LOG_KEYS = ("logs", "log_frames")
+_HAND_NET_KEYS = ("egohands_frames_per_video", "hand_net_epochs", "hand_net_bypass_epochs", "hand_net_recon_epochs")
+STAGE_HASH_IGNORE = {
+    "hand_net": DEFAULT_HASH_IGNORE + _VIDEO_KEYS + _LOG_KEYS,
+    "regressor": ("manipulation_epochs",) + _LOG_KEYS,
+    "manipulation": ("regressor_epochs", "regressor_train_stride") + _VIDEO_KEYS + _HAND_NET_KEYS,
+}
+"""Per stage, the scale keys of the other stages' data and schedules: the hand network trains on EgoHands only,
+so more interaction clips or robot logs at a scale reuse it."""
+
+
+def hash_ignore_of(stage: str) -> tuple[str, ...]:
+    return STAGE_HASH_IGNORE.get(stage, DEFAULT_HASH_IGNORE)
 TRAINER_SCHEDULE_KEYS = ("max_epochs", "min_epochs", "max_steps", "precision", "limit_train_batches",
                          "accumulate_grad_batches", "gradient_clip_val", "gradient_clip_algorithm", "deterministic")
 
@@ -204,7 +218,7 @@ def _set_run_dir(up: DictConfig, run_dir: Path) -> None:
 
 
 def ensure_stage(up: DictConfig, store: str | Path, stage: str,
-                 extra_ignored: Iterable[str] = DEFAULT_HASH_IGNORE) -> dict:
+                 extra_ignored: Iterable[str] | None = None) -> dict:
     """Reuse the finished run of ``up``'s config from the store, or train it (once, under a file lock).
 
     Returns the store record plus ``"reused"`` (bool) and ``"seconds"`` (time spent here, waiting included).
@@ -212,7 +226,7 @@ def ensure_stage(up: DictConfig, store: str | Path, stage: str,
     from ego_lightning.train import train
 
     t0 = time.perf_counter()
-    deciding = deciding_config(up, extra_ignored)
+    deciding = deciding_config(up, hash_ignore_of(stage) if extra_ignored is None else extra_ignored)
     key = config_hash(deciding)
     rec = lookup(store, stage, key)
     if rec is None:
@@ -244,7 +258,7 @@ def ensure_stage(up: DictConfig, store: str | Path, stage: str,
 
 # ----------------------------------------------------------------------------------------------- resolvers
 def register_run(cfg: DictConfig, stage: str, ckpt: str | Path | None, run_dir: str | Path,
-                 hash_ignore: Sequence[str] = DEFAULT_HASH_IGNORE) -> dict | None:
+                 hash_ignore: Sequence[str] | None = None) -> dict | None:
     """Make a finished run (e.g. a plain ``+experiment=hand_net``) reusable from the store: writes a ``STAGE.json``
     pointing at ``run_dir`` / ``ckpt`` under its config hash, unless a finished run with that key is there.
     Returns the record (None without a checkpoint)."""
@@ -253,7 +267,7 @@ def register_run(cfg: DictConfig, stage: str, ckpt: str | Path | None, run_dir: 
     store = OmegaConf.select(cfg, "paths.stage_store")
     if not store:
         return None
-    deciding = deciding_config(cfg, hash_ignore)
+    deciding = deciding_config(cfg, hash_ignore_of(stage) if hash_ignore is None else hash_ignore)
     key = config_hash(deciding)
     if Path(run_dir).resolve() == stage_dir(store, stage, key).resolve():
         return None  # trained by ensure_stage, which holds the lock and records it itself
@@ -267,7 +281,7 @@ def register_run(cfg: DictConfig, stage: str, ckpt: str | Path | None, run_dir: 
 
 
 def resolve_hand_net(cfg: DictConfig, experiment: str = "hand_net", overrides: Sequence[str] = (),
-                     hash_ignore: Sequence[str] = DEFAULT_HASH_IGNORE) -> dict:
+                     hash_ignore: Sequence[str] | None = None) -> dict:
     """``upstream_resolver`` of the regressor experiments (contract: ``ego_lightning.train``).
 
     With ``cfg.hand_net_ckpt`` set, that checkpoint is checked and used. Otherwise the hand network that
@@ -301,6 +315,7 @@ def resolve_hand_net(cfg: DictConfig, experiment: str = "hand_net", overrides: S
 
 __all__ = [
     "DEFAULT_HASH_IGNORE",
+    "STAGE_HASH_IGNORE",
     "compose_upstream",
     "config_hash",
     "deciding_config",
