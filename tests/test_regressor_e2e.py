@@ -52,8 +52,7 @@ def test_k10_chains_from_nothing_to_results_and_k1_reuses_the_upstream(tmp_path)
     assert len(lines) == res["extra"]["n_frames"] and all(d["target_frame"] == d["frame"] + 30 for d in lines)
     from ego_lightning.data.videos import InteractionVideos
 
-    videos = InteractionVideos(Path(res["config"]["data"]["synthetic"]["data_dir"]) / "synthetic"
-                               / next(p.name for p in (tmp_path / "data" / "synthetic").iterdir()) / "videos")
+    videos = InteractionVideos(next((tmp_path / "data" / "synthetic").glob("videos-*/videos")))
     boxes = {c: videos.boxes(c) for c in {d["clip_id"] for d in lines}}
     again = recompute_metrics(run / "predictions" / "test.jsonl", lambda c, f: boxes[c].get(f, []))
     assert again["method"]["metrics"]["f_measure"]["mean"] == res["metrics"]["f_measure"]["mean"]
