@@ -21,7 +21,8 @@ ROOT = Path(__file__).resolve().parents[1]
 def _train(run_dir: Path, data_dir: Path, *overrides: str) -> subprocess.CompletedProcess:
     env = {**os.environ, "OMP_NUM_THREADS": "1", "PROJECT_ROOT": str(ROOT)}
     cmd = [sys.executable, "-m", "ego_lightning.train", "+experiment=hand_net", "scale=tiny", "logger=tensorboard",
-           f"paths.data_dir={data_dir}", f"hydra.run.dir={run_dir}", *overrides]
+           f"paths.data_dir={data_dir}", f"paths.outputs_dir={run_dir.parent / 'outputs'}", f"hydra.run.dir={run_dir}",
+           *overrides]
     return subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=600)
 
 

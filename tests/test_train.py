@@ -33,6 +33,7 @@ def compose_train(overrides, out, data_dir):
         cfg.paths.log_dir = str(out)
         cfg.paths.data_dir = str(data_dir)
         cfg.paths.root_dir = str(ROOT)
+        cfg.paths.outputs_dir = str(Path(out).parent / "outputs")  # the stage store too: never the checkout's
     return cfg
 
 
