@@ -4,7 +4,8 @@ Reads every ``results.json`` under ``outputs/`` (runs and sweeps), groups the fu
 experiment (the latest run of each experiment and seed), and prints one row per method of the paper (Table I: precision / recall / F-measure; Tables II–III:
 mean pixel distance, all hands / my right hand), with the no-motion reference. Each cell is the mean over that
 experiment's runs (seeds) of the per-run "mean ± std over test clips". A method without runs says "not yet":
-no number is made up.
+no number is made up. A second table gives each method's gain over the no-motion reference of the same runs (each
+run's reference is judged on that run's test frames), with the worst run and how many runs gain.
 """
 
 from __future__ import annotations
@@ -27,6 +28,8 @@ PAPER_ROWS = (
     ("Deep regressor K=10", ("k10",)),
 )
 KEYS = ("precision", "recall", "f_measure", "dist_all", "dist_right")
+GAIN_KEYS = {"f_measure": 1.0, "dist_all": -1.0, "dist_right": -1.0}
+"""Metrics of the gain table and their sign: a gain is always "better than no motion" when positive."""
 
 
 def find_results(outputs: Path) -> list[dict]:
@@ -70,7 +73,23 @@ def build_tables(results: list[dict]) -> dict:
                        if runs else None)
     refs = [r["references"]["no_motion"]["metrics"] for rs in by_exp.values() for r in rs]
     rows["No-motion reference"] = {k: _avg([m[k] for m in refs]) for k in KEYS} | {"seeds": []} if refs else None
-    return {"tables_i_iii": rows, "runs": {e: [r["_path"] for r in rs] for e, rs in by_exp.items()}}
+    gains = {label: _gains([r for e in exps for r in by_exp.get(e, [])]) for label, exps in PAPER_ROWS}
+    return {"tables_i_iii": rows, "gain_over_no_motion": gains,
+            "runs": {e: [r["_path"] for r in rs] for e, rs in by_exp.items()}}
+
+
+def _gains(runs: list[dict]) -> dict | None:
+    """Per metric of :data:`GAIN_KEYS`: the mean over runs of (method − that run's own no-motion reference), signed
+    so that positive is better, and in how many runs it is positive. Each run's reference is judged on the run's
+    own test frames (a K-window starts at frame K−1), so this compares methods fairly across K."""
+    out = {}
+    for key, sign in GAIN_KEYS.items():
+        g = [sign * (r["metrics"][key]["mean"] - r["references"]["no_motion"]["metrics"][key]["mean"]) for r in runs
+             if r["metrics"][key].get("mean") is not None
+             and r["references"]["no_motion"]["metrics"][key].get("mean") is not None]
+        if g:
+            out[key] = {"mean": sum(g) / len(g), "min": min(g), "wins": sum(v > 0 for v in g), "runs": len(g)}
+    return out or None
 
 
 def _cell(c: dict | None) -> str:
@@ -88,6 +107,15 @@ def format_tables(tables: dict) -> str:
             continue
         runs = max(c["runs"] for k, c in row.items() if k in KEYS)
         lines.append(f"{label:32s} | " + " | ".join(f"{_cell(row[k]):>15s}" for k in KEYS) + f" | {runs}")
+    gains = {label: g for label, g in (tables.get("gain_over_no_motion") or {}).items() if g}
+    if gains:
+        lines += ["", "Gain over the no-motion reference on each run's own test frames (F: method − no motion; distances: "
+                  "no motion − method; positive is better): mean over runs [worst run; runs that gain / runs]",
+                  f"{'method':32s} | " + " | ".join(f"{k:>28s}" for k in GAIN_KEYS)]
+        for label, g in gains.items():
+            cells = [f"{g[k]['mean']:+.2f} [{g[k]['min']:+.2f}; {g[k]['wins']}/{g[k]['runs']}]" if k in g else "n/a"
+                     for k in GAIN_KEYS]
+            lines.append(f"{label:32s} | " + " | ".join(f"{c:>28s}" for c in cells))
     return "\n".join(lines)
 
 

@@ -8,11 +8,12 @@ from ego_lightning import tables
 KEYS = ("precision", "recall", "f_measure", "dist_all", "dist_right")
 
 
-def write(path, experiment, seed, value, mtime):
+def write(path, experiment, seed, value, mtime, reference=None):
     m = {k: {"mean": value, "std": 1.0, "n": 15} for k in KEYS}
+    ref = {k: {"mean": value if reference is None else reference, "std": 1.0, "n": 15} for k in KEYS}
     path.mkdir(parents=True)
     (path / "results.json").write_text(json.dumps({"experiment": experiment, "seed": seed, "metrics": m,
-                                                   "references": {"no_motion": {"metrics": m}}}))
+                                                   "references": {"no_motion": {"metrics": ref}}}))
     os.utime(path / "results.json", (mtime, mtime))
 
 
@@ -27,6 +28,20 @@ def test_rows_average_seeds_and_reruns_supersede(tmp_path):
     assert t["Deep regressor K=1"] is None and t["Hands only"] is None
     text = tables.format_tables({"tables_i_iii": t})
     assert "not yet" in text and "35.00 ± 1.00" in text
+
+
+def test_gain_table_signs_distances_and_counts_the_runs_that_gain(tmp_path):
+    write(tmp_path / "a", "k1", 0, 50.0, 100, reference=40.0)  # F +10, but distances 10 px worse
+    write(tmp_path / "b", "k1", 1, 30.0, 100, reference=40.0)  # F -10, distances 10 px better
+    write(tmp_path / "c", "k5", 0, 20.0, 100, reference=60.0)
+    built = tables.build_tables(tables.find_results(tmp_path))
+    g = built["gain_over_no_motion"]
+    assert g["Deep regressor K=1"]["f_measure"] == {"mean": 0.0, "min": -10.0, "wins": 1, "runs": 2}
+    assert g["Deep regressor K=1"]["dist_all"] == {"mean": 0.0, "min": -10.0, "wins": 1, "runs": 2}
+    assert g["Deep regressor K=5"]["f_measure"]["mean"] == -40.0 and g["Deep regressor K=5"]["dist_right"]["mean"] == 40.0
+    assert g["Deep regressor K=10"] is None
+    text = tables.format_tables(built)
+    assert "+40.00 [+40.00; 1/1]" in text and "Deep regressor K=10" not in text.split("Gain over")[1]
 
 
 def test_cli_refuses_a_missing_folder(tmp_path, capsys):
