@@ -7,14 +7,20 @@ its data are rebuilt from it; ``data_overrides`` (e.g. ``+data_overrides.root=/r
 from __future__ import annotations
 
 import logging
-import sys
 from pathlib import Path
 
 import hydra
 from hydra.utils import get_class
 from omegaconf import DictConfig, OmegaConf
 
-from ego_lightning.utils.run import Timer, UserError, instantiate_dict, load_checkpoint_meta, write_results
+from ego_lightning.utils.run import (
+    Timer,
+    UserError,
+    exit_on_user_error,
+    instantiate_dict,
+    load_checkpoint_meta,
+    write_results,
+)
 
 log = logging.getLogger("ego_lightning.eval")
 
@@ -52,11 +58,8 @@ def evaluate(cfg: DictConfig) -> dict:
 
 @hydra.main(version_base="1.3", config_path="../conf", config_name="eval")
 def main(cfg: DictConfig) -> None:
-    try:
+    with exit_on_user_error():
         evaluate(cfg)
-    except UserError as e:
-        print(f"error: {e}", file=sys.stderr)
-        sys.exit(2)
 
 
 if __name__ == "__main__":

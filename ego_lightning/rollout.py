@@ -13,14 +13,13 @@ no numbers.
 from __future__ import annotations
 
 import logging
-import sys
 from pathlib import Path
 
 import hydra
 from omegaconf import DictConfig
 
 from ego_lightning.classes import TASKS
-from ego_lightning.utils.run import Timer, UserError, write_results
+from ego_lightning.utils.run import Timer, UserError, exit_on_user_error, write_results
 
 log = logging.getLogger("ego_lightning.rollout")
 STAGE = "rollout"
@@ -96,12 +95,8 @@ def rollout(cfg: DictConfig) -> dict:
 
 @hydra.main(version_base="1.3", config_path="../conf", config_name="rollout")
 def main(cfg: DictConfig) -> None:
-    try:
+    with exit_on_user_error():
         rollout(cfg)
-    except UserError as e:
-        log.error("%s", e)
-        print(f"error: {e}", file=sys.stderr)
-        sys.exit(2)
 
 
 if __name__ == "__main__":

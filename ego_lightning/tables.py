@@ -109,8 +109,8 @@ def format_tables(tables: dict) -> str:
         lines.append(f"{label:32s} | " + " | ".join(f"{_cell(row[k]):>15s}" for k in KEYS) + f" | {runs}")
     gains = {label: g for label, g in (tables.get("gain_over_no_motion") or {}).items() if g}
     if gains:
-        lines += ["", "Gain over the no-motion reference on each run's own test frames (F: method − no motion; distances: "
-                  "no motion − method; positive is better): mean over runs [worst run; runs that gain / runs]",
+        lines += ["", "Gain over the no-motion reference on each run's own test frames (F: method − no motion; "
+                  "distances: no motion − method; positive is better): mean over runs [worst run; runs that gain / runs]",
                   f"{'method':32s} | " + " | ".join(f"{k:>28s}" for k in GAIN_KEYS)]
         for label, g in gains.items():
             cells = [f"{g[k]['mean']:+.2f} [{g[k]['min']:+.2f}; {g[k]['wins']}/{g[k]['runs']}]" if k in g else "n/a"

@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import logging
 import math
-import sys
 from pathlib import Path
 from typing import Any
 
@@ -20,6 +19,7 @@ from ego_lightning.utils.run import (
     RunConfigInCheckpoint,
     Timer,
     UserError,
+    exit_on_user_error,
     instantiate_dict,
     instantiate_target,
     write_results,
@@ -125,19 +125,8 @@ def optimized_value(res: dict, trainer: L.Trainer, name: str | None) -> float | 
 
 @hydra.main(version_base="1.3", config_path="../conf", config_name="train")
 def main(cfg: DictConfig) -> float | None:
-    try:
+    with exit_on_user_error():
         res, objs = train(cfg)
-    except UserError as e:
-        log.error("%s", e)
-        print(f"error: {e}", file=sys.stderr)
-        sys.exit(2)
-    except Exception as e:
-        from ego_lightning.data.errors import DataFormatError
-
-        if isinstance(e, DataFormatError):
-            print(f"error: {e}", file=sys.stderr)
-            sys.exit(2)
-        raise
     value = optimized_value(res, objs["trainer"], cfg.get("optimized_metric"))
     return None if value is None or math.isnan(value) else value
 

@@ -220,7 +220,7 @@ def evaluate(records: Sequence[FrameRecord], iou_threshold: float = 0.5) -> dict
             c[0] += tp
             c[1] += len(is_tp) - tp
             c[2] += len(gt[hand]) - tp
-        for hand, d in _frame_distances(r).items():
+        for hand, d in _class_distances(pred, gt, r.image_size).items():
             dists[hand].append(d)
 
     def clip_prf(hands: Sequence[str]) -> list[tuple[float, float, float]]:
@@ -253,26 +253,28 @@ def evaluate(records: Sequence[FrameRecord], iou_threshold: float = 0.5) -> dict
     }
 
 
-def _frame_distances(r: FrameRecord) -> dict[str, float]:
-    """Per class present in both ``r.pred`` and ``r.gt``: the centre distance :func:`evaluate` counts."""
-    pred, gt = _by_class(r.pred), _by_class(r.gt)
+def _class_distances(pred: Mapping[str, list[dict]], gt: Mapping[str, list[dict]],
+                     image_size: tuple[int, int]) -> dict[str, float]:
+    """Per class present in both ``pred`` and ``gt`` (box dicts grouped by :func:`_by_class`): the centre distance
+    :func:`evaluate` counts, from the top-scoring prediction to the nearest ground truth."""
     out = {}
     for hand in HAND_CLASSES:
         if pred[hand] and gt[hand]:
             best = max(pred[hand], key=lambda d: float(d["score"]))  # max keeps the first of equal scores
-            gcs = np.stack([_centre(g["box"], r.image_size) for g in gt[hand]])
-            out[hand] = float(np.min(np.linalg.norm(gcs - _centre(best["box"], r.image_size), axis=1)))
+            gcs = np.stack([_centre(g["box"], image_size) for g in gt[hand]])
+            out[hand] = float(np.min(np.linalg.norm(gcs - _centre(best["box"], image_size), axis=1)))
     return out
 
 
-def paired_distances(a: Sequence[FrameRecord], b: Sequence[FrameRecord]) -> dict:
+def paired_distances(a: Sequence[FrameRecord], b: Sequence[FrameRecord],
+                     names: tuple[str, str] = ("a", "b")) -> dict:
     """Centre distances of two methods on the same (frame, class) pairs only: those where the ground truth and
     *both* methods have the class. SPEC §5's distance counts each method on its own pairs, so a method that
     predicts more (harder) hands is judged on more frames; this diagnostic removes that difference.
 
     ``a`` and ``b`` are thresholded records of the same frames (matched by clip and frame). Returns
-    ``{"dist_all": {"a": summary, "b": summary}, "dist_right": {...}}`` (summaries as in :func:`evaluate`; both
-    sides always have the same ``n``).
+    ``{"dist_all": {names[0]: summary, names[1]: summary}, "dist_right": {...}}`` (summaries as in :func:`evaluate`;
+    both sides always have the same ``n``).
     """
     other = {(r.clip_id, r.frame): r for r in b}
     pairs: dict[str, list[tuple[float, float]]] = {h: [] for h in HAND_CLASSES}
@@ -280,14 +282,15 @@ def paired_distances(a: Sequence[FrameRecord], b: Sequence[FrameRecord]) -> dict
         rb = other.get((ra.clip_id, ra.frame))
         if rb is None:
             raise KeyError(f"paired_distances: clip {ra.clip_id!r} frame {ra.frame} is missing from the second method")
-        da, db = _frame_distances(ra), _frame_distances(rb)
+        da = _class_distances(_by_class(ra.pred), _by_class(ra.gt), ra.image_size)
+        db = _class_distances(_by_class(rb.pred), _by_class(rb.gt), rb.image_size)
         for hand in da.keys() & db.keys():
             pairs[hand].append((da[hand], db[hand]))
 
     def side(hands: Sequence[str], i: int) -> dict:
         return summarize([p[i] for h in hands for p in pairs[h]])
 
-    return {key: {"a": side(hands, 0), "b": side(hands, 1)}
+    return {key: {names[0]: side(hands, 0), names[1]: side(hands, 1)}
             for key, hands in (("dist_all", HAND_CLASSES), ("dist_right", ("my_right",)))}
 
 

@@ -277,7 +277,7 @@ class FutureRegressorModule(L.LightningModule):
         pred_path = write_predictions(out_dir / "predictions" / "test.jsonl", method, no_motion)
         fig_path = self._figure(out_dir, rec["items"], method)
         name = f"regressor K={self.k}"
-        paired = {key: {METHOD: v["a"], NO_MOTION: v["b"]} for key, v in paired_distances(method, no_motion).items()}
+        paired = paired_distances(method, no_motion, names=(METHOD, NO_MOTION))
         self.test_report = {
             "metrics": rep_m["metrics"],
             "metrics_per_class": rep_m["metrics_per_class"],

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import logging
 import subprocess
+import sys
 import time
 from contextlib import contextmanager
 from pathlib import Path
@@ -24,6 +25,21 @@ RESULT_KEYS = ("schema_version", "experiment", "stage", "seed", "git_commit", "c
 
 class UserError(RuntimeError):
     """An error a user can fix (missing file, wrong checkpoint, unbuilt stage): printed without a traceback."""
+
+
+@contextmanager
+def exit_on_user_error(code: int = 2) -> Iterator[None]:
+    """The entry points' error contract: a :class:`UserError` or a
+    :class:`~ego_lightning.data.errors.DataFormatError` (a bad data file) becomes ``error: ...`` on stderr and exit
+    ``code``, without a traceback; anything else propagates."""
+    from ego_lightning.data.errors import DataFormatError
+
+    try:
+        yield
+    except (UserError, DataFormatError) as e:
+        log.error("%s", e)
+        print(f"error: {e}", file=sys.stderr)
+        sys.exit(code)
 
 
 def git_commit(cwd: str | Path | None = None) -> str | None:

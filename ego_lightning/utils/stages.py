@@ -52,9 +52,6 @@ STAGE_HASH_IGNORE = {
 """Per stage, the scale keys of the other stages' data and schedules: the hand network trains on EgoHands only,
 so more interaction clips or robot logs at a scale reuse it."""
 
-
-def hash_ignore_of(stage: str) -> tuple[str, ...]:
-    return STAGE_HASH_IGNORE.get(stage, DEFAULT_HASH_IGNORE)
 TRAINER_SCHEDULE_KEYS = ("max_epochs", "min_epochs", "max_steps", "precision", "limit_train_batches",
                          "accumulate_grad_batches", "gradient_clip_val", "gradient_clip_algorithm", "deterministic")
 
@@ -139,6 +136,17 @@ def deciding_config(cfg: DictConfig, extra_ignored: Iterable[str] = ()) -> dict:
 
 def config_hash(deciding: Mapping) -> str:
     return hashlib.sha1(json.dumps(deciding, sort_keys=True, default=str).encode()).hexdigest()[:16]
+
+
+def hash_ignore_of(stage: str) -> tuple[str, ...]:
+    """The scale keys left out of ``stage``'s key (:data:`STAGE_HASH_IGNORE`, else :data:`DEFAULT_HASH_IGNORE`)."""
+    return STAGE_HASH_IGNORE.get(stage, DEFAULT_HASH_IGNORE)
+
+
+def stage_key(cfg: DictConfig, stage: str, extra_ignored: Iterable[str] | None = None) -> tuple[dict, str]:
+    """``(deciding config, key)`` of a ``stage`` run of ``cfg``; ``extra_ignored`` defaults to the stage's own."""
+    deciding = deciding_config(cfg, hash_ignore_of(stage) if extra_ignored is None else extra_ignored)
+    return deciding, config_hash(deciding)
 
 
 # ----------------------------------------------------------------------------------------------- the store
@@ -226,8 +234,7 @@ def ensure_stage(up: DictConfig, store: str | Path, stage: str,
     from ego_lightning.train import train
 
     t0 = time.perf_counter()
-    deciding = deciding_config(up, hash_ignore_of(stage) if extra_ignored is None else extra_ignored)
-    key = config_hash(deciding)
+    deciding, key = stage_key(up, stage, extra_ignored)
     rec = lookup(store, stage, key)
     if rec is None:
         lock_path = Path(store) / stage / f".{key}.lock"
@@ -267,8 +274,7 @@ def register_run(cfg: DictConfig, stage: str, ckpt: str | Path | None, run_dir: 
     store = OmegaConf.select(cfg, "paths.stage_store")
     if not store:
         return None
-    deciding = deciding_config(cfg, hash_ignore_of(stage) if hash_ignore is None else hash_ignore)
-    key = config_hash(deciding)
+    deciding, key = stage_key(cfg, stage, hash_ignore)
     if Path(run_dir).resolve() == stage_dir(store, stage, key).resolve():
         return None  # trained by ensure_stage, which holds the lock and records it itself
     lock = Path(store) / stage / f".{key}.lock"
@@ -316,6 +322,8 @@ def resolve_hand_net(cfg: DictConfig, experiment: str = "hand_net", overrides: S
 __all__ = [
     "DEFAULT_HASH_IGNORE",
     "STAGE_HASH_IGNORE",
+    "hash_ignore_of",
+    "stage_key",
     "compose_upstream",
     "config_hash",
     "deciding_config",
