@@ -5,7 +5,7 @@ defaults:
 sim_rollout:
   _target_: ego_lightning.callbacks.sim_rollout.SimRollout
   every_n_epochs: 10          # also always at the end of training; 0: only at the end
-  episodes: ${oc.select:scale.rollout_episodes,4}   # seeded episodes per task and combination
+  episodes: ${scale.rollout.episodes}   # seeded episodes per task and combination
   tasks: [push_trivet, clear_table]
   seed: 1000                  # episode seeds are seed, seed+1, ...
   image_size: ${scale.image_size}

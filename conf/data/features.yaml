@@ -5,10 +5,10 @@ root: null                   # an interaction-video folder; null = the synthetic
 k: 10
 delta: 30
 delta_from: window_end       # the paper; window_start = the authors' Caffe code
-train_stride: ${oc.select:scale.regressor_train_stride,1}   # every n-th window per training epoch
+train_stride: ${scale.regressor.train_stride}   # every n-th window per training epoch
 eval_stride: 1
-n_test: ${scale.test_clips}
-n_val: ${scale.val_clips}
+n_test: ${scale.regressor.test_clips}
+n_val: ${scale.regressor.val_clips}
 split_seed: ${data_seed}
 batch_size: ${scale.batch_size}
 num_workers: 0

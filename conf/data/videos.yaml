@@ -6,8 +6,8 @@ delta: 30
 delta_from: window_end      # the paper; window_start = the authors' Caffe code
 stride: 1
 image_size: ${scale.image_size}
-n_test: ${scale.test_clips}
-n_val: ${scale.val_clips}
+n_test: ${scale.regressor.test_clips}
+n_val: ${scale.regressor.val_clips}
 split_seed: ${data_seed}
 batch_size: ${scale.batch_size}
 num_workers: 0

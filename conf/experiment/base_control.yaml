@@ -19,7 +19,7 @@ data:
   normalise: false
 
 trainer:
-  max_epochs: ${scale.manipulation_epochs}
+  max_epochs: ${scale.manipulation.epochs}
 
 callbacks:
   sim_rollout:

@@ -10,7 +10,7 @@ optimized_metric: val/f_measure
 optimized_mode: max
 
 trainer:
-  max_epochs: ${scale.hand_net_epochs}
+  max_epochs: ${scale.hand_net.epochs}
 
 data:
   train_transform:

@@ -18,6 +18,6 @@ upstream_resolver:
 data:
   k: 5
 trainer:
-  max_epochs: ${scale.regressor_epochs}
+  max_epochs: ${scale.regressor.epochs}
 optimized_metric: val/loss
 optimized_mode: min

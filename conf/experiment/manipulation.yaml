@@ -21,4 +21,4 @@ data:
   joint_noise_std: 0.15
 
 trainer:
-  max_epochs: ${scale.manipulation_epochs}
+  max_epochs: ${scale.manipulation.epochs}

@@ -26,7 +26,7 @@ data:
   joint_noise_std: 0.15
 
 trainer:
-  max_epochs: ${scale.manipulation_epochs}
+  max_epochs: ${scale.manipulation.epochs}
 
 callbacks:
   sim_rollout:

@@ -25,7 +25,7 @@ scheduler:
 score_threshold: null               # null: chosen on validation (SPEC §5); a number fixes it
 threshold_candidates: null          # null: 0.05, 0.10, ..., 0.95
 warm_start:                         # see HandNetModule: trunk+heads first, then the auto-encoder, then all
-  bypass_epochs: ${scale.hand_net_bypass_epochs}
-  recon_epochs: ${scale.hand_net_recon_epochs}
+  bypass_epochs: ${scale.hand_net.bypass_epochs}
+  recon_epochs: ${scale.hand_net.recon_epochs}
   recon_weight: 1.0
 log_images: 4                       # validation images drawn to TensorBoard

@@ -1,19 +1,29 @@
 # @package scale
 # Sized so the main experiment (`make train`) fits its 20-minute budget on a 2-core CPU.
+# One subtree per data kind (what its generator reads) and per stage (its schedule and splits): a stage's store
+# key hashes the common keys, its own subtree and the subtrees of the data kinds it reads, nothing else.
 name: default
-image_size: [256, 144]
-egohands_frames_per_video: 30
-clips: 200                     # interaction clips (the paper's set had 47: r overfits 28 training clips, see README)
-clip_frames: [120, 240]
-val_clips: 12
-test_clips: 24
-logs: 20
-log_frames: 600
-hand_net_epochs: 12
-hand_net_bypass_epochs: 4      # warm start: auto-encoder left out
-hand_net_recon_epochs: 1       # then the auto-encoder alone
-regressor_epochs: 4
-regressor_train_stride: 2      # every 2nd K-window per epoch: neighbours are near-copies, so half the time
-manipulation_epochs: 30
+image_size: [256, 144]         # (W, H) of rendered frames and network input
 batch_size: 16
 limit_batches: 1.0
+egohands:
+  frames_per_video: 30         # labelled frames per video (48 videos always)
+videos:
+  clips: 200                   # interaction clips (the paper's set had 47: r overfits 28 training clips, see README)
+  clip_frames: [120, 240]      # min, max frames per clip (30 fps)
+robot_logs:
+  logs: 20
+  log_frames: 600
+hand_net:
+  epochs: 12
+  bypass_epochs: 4             # warm start: auto-encoder left out
+  recon_epochs: 1              # then the auto-encoder alone
+regressor:
+  epochs: 4
+  train_stride: 2              # every 2nd K-window per epoch: neighbours are near-copies, so half the time
+  val_clips: 12
+  test_clips: 24
+manipulation:
+  epochs: 30
+rollout:
+  episodes: 4                  # seeded episodes per task and combination of the training-time rollout callback
