@@ -23,6 +23,13 @@ seed: 0
 # Seed of the synthetic world and of the seeded splits (SPEC §3): a seed sweep trains and tests on the same data.
 data_seed: 0
 
+# The chaining of stages (ego_lightning.pipeline.prepare): upstream stages to reuse or train first, the feature
+# cache, the run's stage-store key. Regressor experiments set `pipeline.upstream.hand_net`.
+pipeline:
+  _target_: ego_lightning.pipeline.prepare
+  _partial_: true
+  upstream: {}
+
 train: true
 test: true
 # Resume from a checkpoint (e.g. .../checkpoints/last.ckpt).

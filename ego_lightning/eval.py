@@ -1,7 +1,9 @@
-"""``python -m ego_lightning.eval ckpt_path=PATH [data.root=...]`` — test a checkpoint, write results.json.
+"""``python -m ego_lightning.eval ckpt_path=PATH [+data_overrides.root=...]`` — test a checkpoint, write results.json.
 
-The checkpoint carries its stage and the resolved run config (``RunConfigInCheckpoint``), so the module class and
-its data are rebuilt from it; ``data_overrides`` (e.g. ``+data_overrides.root=/real/egohands``) change the data.
+The checkpoint is opened once (:func:`ego_lightning.checkpoints.read`). It carries its stage and the resolved run
+config (``RunConfigInCheckpoint``, with the pipeline's resolved upstream paths), so the module and its data are
+rebuilt from it alone; a regressor's feature cache is rebuilt from the g inside the checkpoint when its folder is
+gone. ``data_overrides`` (e.g. ``+data_overrides.root=/real/egohands``) change the data.
 """
 
 from __future__ import annotations
@@ -10,32 +12,51 @@ import logging
 from pathlib import Path
 
 import hydra
+import lightning as L
 from hydra.utils import get_class
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig, OmegaConf, open_dict
 
-from ego_lightning.utils.run import (
-    Timer,
-    UserError,
-    exit_on_user_error,
-    instantiate_dict,
-    load_checkpoint_meta,
-    write_results,
-)
+from ego_lightning import checkpoints, pipeline
+from ego_lightning.data.features import META_NAME
+from ego_lightning.utils.run import Timer, UserError, exit_on_user_error, instantiate_dict, write_results
 
 log = logging.getLogger("ego_lightning.eval")
 
 
+def module_from(ckpt: dict, **overrides) -> L.LightningModule:
+    """The LightningModule of a loaded checkpoint (the class its run config names), weights and buffers restored;
+    ``overrides`` replace hyper-parameters the module has (e.g. where it writes its test outputs)."""
+    meta = checkpoints.meta_of(ckpt)
+    run_cfg = meta.get("run_config")
+    if not run_cfg:
+        raise UserError(f"{meta.get('path')} carries no ego_lightning run config; was it written by "
+                        "`python -m ego_lightning.train`?")
+    module_cls = get_class(run_cfg["model"]["_target_"])
+    hp = dict(ckpt.get("hyper_parameters") or {})
+    hp.update({k: v for k, v in overrides.items() if k in hp})
+    model = module_cls(**hp)
+    model.on_load_checkpoint(ckpt)
+    model.load_state_dict(ckpt["state_dict"])
+    return model.eval()
+
+
 def evaluate(cfg: DictConfig) -> dict:
     timer = Timer()
-    meta = load_checkpoint_meta(cfg.ckpt_path)
-    run_cfg = meta["run_config"]
-    if not run_cfg:
-        raise UserError(f"{cfg.ckpt_path} carries no ego_lightning run config; was it written by ego_lightning.train?")
-    run = OmegaConf.create(run_cfg)
+    ckpt = checkpoints.read(cfg.ckpt_path)
+    meta = checkpoints.meta_of(ckpt)
+    model = module_from(ckpt, output_dir=str(cfg.paths.output_dir))
+    run = OmegaConf.create(meta["run_config"])
     data_cfg = OmegaConf.merge(run.data, cfg.get("data_overrides") or {})
+    upstream: dict = {"evaluated": {"ckpt": meta["path"]}}
+    if "features_dir" in data_cfg:
+        folder = data_cfg.get("features_dir")
+        if cfg.get("data_overrides") or not folder or not (Path(str(folder)) / META_NAME).is_file():
+            with timer("feature_cache"):  # the checkpoint holds g: rebuild (or find) the cache from it
+                step = pipeline.feature_step(data_cfg, model.hand_net)
+            with open_dict(data_cfg):
+                data_cfg.features_dir = str(step["cache"].folder)
+            upstream["feature_cache"] = {"dir": data_cfg.features_dir, "reused": step["reused"]}
     datamodule = hydra.utils.instantiate(data_cfg)
-    module_cls = get_class(run.model._target_)
-    model = module_cls.load_from_checkpoint(cfg.ckpt_path, map_location="cpu")
     loggers = instantiate_dict(cfg.get("logger"), "logger")
     trainer = hydra.utils.instantiate(cfg.trainer, logger=loggers or False, callbacks=[])
     with timer("test"):
@@ -46,10 +67,9 @@ def evaluate(cfg: DictConfig) -> dict:
     out = Path(cfg.paths.output_dir)
     out.mkdir(parents=True, exist_ok=True)
     cfg_for_results = OmegaConf.merge(run, {"experiment": f"eval:{run.get('experiment')}"})
-    res = write_results(out / "results.json", cfg_for_results, stage=meta["stage"] or module_cls.__name__,
+    res = write_results(out / "results.json", cfg_for_results, stage=meta["stage"],
                         metrics=report["metrics"], metrics_per_class=report.get("metrics_per_class"),
-                        references=report.get("references"), timing=timer.as_dict(),
-                        upstream={"evaluated": {"ckpt": str(cfg.ckpt_path)}, **(report.get("upstream") or {})},
+                        references=report.get("references"), timing=timer.as_dict(), upstream=upstream,
                         extra=report.get("extra"))
     if report.get("table"):
         print(report["table"])

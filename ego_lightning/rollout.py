@@ -2,7 +2,9 @@
 task=<push_trivet|clear_table|both> episodes=N [control_ckpt=...] [perception_ckpt=...]``
 
 Scores one combination of perception and control in the Baxter simulator on seeded episodes
-(:func:`ego_lightning.sim.episode.run_episode`) and writes ``results.json`` (SPEC §8) in the run directory:
+(:func:`ego_lightning.sim.evaluate.evaluate`, the loop the training-time sim-rollout callback also runs, with the
+shared episode settings ``sim.*`` of ``conf/sim/default.yaml``); checkpoints are read with
+:mod:`ego_lightning.checkpoints`. Writes ``results.json`` (SPEC §8) in the run directory:
 ``metrics["<task>/success_rate" | "<task>/hand_path_error_px" | "push_trivet/trivet_progress_cm" |
 "clear_table/cleared_fraction" | "<task>/steps_per_s"]`` as ``{"mean", "std", "n"}`` over episodes, the
 per-episode records in ``extra.episodes``, and ``extra.videos`` (mp4 paths of the first ``videos`` episodes).
@@ -26,11 +28,10 @@ STAGE = "rollout"
 
 
 def rollout(cfg: DictConfig) -> dict:
-    """Run the configured episodes; returns the results dict written to ``results.json``."""
-    from ego_lightning.sim.baxter import Baxter
-    from ego_lightning.sim.camera import CameraCalibration
-    from ego_lightning.sim.episode import run_episode, summarise, write_mp4
-    from ego_lightning.sim.policies import NotYet, make_control, make_perception
+    """Run the configured episodes (:func:`ego_lightning.sim.evaluate.evaluate` with the shared ``cfg.sim``
+    settings); returns the results dict written to ``results.json``."""
+    from ego_lightning.sim.evaluate import evaluate, make_combination, write_videos
+    from ego_lightning.sim.policies import NotYet
 
     timer = Timer()
     out_dir = Path(cfg.paths.output_dir)
@@ -43,45 +44,30 @@ def rollout(cfg: DictConfig) -> dict:
     upstream: dict = {}
     extra: dict = {"perception": cfg.perception, "control": cfg.control, "tasks": tasks}
     metrics: dict = {}
-    module = None
-    try:
+    policy = predictor = None
+    with timer("load"):
         if cfg.control in ("ours", "base") and cfg.get("control_ckpt"):
-            from ego_lightning.modules.manipulation import load_manipulation
+            from ego_lightning.checkpoints import manipulation_from, read
 
-            module = load_manipulation(cfg.control_ckpt)
+            policy = manipulation_from(read(cfg.control_ckpt, expect_stage="manipulation"))
             upstream["manipulation"] = {"ckpt": str(cfg.control_ckpt)}
-        if cfg.get("perception_ckpt"):
+        if cfg.perception == "ours" and cfg.get("perception_ckpt"):
+            from ego_lightning.checkpoints import read, regressor_from
+
+            predictor = regressor_from(read(cfg.perception_ckpt, expect_stage="regressor"))
             upstream["regressor"] = {"ckpt": str(cfg.perception_ckpt)}
-        perception = make_perception(cfg.perception, int(cfg.delta), cfg.get("perception_ckpt"))
-        control = make_control(cfg.control, module, float(cfg.ik_plane_height), float(cfg.servo_gain), int(cfg.delta))
+    try:
+        perception, control = make_combination(cfg.perception, cfg.control, cfg.sim, policy=policy,
+                                                predictor=predictor)
     except NotYet as e:
         extra["status"] = f"not yet: {e}"
         log.warning("%s", extra["status"])
     else:
-        camera = CameraCalibration.from_dict(module.camera) if module is not None and module.camera else None
-        frames = dict(cfg.get("frames") or {})
-        results = []
-        videos = []
-        with timer("load"):
-            robot = Baxter()
-        try:
-            with timer("episodes"):
-                for task in tasks:
-                    for i in range(int(cfg.episodes)):
-                        rec = i < int(cfg.videos)
-                        r = run_episode(robot, task, int(cfg.seed) + i, perception, control,
-                                        num_frames=frames.get(task), image_size=tuple(cfg.image_size), camera=camera,
-                                        delta=int(cfg.delta), alpha=float(cfg.alpha), record=rec,
-                                        perception_every=int(cfg.perception_every))
-                        results.append(r)
-                        log.info("%s seed %d: %s", task, r.seed, {k: round(v, 3) for k, v in r.record().items()
-                                                                 if isinstance(v, float)})
-                        if r.frames is not None:
-                            videos.append(str(write_mp4(out_dir / "videos" / f"{task}_seed{r.seed}.mp4", r.frames)))
-        finally:
-            robot.close()
-        metrics = summarise(results)
-        extra.update({"episodes": [r.record() for r in results], "videos": videos,
+        with timer("episodes"):
+            metrics, records, videos = evaluate(perception, control, tasks, int(cfg.episodes), int(cfg.seed),
+                                                cfg.sim, record_videos=int(cfg.videos),
+                                                camera=policy.camera if policy is not None else None)
+        extra.update({"episodes": records, "videos": write_videos(videos, out_dir / "videos"),
                       "seeds": [int(cfg.seed), int(cfg.seed) + int(cfg.episodes) - 1]})
     res = write_results(out_dir / "results.json", cfg, stage=STAGE, metrics=metrics, metrics_per_class=None,
                         references=None, timing=timer.as_dict(), upstream=upstream, extra=extra)

@@ -1,7 +1,9 @@
 """``python -m ego_lightning.train +experiment=NAME [overrides]`` — train one stage, test it, write results.json.
 
-Seed, instantiate what the config names (data, model, callbacks, loggers, trainer), fit (``ckpt_path=`` resumes),
-test on the best checkpoint, write ``results.json`` (SPEC §8) and return ``optimized_metric`` for sweepers.
+Run ``cfg.pipeline`` (``ego_lightning.pipeline.prepare``: upstream stages, feature cache, store key, all written
+into the config), seed, instantiate what the config names (data, model, callbacks, loggers, trainer), fit
+(``ckpt_path=`` resumes), test on the best checkpoint, write ``results.json`` (SPEC §8), register the run in the
+stage store and return ``optimized_metric`` for sweepers.
 """
 
 from __future__ import annotations
@@ -13,8 +15,9 @@ from typing import Any
 
 import hydra
 import lightning as L
-from omegaconf import DictConfig
+from omegaconf import DictConfig, OmegaConf
 
+from ego_lightning.utils import stages as store
 from ego_lightning.utils.run import (
     RunConfigInCheckpoint,
     Timer,
@@ -42,23 +45,20 @@ def train(cfg: DictConfig) -> tuple[dict, dict]:
         raise UserError("no model selected: choose an experiment, e.g. `python -m ego_lightning.train "
                         "+experiment=hand_net` (experiments are in conf/experiment/)")
     timer = Timer()
-    L.seed_everything(cfg.seed, workers=True)
     out_dir = Path(cfg.paths.output_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
 
-    upstream: dict = {}
-    model_kwargs: dict = {}
-    data_kwargs: dict = {}
-    resolver = cfg.get("upstream_resolver")
-    if resolver:  # chained stages (e.g. the regressor needs a trained hand network)
+    prepared: dict = {}
+    if cfg.get("pipeline"):  # upstream stages, the feature cache and the store key (ego_lightning.pipeline)
         with timer("upstream"):
-            resolved = instantiate_target(resolver, "upstream resolver")(cfg)
-        upstream = resolved["upstream"]
-        model_kwargs, data_kwargs = resolved.get("model_kwargs", {}), resolved.get("data_kwargs", {})
-        for k, v in resolved.get("timing", {}).items():
+            prepared = instantiate_target(cfg.pipeline, "pipeline")(cfg)
+        for k, v in prepared.get("timing", {}).items():
             timer.add(k, v)
+    upstream = prepared.get("upstream", {})
+    model_kwargs = prepared.get("model_kwargs", {})
+    L.seed_everything(cfg.seed, workers=True)  # after the upstream steps: a from-nothing run and a reusing run agree
 
-    datamodule: L.LightningDataModule = instantiate_target(cfg.data, "datamodule", **data_kwargs)
+    datamodule: L.LightningDataModule = instantiate_target(cfg.data, "datamodule")
     model: L.LightningModule = instantiate_target(cfg.model, "model", **model_kwargs)
     stage = getattr(model, "stage", type(model).__name__)
     callbacks = instantiate_dict(cfg.get("callbacks"), "callback") + [RunConfigInCheckpoint(cfg, stage)]
@@ -87,6 +87,11 @@ def train(cfg: DictConfig) -> tuple[dict, dict]:
         test_report = dict(getattr(model, "test_report", None) or {})
         if not test_report.get("metrics"):
             test_report["metrics"] = _scalar_metrics(test_trainer, "test/")
+    for cb in callbacks:  # e.g. the sim-rollout callback's final closed-loop scores
+        report = getattr(cb, "report", None)
+        if isinstance(report, dict) and report:
+            test_report.setdefault("metrics", {}).update(report.get("metrics") or {})
+            test_report.setdefault("extra", {}).update(report.get("extra") or {})
 
     for k, v in (getattr(model, "timing", None) or {}).items():
         timer.add(k, v)
@@ -98,17 +103,32 @@ def train(cfg: DictConfig) -> tuple[dict, dict]:
         metrics_per_class=test_report.get("metrics_per_class"),
         references=test_report.get("references"),
         timing=timer.as_dict(),
-        upstream={**upstream, **(test_report.get("upstream") or {})},
+        upstream=upstream,
         extra={"checkpoint": ckpt, "val": train_metrics, **(test_report.get("extra") or {})},
     )
     if cfg.get("train", True) and not trainer.fast_dev_run:
-        from ego_lightning.utils.stages import register_run
-
-        register_run(cfg, stage, ckpt, out_dir)  # a finished run is reusable by chained stages (SPEC §8)
+        register_run(cfg, ckpt, out_dir)  # a finished run is reusable by chained stages (SPEC §8)
     if test_report.get("table"):
         print(test_report["table"])
     log.info("results: %s", out_dir / "results.json")
     return res, {"trainer": trainer, "model": model, "datamodule": datamodule, "checkpoint": ckpt}
+
+
+def register_run(cfg: DictConfig, ckpt: str | Path | None, run_dir: str | Path) -> dict | None:
+    """Make a finished run (e.g. a plain ``+experiment=hand_net``) reusable from the stage store under the key
+    the pipeline gave it (``cfg.store``), unless a finished run with that key is there. Returns the record."""
+    key, root = OmegaConf.select(cfg, "store"), OmegaConf.select(cfg, "paths.stage_store")
+    if not ckpt or not Path(ckpt).is_file() or key is None or not root:
+        return None
+    if Path(run_dir).resolve() == store.stage_dir(root, key.stage, key.key).resolve():
+        return None  # trained by the pipeline's ensure_stage, which holds the lock and records it itself
+    with store.locked(root, key.stage, key.key):
+        existing = store.lookup(root, key.stage, key.key)
+        if existing is not None:
+            return existing
+        return store.record(root, key.stage, key.key, run_dir, ckpt, OmegaConf.to_container(key.deciding),
+                            versions=OmegaConf.to_container(key.versions),
+                            upstream=OmegaConf.to_container(key.upstream), results=str(Path(run_dir) / "results.json"))
 
 
 def optimized_value(res: dict, trainer: L.Trainer, name: str | None) -> float | None:

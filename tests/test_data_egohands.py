@@ -1,13 +1,16 @@
-"""EgoHands reader on hand-built fixtures in the official layout (independent of our writer)."""
+"""EgoHands reader (``data.formats.egohands``) on hand-built fixtures in the official layout (independent of our
+writer), and the Dataset / DataModule over it (``data.egohands``)."""
 
+import cv2
 import numpy as np
 import pytest
 import scipy.io
-import cv2
 
 from ego_lightning.classes import HAND_CLASSES
 from ego_lightning.data import egohands as eh
 from ego_lightning.data.errors import DataFormatError
+from ego_lightning.data.formats import egohands as fmt
+from ego_lightning.utils.errors import UserError
 
 VIDEO_FIELDS = ["video_id", "partner_video_id", "ego_viewer_id", "partner_id", "location_id", "activity_id",
                 "labelled_frames"]
@@ -42,7 +45,7 @@ def build_official(root, n_videos=2, frames=((5, {"myleft": [[11, 21], [31, 21],
 
 def test_reader_returns_the_fixture_boxes(tmp_path):
     build_official(tmp_path)
-    idx = eh.EgoHandsIndex(tmp_path, split_seed=0)
+    idx = fmt.EgoHandsIndex(tmp_path, split_seed=0)
     v = idx.videos[0]
     assert v.video_id == "CARDS_OFFICE_B_0" and v.partner_video_id == "CARDS_OFFICE_0_B"
     assert v.image_size == (160, 90)
@@ -58,7 +61,7 @@ def test_reader_returns_the_fixture_boxes(tmp_path):
 
 def test_dataset_item_resizes_boxes_with_the_image(tmp_path):
     build_official(tmp_path)
-    idx = eh.EgoHandsIndex(tmp_path)
+    idx = fmt.EgoHandsIndex(tmp_path)
     ds = eh.EgoHandsFrames(idx.items("train") + idx.items("val") + idx.items("test"), image_size=(80, 45))
     img, tgt = ds[0]
     assert img.shape == (3, 45, 80) and img.dtype.__str__() == "torch.uint8"
@@ -67,33 +70,33 @@ def test_dataset_item_resizes_boxes_with_the_image(tmp_path):
 
 
 def test_main_split_positions():
-    s = eh.split_videos(48, seed=0)
+    s = fmt.split_videos(48, seed=0)
     assert [i + 1 for i in s["test"]] == [1, 11, 13, 20, 31, 34, 38, 44]
     assert [i + 1 for i in s["val"]] == [7, 14, 28, 47]
     assert len(s["train"]) == 36 and not set(s["train"]) & (set(s["test"]) | set(s["val"]))
 
 
 def test_other_counts_get_a_seeded_split():
-    a, b, c = eh.split_videos(24, 1), eh.split_videos(24, 1), eh.split_videos(24, 2)
+    a, b, c = fmt.split_videos(24, 1), fmt.split_videos(24, 1), fmt.split_videos(24, 2)
     assert a == b and a != c
     assert (len(a["test"]), len(a["val"]), len(a["train"])) == (4, 2, 18)
 
 
 def test_missing_metadata(tmp_path):
     with pytest.raises(DataFormatError, match="metadata.mat"):
-        eh.load_metadata(tmp_path)
+        fmt.load_metadata(tmp_path)
 
 
 def test_corrupt_metadata(tmp_path):
     (tmp_path / "metadata.mat").write_bytes(b"MATLAB 5.0 MAT-file garbage" + bytes(200))
     with pytest.raises(DataFormatError, match="metadata.mat.*not a readable MATLAB file"):
-        eh.load_metadata(tmp_path)
+        fmt.load_metadata(tmp_path)
 
 
 def test_struct_without_expected_fields(tmp_path):
     build_official(tmp_path, fields=VIDEO_FIELDS[:-1], write_images=False)
     with pytest.raises(DataFormatError, match=r"\[video\].*labelled_frames"):
-        eh.load_metadata(tmp_path)
+        fmt.load_metadata(tmp_path)
 
 
 def test_listed_frame_missing_on_disk(tmp_path):
@@ -101,8 +104,8 @@ def test_listed_frame_missing_on_disk(tmp_path):
     missing = tmp_path / "_LABELLED_SAMPLES" / "CARDS_OFFICE_B_1" / "frame_0009.jpg"
     missing.unlink()
     with pytest.raises(DataFormatError, match="frame_0009.jpg.*missing"):
-        eh.EgoHandsIndex(tmp_path)
-    idx = eh.EgoHandsIndex(tmp_path, skip_bad=True)  # skip_bad: warn, count, go on
+        fmt.EgoHandsIndex(tmp_path)
+    idx = fmt.EgoHandsIndex(tmp_path, skip_bad=True)  # skip_bad: warn, count, go on
     assert sum(len(v.frames) for v in idx.videos) == 3
     assert idx.report["missing_frames"] == [str(missing)]
 
@@ -111,21 +114,21 @@ def test_undecodable_image(tmp_path):
     build_official(tmp_path)
     (tmp_path / "_LABELLED_SAMPLES" / "CARDS_OFFICE_B_0" / "frame_0005.jpg").write_bytes(b"not a jpeg")
     with pytest.raises(DataFormatError, match="frame_0005.jpg: image does not decode"):
-        eh.EgoHandsIndex(tmp_path)
+        fmt.EgoHandsIndex(tmp_path)
 
 
 def test_bad_polygon_shape_names_the_field(tmp_path):
     build_official(tmp_path, frames=((5, {"myleft": [[1, 2, 3]]}),), write_images=False)
     with pytest.raises(DataFormatError, match=r"labelled_frames\(1\)\.myleft"):
-        eh.load_metadata(tmp_path)
+        fmt.load_metadata(tmp_path)
 
 
 def test_writer_round_trip(tmp_path):
     polys = {"my_right": np.array([[10, 20], [30, 20], [30, 50]], np.float32)}
-    eh.write_metadata(tmp_path / "metadata.mat", [
+    fmt.write_metadata(tmp_path / "metadata.mat", [
         {"video_id": "V_A", "partner_video_id": "V_B", "ego_viewer_id": "A", "partner_id": "B", "location_id": "L",
          "activity_id": "CARDS", "frames": [(31, polys), (40, {})]}])
-    vids = eh.load_metadata(tmp_path)
+    vids = fmt.load_metadata(tmp_path)
     assert vids[0].frames[0].frame_num == 31
     np.testing.assert_allclose(vids[0].frames[0].polygons["my_right"], polys["my_right"])
     assert vids[0].frames[1].polygons == {}
@@ -139,8 +142,32 @@ def test_future_annotations_pair_past_image_with_present_labels(tmp_path):
     allf = tmp_path / "all"
     (allf / "CARDS_OFFICE_B_0").mkdir(parents=True)
     cv2.imwrite(str(allf / "CARDS_OFFICE_B_0" / "frame_0010.jpg"), np.zeros((90, 160, 3), np.uint8))
-    idx = eh.EgoHandsIndex(tmp_path, all_frames_dir=allf)
+    idx = fmt.EgoHandsIndex(tmp_path, all_frames_dir=allf)
     split = next(s for s, v in idx.split.items() if v)
     (item,) = idx.items(split, future_offset=30)
     assert item.image_path.name == "frame_0010.jpg" and item.frame_num == 40
     np.testing.assert_allclose(item.boxes, [[10, 20, 30, 40]])
+
+
+def test_datamodule_batches_carry_the_annotated_boxes(tmp_path):
+    build_official(tmp_path, n_videos=3)  # not 48 videos: a seeded split, each split one video
+    dm = eh.EgoHandsDataModule(root=str(tmp_path), image_size=(160, 90), batch_size=2)
+    dm.prepare_data()
+    dm.setup()
+    images, targets = next(iter(dm.test_dataloader()))
+    assert images.shape == (2, 3, 90, 160) and images.dtype.is_floating_point and float(images.max()) <= 1.0
+    by_frame = {t["frame_num"]: t for t in targets}
+    np.testing.assert_allclose(by_frame[5]["boxes"].numpy(), [[10, 20, 30, 40]])
+    np.testing.assert_allclose(by_frame[9]["boxes"].numpy(), [[100, 50, 140, 90], [0, 0, 19, 9]])
+    assert [HAND_CLASSES[i - 1] for i in by_frame[9]["labels"].tolist()] == ["my_right", "your_left"]
+    assert dm.generation_s == 0.0  # a given root is read, nothing generated
+
+
+def test_format_errors_are_user_errors_naming_file_and_field(tmp_path):
+    build_official(tmp_path, frames=((5, {"myleft": [[1, 2, 3]]}),), write_images=False)
+    with pytest.raises(UserError) as info:
+        fmt.load_metadata(tmp_path)
+    err = info.value
+    assert isinstance(err, DataFormatError) and isinstance(err, ValueError)
+    assert err.path == str(tmp_path / "metadata.mat") and err.field == "video(1).labelled_frames(1).myleft"
+    assert str(err).startswith(f"{tmp_path / 'metadata.mat'} [video(1).labelled_frames(1).myleft]: polygon must be")

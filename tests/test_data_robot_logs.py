@@ -1,4 +1,4 @@
-"""Robot logs: columns by name, samples per arm with Δ, training-only normalisation, bad input."""
+"""Robot logs: columns by name, samples per arm with Δ, raw samples of a disjoint split, bad input."""
 
 import numpy as np
 import pytest
@@ -45,16 +45,34 @@ def test_samples_pair_t_with_t_plus_delta():
     np.testing.assert_allclose(y, z[35], atol=1e-6)
 
 
-def test_normalisation_comes_from_training_logs_only(tmp_path):
+def test_both_arms_side_by_side():
+    cols = columns(100)
+    ds = rl.RobotLogSamples([cols], "both", delta=30)
+    x, y = ds[5]
+    assert ds.x.shape == (70, 2, 11) and ds.y.shape == (70, 2, 7)
+    for row, arm in enumerate(("left", "right")):
+        np.testing.assert_allclose(x[row, :7], [cols[f"{arm}_{j}"][5] for j in JOINTS], atol=1e-6)
+        np.testing.assert_allclose(y[row], [cols[f"{arm}_{j}"][35] for j in JOINTS], atol=1e-6)
+
+
+def test_datamodule_yields_raw_samples_of_disjoint_logs(tmp_path):
     for i in range(10):
         rl.write_log(tmp_path / "logs" / f"log_{i:02d}.csv", columns(80, seed=i))
     dm = rl.RobotLogDataModule(root=str(tmp_path), delta=30)
     dm.setup()
-    train_x = rl.RobotLogSamples([rl.read_log(tmp_path / "logs" / f"{n}.csv") for n in dm.split["train"]], "right", 30).x
-    np.testing.assert_allclose(dm.norm.x_mean, train_x.mean(0), rtol=1e-5)
-    assert not set(dm.split["train"]) & set(dm.split["test"])
-    xb, yb = next(iter(dm.train_dataloader()))
-    assert xb.shape[1] == 11 and yb.shape[1] == 7
+    assert dm.root_dir == tmp_path
+    assert not set(dm.split["train"]) & (set(dm.split["test"]) | set(dm.split["val"]))
+    for split in ("train", "val", "test"):  # each split holds exactly its own logs' samples, unscaled
+        logs = [rl.read_log(tmp_path / "logs" / f"{n}.csv") for n in dm.split[split]]
+        np.testing.assert_array_equal(dm.datasets[split].x, rl.RobotLogSamples(logs, "right", 30).x)
+    xb, yb = next(iter(dm.test_dataloader()))  # batches are raw radians and pixels: the model normalises
+    assert xb.shape[1:] == (11,) and yb.shape[1:] == (7,)
+    first = rl.read_log(tmp_path / "logs" / f"{dm.split['test'][0]}.csv")
+    np.testing.assert_allclose(xb[0, :7].numpy(), [first[f"right_{j}"][0] for j in JOINTS], atol=1e-6)
+    np.testing.assert_allclose(xb[0, 7:].numpy(), [first["right_u"][0], first["right_v"][0], first["right_u"][30],
+                                                   first["right_v"][30]], rtol=1e-6)
+    np.testing.assert_allclose(yb[0].numpy(), [first[f"right_{j}"][30] for j in JOINTS], atol=1e-6)
+    assert not hasattr(dm, "norm")
 
 
 def write_raw(path, header, rows):

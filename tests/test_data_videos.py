@@ -1,4 +1,5 @@
-"""Interaction videos: index, decoding (mp4 and frame folders), windows and their targets, bad input."""
+"""Interaction videos: index, decoding (mp4 and frame folders) and window indices (``data.formats.videos``),
+windows and their targets (``data.videos``), bad input."""
 
 import cv2
 import numpy as np
@@ -6,6 +7,7 @@ import pytest
 
 from ego_lightning.data import videos as vd
 from ego_lightning.data.errors import DataFormatError
+from ego_lightning.data.formats import videos as vf
 
 
 def frame_value(t):
@@ -35,7 +37,7 @@ def make_folder(root, clips=(("a", 50, "mp4"), ("b", 45, "frames"), ("short", 20
 
 @pytest.mark.parametrize("k,delta", [(1, 30), (5, 30), (10, 30), (3, 0)])
 def test_window_indices_follow_the_paper(k, delta):
-    w = vd.window_indices(50, k, delta)
+    w = vf.window_indices(50, k, delta)
     inputs, target = w[0]
     assert inputs == list(range(0, k)) and target == k - 1 + delta  # t-K+1 ... t, target t+Δ
     inputs, target = w[-1]
@@ -45,17 +47,17 @@ def test_window_indices_follow_the_paper(k, delta):
 
 
 def test_window_start_reading_of_the_authors_code():
-    w = vd.window_indices(50, 10, 30, delta_from="window_start")
+    w = vf.window_indices(50, 10, 30, delta_from="window_start")
     assert w[0] == (list(range(10)), 30) and w[-1][1] == 49
 
 
 def test_too_short_clip_gives_no_window():
-    assert vd.window_indices(39, 10, 30) == [] and len(vd.window_indices(40, 10, 30)) == 1
+    assert vf.window_indices(39, 10, 30) == [] and len(vf.window_indices(40, 10, 30)) == 1
 
 
 def test_windows_decode_the_right_frames(tmp_path, caplog):
     root = make_folder(tmp_path)
-    videos = vd.InteractionVideos(root, image_size=(32, 24), cache_dir=tmp_path / "cache")
+    videos = vf.InteractionVideos(root, image_size=(32, 24), cache_dir=tmp_path / "cache")
     with caplog.at_level("WARNING"):
         ds = vd.FrameWindows(videos, ["a", "b", "short"], k=10, delta=15)
     assert ds.skipped == ["short"] and "skipped 1 of 3 clips shorter than" in caplog.text
@@ -77,21 +79,21 @@ def test_windows_decode_the_right_frames(tmp_path, caplog):
 def test_no_usable_clip_is_an_error(tmp_path):
     root = make_folder(tmp_path, clips=(("short", 20, "mp4"),))
     with pytest.raises(ValueError, match="no clip .* long enough"):
-        vd.FrameWindows(vd.InteractionVideos(root), ["short"], k=10, delta=30)
+        vd.FrameWindows(vf.InteractionVideos(root), ["short"], k=10, delta=30)
 
 
 def test_boxes_csv(tmp_path):
     root = make_folder(tmp_path)
-    assert vd.InteractionVideos(root).boxes("a") == {3: [{"hand": "my_right", "box": [1.0, 2.0, 10.0, 20.0]}]}
+    assert vf.InteractionVideos(root).boxes("a") == {3: [{"hand": "my_right", "box": [1.0, 2.0, 10.0, 20.0]}]}
     (root / "boxes" / "a.csv").write_text("frame,hand,x1,y1,x2\n")
     with pytest.raises(DataFormatError, match=r"a.csv \[y2\]: missing columns"):
-        vd.read_boxes(root / "boxes" / "a.csv")
+        vf.read_boxes(root / "boxes" / "a.csv")
 
 
 def test_undecodable_video_names_the_file(tmp_path):
     root = make_folder(tmp_path)
     (root / "clips" / "a.mp4").write_bytes(b"\x00" * 1000)
-    videos = vd.InteractionVideos(root, cache_dir=tmp_path / "cache")
+    videos = vf.InteractionVideos(root, cache_dir=tmp_path / "cache")
     with pytest.raises(DataFormatError, match="a.mp4"):
         videos.frames("a")[0]
 
@@ -100,16 +102,31 @@ def test_index_missing_column_and_missing_clip(tmp_path):
     root = make_folder(tmp_path)
     (root / "index.csv").write_text("clip_id,task,fps\na,push_trivet,30\n")
     with pytest.raises(DataFormatError, match=r"index.csv \[num_frames\]"):
-        vd.read_index(root)
+        vf.read_index(root)
     (root / "index.csv").write_text("clip_id,task,fps,num_frames\na,push_trivet,30,50\nghost,clear_table,30,50\n")
     with pytest.raises(DataFormatError, match="ghost.mp4.*no video file"):
-        vd.InteractionVideos(root)
-    assert list(vd.InteractionVideos(root, skip_bad=True).clips) == ["a"]
+        vf.InteractionVideos(root)
+    assert list(vf.InteractionVideos(root, skip_bad=True).clips) == ["a"]
 
 
 def test_split_is_seeded_and_disjoint():
     ids = [f"c{i:02d}" for i in range(47)]
-    s = vd.split_clips(ids, 15, 4, seed=0)
+    s = vf.split_clips(ids, 15, 4, seed=0)
     assert (len(s["train"]), len(s["val"]), len(s["test"])) == (28, 4, 15)
-    assert s == vd.split_clips(ids, 15, 4, seed=0) and s != vd.split_clips(ids, 15, 4, seed=1)
+    assert s == vf.split_clips(ids, 15, 4, seed=0) and s != vf.split_clips(ids, 15, 4, seed=1)
     assert not set(s["test"]) & set(s["train"]) and not set(s["val"]) & set(s["train"])
+
+
+def test_datamodule_splits_clips_into_windows(tmp_path):
+    root = make_folder(tmp_path, clips=tuple((f"c{i}", 40, "frames") for i in range(5)))
+    dm = vd.InteractionVideoDataModule(root=str(root), k=5, delta=10, image_size=(32, 24), n_test=1, n_val=1,
+                                       batch_size=4, cache_dir=str(tmp_path / "cache"))
+    dm.setup()
+    assert sorted(c for ids in dm.split.values() for c in ids) == [f"c{i}" for i in range(5)]
+    assert {s: len(ids) for s, ids in dm.split.items()} == {"train": 3, "val": 1, "test": 1}
+    assert len(dm.datasets["test"]) == 40 - 4 - 10
+    batch = next(iter(dm.test_dataloader()))
+    assert batch["frames"].shape == (4, 5, 3, 24, 32) and batch["target"].shape == (4, 3, 24, 32)
+    assert batch["frame"].tolist() == [4, 5, 6, 7] and batch["target_frame"].tolist() == [14, 15, 16, 17]
+    np.testing.assert_allclose(batch["target"].float().mean(dim=(1, 2, 3)).numpy(),
+                               [frame_value(t) for t in range(14, 18)], atol=4)

@@ -1,5 +1,5 @@
-"""The manipulation network m and base control: layers, normalisation, overfitting a small log, offline metrics,
-checkpoints, joint-limit clipping."""
+"""The manipulation network m and base control: layers, the policy's normalisation, overfitting a small log,
+offline metrics, checkpoints (read back as a plain ManipulationPolicy), joint-limit clipping."""
 
 from __future__ import annotations
 
@@ -10,9 +10,9 @@ import torch
 
 from ego_lightning.classes import ARMS, JOINTS
 from ego_lightning.data import robot_logs as rl
-from ego_lightning.models.manipulation import ManipulationMLP, layer_widths
-from ego_lightning.modules.manipulation import ManipulationModule, load_manipulation
-from ego_lightning.utils.run import UserError
+from ego_lightning.checkpoints import CheckpointError, manipulation_from, read
+from ego_lightning.models.manipulation import ManipulationMLP, ManipulationPolicy, layer_widths
+from ego_lightning.modules.manipulation import ManipulationModule
 
 
 @pytest.fixture(scope="module")
@@ -35,7 +35,7 @@ def log_root(tmp_path_factory):
 
 
 def _dm(root, **kw):
-    return rl.RobotLogDataModule(root=str(root), arm="both", normalise=False, batch_size=64, **kw)
+    return rl.RobotLogDataModule(root=str(root), arm="both", batch_size=64, **kw)
 
 
 def _fit(root, epochs, tmp_path, **model_kw):
@@ -52,12 +52,39 @@ def _fit(root, epochs, tmp_path, **model_kw):
 def test_paper_layers_and_inputs():
     assert layer_widths(ManipulationMLP(11)) == [32, 32, 32, 16, 16, 16, 7]
     m = ManipulationModule(variants=["ours", "base"])
-    assert set(m.nets) == {f"{v}_{a}" for v in ("ours", "base") for a in ARMS}  # one network per arm
-    assert m.nets["ours_right"].in_dim == 11 and m.nets["base_left"].in_dim == 2
+    assert isinstance(m.policy, ManipulationPolicy) and m.variants == ("ours", "base")
+    nets = m.policy.nets
+    assert set(nets) == {f"{v}_{a}" for v in ("ours", "base") for a in ARMS}  # one network per arm
+    assert nets["ours_right"].in_dim == 11 and nets["base_left"].in_dim == 2
+    assert all(k.startswith("policy.") for k in m.state_dict())  # the module adds nothing of its own
     with pytest.raises(ValueError, match="model.variants"):
         ManipulationModule(variants=["mine"])
     with pytest.raises(ValueError, match="model.target"):
-        ManipulationModule(target="delta")
+        ManipulationPolicy(target="delta")
+
+
+@pytest.mark.parametrize("target", ["offset", "absolute"])
+def test_policy_maths_is_the_normalised_mlp(target):
+    """predict_joints is exactly decode(net(normalised inputs)) with the statistics fitted from raw samples, and
+    encode_target inverts the decoding (the maths the module had before the policy owned it)."""
+    rng = np.random.default_rng(1)
+    x = rng.normal([0.1] * 7 + [120, 70, 125, 72], [0.3] * 7 + [40, 20, 40, 20], size=(50, 2, 11)).astype(np.float32)
+    y = (x[:, :, :7] + rng.normal(0, 0.05, size=(50, 2, 7))).astype(np.float32)
+    torch.manual_seed(0)
+    p = ManipulationPolicy(["ours", "base"], target=target).eval()
+    p.fit_statistics(x, y)
+    np.testing.assert_allclose(p.d_std_left.numpy(), (y[:, 0] - x[:, 0, :7]).std(0) + 1e-6, rtol=1e-5)
+    xt, yt = torch.as_tensor(x[:, 1]), torch.as_tensor(y[:, 1])
+    z, y0, yf = xt[:, :7], xt[:, 7:9], xt[:, 9:11]
+    with torch.no_grad():
+        out = p.nets["ours_right"]((xt - p.x_mean_right) / p.x_std_right)
+        ref = z + out * p.d_std_right + p.d_mean_right if target == "offset" else out * p.z_std_right + p.z_mean_right
+        torch.testing.assert_close(p.predict_joints("ours", "right", z, y0, yf), ref, rtol=0, atol=0)
+        out = p.nets["base_right"]((yf - p.x_mean_right[9:11]) / p.x_std_right[9:11])
+        torch.testing.assert_close(p.predict_joints("base", "right", z, y0, yf), out * p.z_std_right + p.z_mean_right,
+                                   rtol=0, atol=0)
+        enc = p.encode_target("ours", "right", yt, z)
+        torch.testing.assert_close(p.decode("ours", "right", enc, z), yt, rtol=1e-5, atol=1e-5)
 
 
 def test_both_arms_samples_and_training_statistics(log_root):
@@ -70,16 +97,9 @@ def test_both_arms_samples_and_training_statistics(log_root):
                         enable_checkpointing=False)
     trainer.fit(model, datamodule=dm)  # setup copies the training split's statistics
     train_x = dm.datasets["train"].x
-    np.testing.assert_allclose(model.x_mean_right.numpy(), train_x[:, 1].mean(0), rtol=1e-4, atol=1e-4)
-    assert model.camera["width"] == 256  # the logs' camera travels with the module
-
-
-def test_refuses_normalised_batches(log_root):
-    dm = rl.RobotLogDataModule(root=str(log_root), arm="both")
-    trainer = L.Trainer(max_epochs=1, logger=False, enable_progress_bar=False, enable_model_summary=False,
-                        enable_checkpointing=False)
-    with pytest.raises(ValueError, match="normalise=false"):
-        trainer.fit(ManipulationModule(), datamodule=dm)
+    np.testing.assert_allclose(model.policy.x_mean_right.numpy(), train_x[:, 1].mean(0), rtol=1e-4, atol=1e-4)
+    assert model.policy.camera["width"] == 256  # the logs' camera travels with the policy
+    assert model.policy.delta == 30
 
 
 def test_m_overfits_a_small_log(log_root):
@@ -89,7 +109,7 @@ def test_m_overfits_a_small_log(log_root):
     ds = dm.datasets["train"]
     x, y = torch.as_tensor(ds.x), torch.as_tensor(ds.y)
     model = ManipulationModule()
-    model.fit_statistics(ds.x, ds.y)
+    model.policy.fit_statistics(ds.x, ds.y)
     opt = torch.optim.Adam(model.parameters(), lr=0.02)
     for _ in range(200):  # the module's own loss, full batch
         opt.zero_grad()
@@ -97,7 +117,7 @@ def test_m_overfits_a_small_log(log_root):
         loss.backward()
         opt.step()
     with torch.no_grad():
-        pred = torch.stack([model.predict_joints("ours", a, x[:, i, :7], x[:, i, 7:9], x[:, i, 9:11])
+        pred = torch.stack([model.policy.predict_joints("ours", a, x[:, i, :7], x[:, i, 7:9], x[:, i, 9:11])
                             for i, a in enumerate(ARMS)], 1)
     rmse = float(((pred - y) ** 2).mean().sqrt())
     still = float(((x[:, :, :7] - y) ** 2).mean().sqrt())
@@ -115,20 +135,45 @@ def test_offline_report_and_checkpoint_round_trip(log_root, tmp_path):
     assert rep["references"]["ik"]["metrics"]["reach_error_px"]["mean"] < 5.0
     ckpt = tmp_path / "m.ckpt"
     trainer.save_checkpoint(ckpt)
-    back = load_manipulation(ckpt)
-    assert back.variants == ("ours", "base") and back.camera == model.camera
-    z = torch.zeros(1, 7)
-    y2 = torch.tensor([[100.0, 80.0]])
-    torch.testing.assert_close(back.predict_joints("base", "left", z, y2, y2),
-                               model.cpu().predict_joints("base", "left", z, y2, y2))
+    loaded = read(ckpt, expect_stage="manipulation")
+    back = manipulation_from(loaded)
+    assert isinstance(back, ManipulationPolicy) and not back.training
+    assert back.variants == ("ours", "base") and back.camera == model.policy.camera and back.delta == 30
+    x = torch.as_tensor(dm.datasets["test"].x[:16])
+    model.cpu()
+    with torch.no_grad():
+        for v in back.variants:  # the same weights give bit-identical joints
+            for i, a in enumerate(ARMS):
+                args = (x[:, i, :7], x[:, i, 7:9], x[:, i, 9:11])
+                torch.testing.assert_close(back.predict_joints(v, a, *args), model.policy.predict_joints(v, a, *args),
+                                           rtol=0, atol=0)
+    # state dicts of checkpoints written before the policy existed (bare keys) load the same
+    legacy = {**loaded, "state_dict": {k[len("policy."):]: t for k, t in loaded["state_dict"].items()}}
+    old = ManipulationPolicy.from_checkpoint(legacy)
+    torch.testing.assert_close(old.predict_joints("ours", "left", *args), back.predict_joints("ours", "left", *args),
+                               rtol=0, atol=0)
 
 
-def test_wrong_checkpoints_are_refused(tmp_path):
-    with pytest.raises(UserError, match="does not exist"):
-        load_manipulation(tmp_path / "none.ckpt")
-    torch.save({"state_dict": {}, "ego_lightning": {"stage": "hand_net"}}, tmp_path / "h.ckpt")
-    with pytest.raises(UserError, match="stage 'hand_net', expected 'manipulation'"):
-        load_manipulation(tmp_path / "h.ckpt")
+def test_checkpoint_keeps_the_run_config_and_refuses_other_stages(log_root, tmp_path):
+    from omegaconf import OmegaConf
+
+    from ego_lightning.utils.run import RunConfigInCheckpoint
+
+    L.seed_everything(0)
+    trainer = L.Trainer(max_epochs=1, accelerator="cpu", logger=False, enable_progress_bar=False,
+                        enable_model_summary=False, enable_checkpointing=False, default_root_dir=tmp_path,
+                        callbacks=[RunConfigInCheckpoint(OmegaConf.create({"experiment": "manipulation"}), "manipulation")])
+    trainer.fit(ManipulationModule(), datamodule=_dm(log_root))
+    trainer.save_checkpoint(tmp_path / "m.ckpt")
+    meta = read(tmp_path / "m.ckpt")["ego_lightning"]
+    assert meta["run_config"] == {"experiment": "manipulation"}  # what the callback stored is kept
+    assert meta["stage"] == "manipulation" and meta["variants"] == ["ours"] and meta["delta"] == 30
+    assert meta["camera"]["width"] == 256
+    with pytest.raises(ValueError, match="stage 'hand_net'"):
+        ManipulationPolicy.from_checkpoint({"state_dict": {}, "ego_lightning": {"stage": "hand_net"}})
+    torch.save({"state_dict": {}, "ego_lightning": {"stage": "hand_net", "format": meta["format"]}}, tmp_path / "h.ckpt")
+    with pytest.raises(CheckpointError, match="stage 'hand_net'"):
+        manipulation_from(read(tmp_path / "h.ckpt"))
 
 
 def test_out_of_limit_angles_are_clipped_with_a_counted_warning(log_root, tmp_path, caplog):
@@ -168,7 +213,6 @@ def test_joint_noise_copies_are_consistent_perturbed_poses(log_root):
     dz = x[n:, :, :7] - np.concatenate([x0[:, :, :7]] * 2)
     assert 0.08 < dz.std() < 0.16  # perturbed (clipping at the limits shrinks the spread a little)
     np.testing.assert_array_equal(dm.datasets["val"].x, plain.datasets["val"].x)  # val/test as logged
-    np.testing.assert_allclose(dm.norm.x_mean, plain.norm.x_mean)
     cam = CameraCalibration.from_json(log_root / "camera.json")
     robot = Baxter(table=False)
     try:

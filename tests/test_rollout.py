@@ -150,7 +150,7 @@ def test_callback_runs_on_a_tiny_trainer_and_logs_its_keys(tmp_path):
                 cols[f"{arm}_{j}"] = rng.uniform(-0.3, 0.3, 60) + (0.8 if j == "e1" else 0.0)
         rl.write_log(tmp_path / "logs" / f"log_{i}.csv", cols)
     baxter_head_camera(256, 144).to_json(tmp_path / "camera.json")
-    dm = rl.RobotLogDataModule(root=str(tmp_path), arm="both", normalise=False)
+    dm = rl.RobotLogDataModule(root=str(tmp_path), arm="both")
     cb = SimRollout(combinations=[{"name": "Oracle perception + Our control", "perception": "oracle", "control": "ours"},
                                   {"name": "Base SSD + Our control", "perception": "ssd_future", "control": "ours"}],
                     episodes=1, tasks=["push_trivet"], frames={"push_trivet": 40}, videos=1, image_size=(128, 72),

@@ -1,4 +1,5 @@
-"""generate -> load -> stats round trip for all three kinds; determinism; atomic, cached generation; the CLI."""
+"""generate -> load -> stats round trip for all three kinds; determinism; atomic, cached generation keyed per kind;
+the format modules' independence from torch; the CLI."""
 
 import hashlib
 import json
@@ -8,13 +9,15 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from omegaconf import OmegaConf
 
 from ego_lightning.classes import HAND_CLASSES
-from ego_lightning.data import egohands as eh
+from ego_lightning.config import load_scale
 from ego_lightning.data import inspect as ins
 from ego_lightning.data import robot_logs as rl
-from ego_lightning.data import synthetic, videos as vd
-from ego_lightning.config import load_scale
+from ego_lightning.data import synthetic
+from ego_lightning.data.formats import egohands as eh
+from ego_lightning.data.formats import videos as vd
 
 TINY = load_scale("tiny")
 
@@ -32,10 +35,10 @@ def test_egohands_round_trip(tiny_data):
     root = tiny_data / "egohands"
     idx = eh.EgoHandsIndex(root)
     assert len(idx.videos) == 48
-    assert all(len(v.frames) == TINY.egohands_frames_per_video for v in idx.videos)
+    assert all(len(v.frames) == TINY.egohands.frames_per_video for v in idx.videos)
     assert idx.videos[0].image_size == tuple(TINY.image_size)
     s = ins.stats_egohands(root)
-    assert s["videos"] == 48 and s["frames"] == 48 * TINY.egohands_frames_per_video
+    assert s["videos"] == 48 and s["frames"] == 48 * TINY.egohands.frames_per_video
     assert s["split"] == "MainSplit" and s["split_videos"] == {"train": 36, "val": 4, "test": 8}
     assert all(s["boxes_per_class"][c] > 0 for c in HAND_CLASSES) and not s["missing_files"]
     # boxes equal the extents of the polygons written to polygons.mat beside the frames
@@ -43,7 +46,7 @@ def test_egohands_round_trip(tiny_data):
 
     v = idx.videos[5]
     polys = scipy.io.loadmat(str(root / eh.LABELLED_DIR / v.video_id / "polygons.mat"))["polygons"]
-    assert polys.shape == (1, TINY.egohands_frames_per_video)
+    assert polys.shape == (1, TINY.egohands.frames_per_video)
     fr = v.frames[0]
     for box, lab in zip(fr.boxes, fr.labels):
         p = np.asarray(polys[0, 0][["myleft", "myright", "yourleft", "yourright"][lab - 1]], float) - 1
@@ -57,8 +60,8 @@ def test_egohands_round_trip(tiny_data):
 def test_videos_round_trip(tiny_data):
     root = tiny_data / "videos"
     clips = vd.read_index(root)
-    assert len(clips) == TINY.clips and {c.task for c in clips} == {"clear_table", "push_trivet"}
-    lo, hi = TINY.clip_frames
+    assert len(clips) == TINY.videos.clips and {c.task for c in clips} == {"clear_table", "push_trivet"}
+    lo, hi = TINY.videos.clip_frames
     assert all(lo <= c.num_frames <= hi for c in clips)
     videos = vd.InteractionVideos(root)
     frames = videos.frames(clips[0].clip_id)
@@ -67,22 +70,26 @@ def test_videos_round_trip(tiny_data):
     boxes = videos.boxes(clips[0].clip_id)
     assert set(boxes) == set(range(clips[0].num_frames))
     s = ins.stats_videos(root, k=10, delta=30)
-    assert s["clips"] == TINY.clips and s["frames"] == sum(c.num_frames for c in clips)
+    assert s["clips"] == TINY.videos.clips and s["frames"] == sum(c.num_frames for c in clips)
     assert not s["missing_files"] and not s["unreadable_files"]
 
 
 def test_robot_logs_round_trip(tiny_data):
     root = tiny_data / "robot_logs"
     paths = rl.list_logs(root)
-    assert len(paths) == TINY.logs
+    assert len(paths) == TINY.robot_logs.logs
     cols = rl.read_log(paths[0])
-    assert len(cols["t"]) == TINY.log_frames
+    assert len(cols["t"]) == TINY.robot_logs.log_frames
     np.testing.assert_allclose(np.diff(cols["t"]), 1 / 30, atol=1e-5)
     s = ins.stats_robot_logs(root)
-    assert s["logs"] == TINY.logs and s["camera"] == {"width": TINY.image_size[0], "height": TINY.image_size[1]}
+    assert s["logs"] == TINY.robot_logs.logs and s["camera"] == {"width": TINY.image_size[0], "height": TINY.image_size[1]}
     dm = rl.RobotLogDataModule(root=str(root))
     dm.setup()
     assert len(dm.datasets["train"]) > 0
+    meta = json.loads((root / "GENERATED.json").read_text())
+    assert meta["version"] == synthetic.kind_version("robot_logs") and meta["kind"] == "robot_logs"
+    assert meta["scale"] == {"name": "tiny", "image_size": list(TINY.image_size),
+                             "robot_logs": {"logs": TINY.robot_logs.logs, "log_frames": TINY.robot_logs.log_frames}}
 
 
 def test_same_seed_same_bytes_other_seed_differs(tmp_path):
@@ -115,16 +122,82 @@ def test_interrupted_generation_is_redone(tmp_path, monkeypatch):
     assert out2 == out and secs2 == 0.0  # cached
 
 
+def keys_of(scale, seed=0):
+    return {kind: synthetic.cache_key(scale, seed, kind) for kind in synthetic.KINDS}
+
+
 def test_cache_key_changes_with_the_scale_values_of_its_kind_and_seed():
-    sc = dict(load_scale("tiny"))
-    k0 = {kind: synthetic.cache_key(sc, 0, kind) for kind in synthetic.KINDS}
+    sc = OmegaConf.to_container(load_scale("tiny"))
+    k0 = keys_of(sc)
     assert len(set(k0.values())) == 3
     assert k0["videos"] == synthetic.cache_key("tiny", 0, "videos") != synthetic.cache_key("tiny", 1, "videos")
-    sc["clips"] = 13
-    assert synthetic.cache_key(sc, 0, "videos") != k0["videos"]
-    assert synthetic.cache_key(sc, 0, "egohands") == k0["egohands"]  # more clips leave EgoHands (and hand nets) alone
-    sc["image_size"] = [64, 36]
-    assert all(synthetic.cache_key(sc, 0, kind) != k0[kind] for kind in synthetic.KINDS)
+    more_clips = {**sc, "videos": {**sc["videos"], "clips": 13}}
+    k1 = keys_of(more_clips)
+    assert k1["videos"] != k0["videos"]
+    assert k1["egohands"] == k0["egohands"] and k1["robot_logs"] == k0["robot_logs"]  # hand nets left alone
+    k2 = keys_of({**sc, "egohands": {"frames_per_video": 9}})
+    assert k2["egohands"] != k0["egohands"] and k2["videos"] == k0["videos"] and k2["robot_logs"] == k0["robot_logs"]
+    # a stage's schedule is no data setting: it leaves every kind's data alone
+    assert keys_of({**sc, "hand_net": {**sc["hand_net"], "epochs": 99}, "batch_size": 3}) == k0
+    smaller = {**sc, "image_size": [64, 36]}
+    assert all(synthetic.cache_key(smaller, 0, kind) != k0[kind] for kind in synthetic.KINDS)
+
+
+def test_a_scale_without_the_kinds_subtree_is_a_clear_error():
+    sc = OmegaConf.to_container(load_scale("tiny"))
+    del sc["videos"]
+    with pytest.raises(ValueError, match=r"lacks keys \['videos'\]"):
+        synthetic.cache_key(sc, 0, "videos")
+    assert synthetic.cache_key(sc, 0, "egohands") == synthetic.cache_key("tiny", 0, "egohands")
+
+
+def test_each_kind_has_its_own_generator_version(monkeypatch):
+    from ego_lightning import world
+    from ego_lightning.sim import operator
+
+    versions = {kind: synthetic.kind_version(kind) for kind in synthetic.KINDS}
+    assert versions == {"egohands": f"{world.EGOHANDS_VERSION}-f1", "videos": f"{world.CLIPS_VERSION}-f1",
+                        "robot_logs": f"operator-{operator.GENERATOR_VERSION}-f1"}
+    k0 = keys_of("tiny")
+    assert all(versions[kind] in k0[kind] for kind in synthetic.KINDS)
+    with monkeypatch.context() as m:  # a new clip generator: new interaction videos, the same EgoHands set
+        m.setattr(world, "CLIPS_VERSION", "world-2")
+        assert synthetic.kind_version("videos") == "world-2-f1"
+        k1 = keys_of("tiny")
+        assert k1["videos"] != k0["videos"] and k1["egohands"] == k0["egohands"] and k1["robot_logs"] == k0["robot_logs"]
+    with monkeypatch.context() as m:  # and vice versa
+        m.setattr(world, "EGOHANDS_VERSION", "world-2")
+        k2 = keys_of("tiny")
+        assert k2["egohands"] != k0["egohands"] and k2["videos"] == k0["videos"] and k2["robot_logs"] == k0["robot_logs"]
+    with monkeypatch.context() as m:  # a kind's writer has its own format version too
+        m.setitem(synthetic.FORMAT_VERSIONS, "robot_logs", "2")
+        k3 = keys_of("tiny")
+        assert k3["robot_logs"] != k0["robot_logs"] and {k3["egohands"], k3["videos"]} == {k0["egohands"], k0["videos"]}
+    assert keys_of("tiny") == k0
+
+
+def test_formats_generator_and_inspect_need_no_torch():
+    """The readers and writers are plain I/O: the generator and ``stats``/``show`` run without torch or Lightning."""
+    code = ("import sys\n"
+            "import ego_lightning.data.formats.egohands, ego_lightning.data.formats.videos\n"
+            "import ego_lightning.data.formats.robot_logs, ego_lightning.data.synthetic, ego_lightning.data.inspect\n"
+            "print(sorted(m for m in ('torch', 'lightning', 'torchvision') if m in sys.modules))\n")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, check=False)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.strip() == "[]"
+
+
+def test_the_datamodule_modules_re_export_the_format_names():
+    from ego_lightning.data import egohands as deh
+    from ego_lightning.data import videos as dvd
+    from ego_lightning.data.formats import robot_logs as frl
+
+    for mod, fmt in ((deh, eh), (dvd, vd), (rl, frl)):
+        assert set(mod.__all__) <= set(dir(mod))
+        shared = [n for n in mod.__all__ if hasattr(fmt, n)]
+        assert shared and all(getattr(mod, n) is getattr(fmt, n) for n in shared)
+    for dm in (deh.EgoHandsDataModule, dvd.InteractionVideoDataModule, rl.RobotLogDataModule):
+        assert dm.__doc__ and dm.synthetic_kind in synthetic.KINDS
 
 
 def cli(*args):

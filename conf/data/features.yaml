@@ -1,6 +1,6 @@
 # Interaction videos (SPEC §2.2) as K-windows of cached hand-network features F = g(X) (the regressor's input).
 _target_: ego_lightning.data.features.FeatureWindowDataModule
-hand_net_ckpt: null          # set by the upstream resolver
+features_dir: null         # the feature cache folder; set by the pipeline (ego_lightning.pipeline.feature_step)
 root: null                   # an interaction-video folder; null = the synthetic clips
 k: 10
 delta: 30
@@ -12,7 +12,7 @@ n_val: ${scale.regressor.val_clips}
 split_seed: ${data_seed}
 batch_size: ${scale.batch_size}
 num_workers: 0
-cache_dir: ${paths.data_dir}/cache/features   # one folder per (hand-network checkpoint, data, frame size)
+cache_dir: ${paths.data_dir}/cache/features   # one folder per (g weights, data, frame size)
 feature_dtype: float16
 feature_batch_size: 32
 skip_bad: false

@@ -11,5 +11,4 @@ synthetic:
   scale: ${scale}
   seed: ${data_seed}
   data_dir: ${paths.data_dir}
-normalise: true
 clip_to_limits: true

@@ -16,7 +16,6 @@ model:
 
 data:
   arm: both
-  normalise: false
 
 trainer:
   max_epochs: ${scale.manipulation.epochs}

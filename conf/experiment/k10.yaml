@@ -2,7 +2,7 @@
 # Future regression from the K=10 most recent frames (paper Tables I-III, "Deep regressor K=10").
 #   python -m ego_lightning.train +experiment=k10 [scale=tiny|default|paper] [hand_net_ckpt=PATH] [model/regressor=paper]
 # Without hand_net_ckpt the hand network of this scale / seed / data_seed is reused from the stage store
-# (paths.stage_store) or trained there first; "upstream_resolver.overrides=['model/backbone=paper','model/autoencoder=paper']" changes it.
+# (paths.stage_store) or trained there first; "pipeline.upstream.hand_net.overrides=['model/backbone=paper']" changes it.
 defaults:
   - override /data: features
   - override /model: regressor
@@ -10,11 +10,11 @@ defaults:
 experiment: k10
 tags: [regressor, k10]
 hand_net_ckpt: null
-upstream_resolver:
-  _target_: ego_lightning.utils.stages.resolve_hand_net
-  _partial_: true
-  experiment: hand_net
-  overrides: []
+pipeline:
+  upstream:
+    hand_net:
+      experiment: hand_net
+      overrides: []
 data:
   k: 10
 trainer:

@@ -19,7 +19,6 @@ model:
 
 data:
   arm: both
-  normalise: false
   # Joint-noise augmentation (ego_lightning.data.robot_logs): copies of every training sample with Z_t
   # perturbed and Y_t re-projected, so m learns to come back to the operator's postures in closed loop.
   joint_noise_copies: 3

@@ -8,7 +8,7 @@ _target_: ego_lightning.modules.regressor.FutureRegressorModule
 _convert_: all
 k: ${data.k}
 delta: ${data.delta}
-hand_net_ckpt: null          # set by the upstream resolver (top-level `hand_net_ckpt=` or the stage store)
+hand_net_ckpt: null          # recorded by the pipeline (top-level `hand_net_ckpt=` or the stage store)
 optimizer:
   lr: 0.001
   weight_decay: 0.0001

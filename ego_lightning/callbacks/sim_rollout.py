@@ -2,17 +2,21 @@
 
 Every ``every_n_epochs`` epochs (0: never) and always at the end of training, :class:`SimRollout` runs seeded
 episodes (seeds ``seed … seed+episodes-1``) of each task for each configured combination of perception and
-control, with :func:`ego_lightning.sim.episode.run_episode`. Control ``ours`` / ``base`` is the
-:class:`~ego_lightning.modules.manipulation.ManipulationModule` being trained; ``ik`` and ``hold`` need no
-network. It logs, per combination ``<c>`` (its name made a key: "Oracle perception + Our control" ->
-``oracle_ours``) and task:
+control through :func:`ego_lightning.sim.evaluate.evaluate` (the loop ``python -m ego_lightning.rollout`` runs,
+with the same shared episode settings, the ``sim`` config node). Control ``ours`` / ``base`` is the
+:class:`~ego_lightning.models.manipulation.ManipulationPolicy` of the module being trained (``pl_module.policy``);
+perception ``ours`` needs ``perception_ckpt`` (a future-regressor checkpoint, read once with
+:mod:`ego_lightning.checkpoints`); ``ik`` and ``hold`` need no network. Per combination ``<c>`` (its
+perception and control made a key: ``oracle_ours``) and task:
 
-- ``sim/<task>/success_rate``, ``sim/push_trivet/trivet_progress_cm``, ``sim/clear_table/cleared_fraction``,
-  ``sim/<task>/hand_path_error_px`` (the first combination also under these bare names; every combination
-  under ``sim/<c>/<task>/...``) to the loggers (TensorBoard);
-- the final rollout's numbers into ``pl_module.test_report["metrics"]`` (``{"mean", "std", "n"}`` over
-  episodes) and ``pl_module.test_report["extra"]["sim_rollout"]`` (per combination: metrics, the per-episode
-  records, or ``"not yet: <why>"``), which ``ego_lightning.train`` writes into ``results.json``;
+- the means of ``success_rate``, ``push_trivet/trivet_progress_cm``, ``clear_table/cleared_fraction`` and
+  ``hand_path_error_px`` go to the loggers and into ``trainer.callback_metrics`` as ``sim/<c>/<task>/<name>``,
+  the first combination with numbers also as ``sim/<task>/<name>`` (Lightning refuses ``self.log`` in
+  ``on_train_end``, so the callback logs through the loggers and the callback metrics itself);
+- after the final rollout, :attr:`SimRollout.report` holds ``{"metrics": {key: {"mean", "std", "n"}},
+  "extra": {"sim_rollout": ...}}`` for ``results.json``, and ``<out_dir>/sim_rollout/final.json`` (written
+  atomically) the same ``sim_rollout`` record: settings, per combination its metrics and per-episode records (or
+  ``"not yet: <why>"``), and the plain-text Table IV;
 - the first ``videos`` episodes per task of the final rollout as mp4 under ``<out_dir>/sim_rollout/`` (default
   the trainer's log dir) for every combination, and, for the first combination with numbers, as TensorBoard
   videos (``sim/<c>/<task>/video_<i>``, 10 fps; needs moviepy; skipped with a warning otherwise).
@@ -22,12 +26,13 @@ from __future__ import annotations
 
 import logging
 import re
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 import lightning as L
 import numpy as np
+import torch
 from lightning.pytorch.callbacks import Callback
 
 from ego_lightning.classes import TASKS
@@ -42,26 +47,35 @@ def combination_key(name: str, perception: str, control: str) -> str:
 
 
 class SimRollout(Callback):
-    """See the module docstring. ``combinations``: list of ``{"name", "perception", "control"}``."""
+    """See the module docstring. ``combinations``: list of ``{"name", "perception", "control"}``; ``settings``:
+    the shared episode settings (:class:`~ego_lightning.sim.evaluate.EpisodeSettings` or its dict, the ``sim``
+    config node)."""
 
     def __init__(self, combinations: Sequence[dict] | None = None, every_n_epochs: int = 10, episodes: int = 4,
-                 tasks: Sequence[str] = TASKS, seed: int = 1000, image_size: Sequence[int] = (256, 144),
-                 delta: int = 30, alpha: float = 0.1, frames: dict | None = None, videos: int = 2,
-                 perception_ckpt: str | None = None, ik_plane_height: float = 0.06, servo_gain: float = 0.1,
-                 perception_every: int = 1, out_dir: str | None = None):
+                 tasks: Sequence[str] = TASKS, seed: int = 1000, settings: Mapping | Any | None = None,
+                 videos: int = 2, perception_ckpt: str | None = None, out_dir: str | None = None):
         super().__init__()
+        from ego_lightning.sim.evaluate import EpisodeSettings
+
         self.combinations = [dict(c) for c in (combinations or [{"name": "Oracle perception + Our control",
                                                                 "perception": "oracle", "control": "ours"}])]
         bad = [t for t in tasks if t not in TASKS]
         if bad:
             raise ValueError(f"sim_rollout.tasks: unknown {bad}; expected a subset of {TASKS}")
         self.every_n_epochs, self.episodes, self.tasks = int(every_n_epochs), int(episodes), list(tasks)
-        self.seed, self.image_size, self.delta, self.alpha = int(seed), tuple(int(v) for v in image_size), int(delta), float(alpha)
-        self.frames = dict(frames or {})
-        self.videos, self.perception_ckpt, self.ik_plane_height = int(videos), perception_ckpt, float(ik_plane_height)
-        self.out_dir, self.servo_gain, self.perception_every = out_dir, float(servo_gain), int(perception_every)
+        self.seed, self.settings = int(seed), EpisodeSettings.of(settings)
+        self.videos, self.perception_ckpt, self.out_dir = int(videos), perception_ckpt, out_dir
         self._robot = None
+        self._predictor = None
         self.last: dict[str, Any] = {}
+        self._report: dict[str, Any] = {}
+
+    @property
+    def report(self) -> dict:
+        """The final rollout for ``results.json``: ``{"metrics": {"sim/<c>/<task>/<name>" and, of the first
+        combination with numbers, "sim/<task>/<name>": {"mean", "std", "n"}}, "extra": {"sim_rollout": {...}}}``
+        (the same ``sim_rollout`` record as ``final.json``); both empty before the final rollout."""
+        return {"metrics": dict(self._report.get("metrics", {})), "extra": dict(self._report.get("extra", {}))}
 
     # ------------------------------------------------------------------ hooks
     def on_train_epoch_end(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
@@ -85,104 +99,101 @@ class SimRollout(Callback):
             self._robot = Baxter()
         return self._robot
 
-    def rollout(self, trainer: L.Trainer | None, pl_module: L.LightningModule, final: bool = True) -> dict:
-        """Run every combination; log and (final) report. Returns ``{key: summary or "not yet: ..."}``."""
-        from ego_lightning.sim.camera import CameraCalibration
-        from ego_lightning.sim.episode import run_episode, summarise, write_mp4
-        from ego_lightning.sim.policies import NotYet, make_control, make_perception
+    def _future_predictor(self):
+        """The perception-``ours`` predictor of ``perception_ckpt`` (read once), or None without one."""
+        if self._predictor is None and self.perception_ckpt:
+            from ego_lightning.checkpoints import read, regressor_from
 
+            self._predictor = regressor_from(read(self.perception_ckpt, expect_stage="regressor"))
+        return self._predictor
+
+    def _root(self, trainer) -> Path:
+        return Path(self.out_dir or (trainer.log_dir if trainer is not None and trainer.log_dir else ".")) / "sim_rollout"
+
+    def rollout(self, trainer: L.Trainer | None, pl_module: L.LightningModule, final: bool = True) -> dict:
+        """Run every combination; log and (final) report. Returns ``{key: result or {"status": "not yet: ..."}}``."""
+        from ego_lightning.sim.evaluate import evaluate, make_combination
+        from ego_lightning.sim.policies import NotYet
+
+        policy = getattr(pl_module, "policy", None)
         was_training = pl_module.training
         pl_module.eval()
-        camera = None
-        if getattr(pl_module, "camera", None):
-            camera = CameraCalibration.from_dict(pl_module.camera)
         results: dict[str, Any] = {}
         scalars: dict[str, float] = {}
+        metrics: dict[str, dict] = {}
         bare = True  # the first combination with numbers also logs under the bare sim/<task>/<name> keys
         try:
             for combo in self.combinations:
                 key = combination_key(combo.get("name", ""), combo["perception"], combo["control"])
                 try:
-                    perception = make_perception(combo["perception"], self.delta, self.perception_ckpt)
-                    control = make_control(combo["control"], pl_module if combo["control"] in ("ours", "base") else None,
-                                           self.ik_plane_height, self.servo_gain, self.delta)
+                    predictor = self._future_predictor() if combo["perception"] == "ours" else None
+                    perception, control = make_combination(combo["perception"], combo["control"], self.settings,
+                                                           policy=policy, predictor=predictor)
                 except NotYet as e:
                     results[key] = {"name": combo.get("name"), "status": f"not yet: {e}"}
                     continue
-                eps = []
-                for task in self.tasks:
-                    for i in range(self.episodes):
-                        record = final and i < self.videos
-                        eps.append(run_episode(self._robot_sim(), task, self.seed + i, perception, control,
-                                               num_frames=self.frames.get(task), image_size=self.image_size,
-                                               camera=camera, delta=self.delta, alpha=self.alpha, record=record,
-                                               perception_every=self.perception_every))
-                summary = summarise(eps)
+                summary, records, videos = evaluate(perception, control, self.tasks, self.episodes, self.seed,
+                                                    self.settings, robot=self._robot_sim(),
+                                                    record_videos=self.videos if final else 0,
+                                                    camera=policy.camera if policy is not None else None)
                 results[key] = {"name": combo.get("name"), "perception": combo["perception"],
-                                "control": combo["control"], "metrics": summary,
-                                "episodes": [r.record() for r in eps]}
+                                "control": combo["control"], "metrics": summary, "episodes": records}
                 for k, v in summary.items():
-                    if v["mean"] is None or k.endswith("steps_per_s"):
-                        continue
-                    scalars[f"sim/{key}/{k}"] = v["mean"]
+                    metrics[f"sim/{key}/{k}"] = v
                     if bare:
-                        scalars[f"sim/{k}"] = v["mean"]
+                        metrics[f"sim/{k}"] = v
+                    if v["mean"] is not None and not k.endswith("steps_per_s"):
+                        scalars[f"sim/{key}/{k}"] = v["mean"]
+                        if bare:
+                            scalars[f"sim/{k}"] = v["mean"]
+                if final and videos:
+                    self._write_videos(trainer, key, videos, tensorboard=bare)
                 bare = False
-                if final and self.videos:
-                    self._write_videos(trainer, key, [r for r in eps if r.frames is not None], write_mp4,
-                                       tensorboard=not any("metrics" in r for k, r in results.items() if k != key))
         finally:
             pl_module.train(was_training)
-        step = trainer.global_step if trainer is not None else 0
-        if trainer is not None:
-            for lg in trainer.loggers:
-                lg.log_metrics(scalars, step=step)
+        self._publish(trainer, scalars)
         self.last = {"results": results, "scalars": scalars}
         if final:
-            self._report(pl_module, results)
+            self._finish(trainer, results, metrics)
         log.info("sim rollout (%s): %s", "final" if final else f"epoch {trainer.current_epoch if trainer else '?'}",
                  {k: round(v, 3) for k, v in scalars.items() if k.count("/") == 2})
         return results
 
-    def _report(self, pl_module, results: dict) -> None:
-        rep = getattr(pl_module, "test_report", None)
-        if rep is None or not isinstance(rep, dict):
-            rep = {}
-            pl_module.test_report = rep
-        metrics = rep.setdefault("metrics", {})
-        first = True
-        for key, r in results.items():
-            if "metrics" not in r:
-                continue
-            for k, v in r["metrics"].items():
-                metrics[f"sim/{key}/{k}"] = v
-                if first:
-                    metrics[f"sim/{k}"] = v
-            first = False
-        rep.setdefault("extra", {})["sim_rollout"] = {
-            "episodes_per_task": self.episodes, "seeds": [self.seed, self.seed + self.episodes - 1],
-            "tasks": self.tasks, "alpha": self.alpha, "servo_gain": self.servo_gain, "delta": self.delta, "combinations": results,
-            "table": table4_text(results, self.tasks),
-        }
-
-    def _write_videos(self, trainer, key: str, eps: list, write_mp4, tensorboard: bool = True) -> None:
-        if not eps:
+    def _publish(self, trainer: L.Trainer | None, scalars: dict[str, float]) -> None:
+        """Log to every logger at the current step and put the numbers into ``trainer.callback_metrics``."""
+        if trainer is None or not scalars:
             return
-        root = Path(self.out_dir or (trainer.log_dir if trainer is not None and trainer.log_dir else "."))
-        for r in eps:
-            write_mp4(root / "sim_rollout" / f"{key}_{r.task}_seed{r.seed}.mp4", r.frames)
+        for lg in trainer.loggers:
+            lg.log_metrics(scalars, step=trainer.global_step)
+        trainer.callback_metrics.update({k: torch.tensor(float(v)) for k, v in scalars.items()})
+
+    def _finish(self, trainer, results: dict, metrics: dict) -> None:
+        from ego_lightning.utils.io import atomic_write_json
+
+        path = self._root(trainer) / "final.json"
+        record = {"episodes_per_task": self.episodes, "seeds": [self.seed, self.seed + self.episodes - 1],
+                  "tasks": self.tasks, "settings": self.settings.as_dict(), "combinations": results,
+                  "table": table4_text(results, self.tasks), "file": str(path)}
+        if trainer is None or trainer.is_global_zero:
+            atomic_write_json(path, record)
+        self._report = {"metrics": metrics, "extra": {"sim_rollout": record}}
+
+    def _write_videos(self, trainer, key: str, videos: list[dict], tensorboard: bool = True) -> None:
+        from ego_lightning.sim.evaluate import write_videos
+
+        root = self._root(trainer)
+        write_videos(videos, root, prefix=f"{key}_")
         if trainer is None or not tensorboard:
             return
         for lg in trainer.loggers:
             exp = getattr(lg, "experiment", None)
             if exp is None or not hasattr(exp, "add_video"):
                 continue
-            for i, r in enumerate(eps):
-                video = np.ascontiguousarray(r.frames[::3].transpose(0, 3, 1, 2))[None]  # N T C H W, 10 fps
+            for i, v in enumerate(videos):
+                video = np.ascontiguousarray(v["frames"][::3].transpose(0, 3, 1, 2))[None]  # N T C H W, 10 fps
                 try:
-                    import torch
-
-                    exp.add_video(f"sim/{key}/{r.task}/video_{i}", torch.from_numpy(video), trainer.global_step, fps=10)
+                    exp.add_video(f"sim/{key}/{v['task']}/video_{i}", torch.from_numpy(video), trainer.global_step,
+                                  fps=10)
                 except Exception as e:  # noqa: BLE001 (moviepy missing or incompatible: any error)
                     log.warning("sim rollout: TensorBoard video skipped (%s); the mp4 files are in %s", e, root)
                     return

@@ -5,11 +5,17 @@ from __future__ import annotations
 import logging
 from os import PathLike
 
+from ego_lightning.utils.errors import UserError
+
 log = logging.getLogger(__name__)
 
 
-class DataFormatError(ValueError):
-    """A file that does not follow its format. The message names the file and the field or row."""
+class DataFormatError(UserError, ValueError):
+    """A file that does not follow its format. The message names the file and the field or row.
+
+    A :class:`~ego_lightning.utils.errors.UserError` (the entry points print it without a traceback) and, as
+    before, a ``ValueError``.
+    """
 
     def __init__(self, path: str | PathLike, problem: str, field: str | None = None):
         self.path = str(path)

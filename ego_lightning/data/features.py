@@ -1,16 +1,17 @@
-"""Hand-network features of every interaction-video frame, cached once per checkpoint, as K-window datasets.
+"""Hand-network features of every interaction-video frame, cached once per g, as K-window datasets.
 
 The regressor r never sees pixels: it reads F = g(X) of each frame (SPEC §4). g is frozen, so F is computed once
-per (hand-network checkpoint, data, frame size) and kept on disk, shared by every K and every regressor run on
-that hand network::
+per (g's weights, data, frame size) and kept on disk, shared by every K and every regressor run on that g::
 
     <cache_dir>/<key>/FEATURES.json     what the cache holds (key inputs, shape, clips)
     <cache_dir>/<key>/<clip_id>.npy     float16 (or float32) [T, C_F, H_F, W_F], frame t at index t
 
-``key`` hashes the checkpoint file's bytes, the data folder's fingerprint (index.csv, each clip's size and mtime,
-the synthetic generator's stamp), the frame size and the storage dtype: a new checkpoint or changed data gives a
-new key, so a stale cache is never read. The cache is built under a file lock (parallel sweep jobs build it
-once) into a temporary folder renamed when complete.
+``key`` hashes g's weights (:func:`ego_lightning.utils.hashing.state_digest`, so a checkpoint that holds g is
+enough to rebuild it), the data folder's fingerprint (index.csv, each clip's size and mtime, the generator's
+stamp), the frame size and the storage dtype: a new g or changed data gives a new key, so a stale cache is never
+read. :func:`ensure_feature_cache` is a step of the pipeline (``ego_lightning.pipeline``), which has g; it builds
+under a file lock (parallel sweep jobs build it once) into a temporary folder renamed when complete. The
+DataModule here only reads a finished cache folder (``features_dir``).
 
 A window item (:class:`FeatureWindows`) for frame t holds the features of t-K+1 … t (oldest first) and the target
 t+Δ (``delta_from="window_start"``: the authors' reading, see :func:`ego_lightning.data.videos.window_indices`).
@@ -22,7 +23,7 @@ import hashlib
 import json
 import logging
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -32,28 +33,22 @@ import numpy as np
 import torch
 from filelock import FileLock
 from torch.utils.data import DataLoader, Dataset
+from tqdm.auto import tqdm
 
 from ego_lightning.data.cached import SyntheticOrRoot
 from ego_lightning.data.errors import DataFormatError
 from ego_lightning.data.videos import ClipFrames, InteractionVideos, split_clips, window_indices
+from ego_lightning.utils.errors import UserError
 from ego_lightning.utils.io import atomic_dir, atomic_path, atomic_write_json
 
 log = logging.getLogger(__name__)
 
-CACHE_FORMAT = "1"  # bump when the cache layout or feature computation changes
+CACHE_FORMAT = "2"  # bump when the cache layout or feature computation changes
 META_NAME = "FEATURES.json"
 DTYPES = {"float16": np.float16, "float32": np.float32}
 
 
 # ----------------------------------------------------------------------------------------------- fingerprints
-def file_sha1(path: str | Path, chunk: int = 1 << 20) -> str:
-    h = hashlib.sha1()
-    with open(path, "rb") as f:
-        while block := f.read(chunk):
-            h.update(block)
-    return h.hexdigest()
-
-
 def data_fingerprint(videos: InteractionVideos) -> str:
     """sha1 of what decides the frames: index.csv, the generator stamp, and each clip source's size / mtime."""
     h = hashlib.sha1()
@@ -75,8 +70,8 @@ def data_fingerprint(videos: InteractionVideos) -> str:
     return h.hexdigest()
 
 
-def feature_cache_key(ckpt_sha1: str, data_sha1: str, image_size: Sequence[int], dtype: str) -> str:
-    text = json.dumps({"format": CACHE_FORMAT, "ckpt": ckpt_sha1, "data": data_sha1,
+def feature_cache_key(g_digest: str, data_sha1: str, image_size: Sequence[int], dtype: str) -> str:
+    text = json.dumps({"format": CACHE_FORMAT, "g": g_digest, "data": data_sha1,
                        "image_size": [int(v) for v in image_size], "dtype": dtype}, sort_keys=True)
     return hashlib.sha1(text.encode()).hexdigest()[:16]
 
@@ -152,24 +147,22 @@ class FeatureCache:
 
 def ensure_feature_cache(
     videos: InteractionVideos,
-    hand_net_ckpt: str | Path,
+    g: Callable[[torch.Tensor], torch.Tensor],
+    g_digest: str,
     cache_dir: str | Path,
     image_size: Sequence[int],
-    load_g=None,
     dtype: str = "float16",
     batch_size: int = 32,
 ) -> tuple[FeatureCache, float, bool]:
-    """The feature cache of ``videos`` under the checkpoint ``hand_net_ckpt``, built on first use.
+    """The feature cache of ``videos`` under ``g`` (frozen; ``g_digest`` identifies its weights), built on first use.
 
-    ``image_size`` (W, H): the frame size g runs at (the hand network's). ``load_g()`` returns the frozen g
-    (called only when the cache must be built; default: load it from the checkpoint). Returns
-    ``(cache, seconds spent building, reused)``.
+    ``image_size`` (W, H): the frame size g runs at (the hand network's). Returns ``(cache, seconds spent
+    building, reused)``.
     """
     if dtype not in DTYPES:
         raise ValueError(f"data.feature_dtype must be one of {sorted(DTYPES)}, got {dtype!r}")
-    ckpt_sha1 = file_sha1(hand_net_ckpt)
     data_sha1 = data_fingerprint(videos)
-    key = feature_cache_key(ckpt_sha1, data_sha1, image_size, dtype)
+    key = feature_cache_key(g_digest, data_sha1, image_size, dtype)
     folder = Path(cache_dir) / key
     if (folder / META_NAME).is_file():
         log.info("feature cache reused: %s", folder)
@@ -179,19 +172,12 @@ def ensure_feature_cache(
         if (folder / META_NAME).is_file():  # another job built it while we waited
             return FeatureCache(folder), 0.0, True
         t0 = time.perf_counter()
-        if load_g is None:
-            from ego_lightning.utils.stages import load_hand_net_checked
-
-            net = load_hand_net_checked(hand_net_ckpt, "data.hand_net_ckpt")[0]
-            g = net.g
-        else:
-            g = load_g()
         size = (int(image_size[0]), int(image_size[1]))
         reader_videos = InteractionVideos(videos.root, size, None, skip_bad=True)
         clips, shape = {}, None
         log.info("computing hand-network features of %d clips into %s", len(videos.clips), folder)
         with atomic_dir(folder) as tmp:
-            for clip_id in sorted(videos.clips):
+            for clip_id in tqdm(sorted(videos.clips), desc="feature cache", leave=False):
                 frames = clip_array(reader_videos.frames(clip_id))
                 feats = compute_clip_features(g, frames, batch_size)
                 shape = list(feats.shape[1:])
@@ -199,8 +185,8 @@ def ensure_feature_cache(
                     np.save(p, feats.astype(DTYPES[dtype]))
                 clips[clip_id] = len(feats)
             atomic_write_json(tmp / META_NAME, {
-                "format": CACHE_FORMAT, "key": key, "hand_net_ckpt": str(Path(hand_net_ckpt).resolve()),
-                "hand_net_ckpt_sha1": ckpt_sha1, "data_root": str(videos.root.resolve()), "data_sha1": data_sha1,
+                "format": CACHE_FORMAT, "key": key, "g_digest": g_digest,
+                "data_root": str(videos.root.resolve()), "data_sha1": data_sha1,
                 "image_size": list(size), "dtype": dtype, "feature_shape": shape, "clips": clips,
             })
         secs = time.perf_counter() - t0
@@ -234,8 +220,9 @@ class FeatureWindows(Dataset):
             log.warning("%s: skipped %d of %d clips too short for K=%d + Δ=%d frames: %s", split or "windows",
                         len(self.skipped), len(clip_ids), self.k, self.delta, ", ".join(self.skipped))
         if not self.windows:
-            raise ValueError(f"{split or 'windows'}: no clip is long enough for K={self.k} + Δ={self.delta} frames "
-                             f"(clips: {', '.join(clip_ids)})")
+            raise UserError(f"data.k={self.k}: no {split or ''} clip is long enough for K={self.k} + Δ={self.delta} "
+                            f"frames (clips: {', '.join(clip_ids)}; the longest has "
+                            f"{max((cache.clips[c] for c in clip_ids), default=0)} frames)")
 
     def __len__(self) -> int:
         return len(self.windows)
@@ -273,18 +260,22 @@ class FeatureWindowDataModule(SyntheticOrRoot, L.LightningDataModule):
     """The interaction videos (SPEC §2.2) as K-windows of cached hand-network features.
 
     Args:
-        hand_net_ckpt: the hand network whose g computes the features (set by the upstream resolver).
-        root: an interaction-video folder; null = the synthetic clips (``synthetic``: ensure_synthetic kwargs).
+        features_dir: a finished feature cache folder (:func:`ensure_feature_cache`; the pipeline builds it and
+            sets this). Its fingerprint must match the videos' (else: a clear error, never stale features).
+        root: the interaction-video folder (boxes, frame sizes); null = the synthetic clips (``synthetic``:
+            ensure_synthetic kwargs).
         k, delta, delta_from: window and target (SPEC §1). train_stride / eval_stride: window steps.
         n_test, n_val, split_seed: the seeded clip split (``split_clips``).
-        cache_dir: where feature caches live. feature_dtype: ``float16`` | ``float32`` on disk.
-    Attributes after ``setup``: ``videos``, ``split``, ``datasets``, ``cache``, ``generation_s`` (data
-    generation), ``feature_cache_s`` (seconds spent building features; 0 when reused).
+        cache_dir: where the pipeline keeps feature caches. feature_dtype: ``float16`` | ``float32`` on disk.
+
+    Attributes after ``setup``: ``videos``, ``split``, ``datasets``, ``cache``, ``generation_s``.
     """
+
+    synthetic_kind = "videos"
 
     def __init__(
         self,
-        hand_net_ckpt: str | None = None,
+        features_dir: str | None = None,
         root: str | None = None,
         k: int = 10,
         delta: int = 30,
@@ -306,30 +297,28 @@ class FeatureWindowDataModule(SyntheticOrRoot, L.LightningDataModule):
         self.save_hyperparameters(ignore=["synthetic"])
         self.synthetic = dict(synthetic or {})
         self.root = root
-        self.synthetic_kind = "videos"
         self.videos: InteractionVideos | None = None
         self.cache: FeatureCache | None = None
         self.generation_s = 0.0
-        self.feature_cache_s = 0.0
-        self.feature_cache_reused: bool | None = None
         self._image_size: tuple[int, int] | None = None
 
     def setup(self, stage: str | None = None) -> None:
         if self.cache is not None:
             return
         hp = self.hparams
-        if not hp.hand_net_ckpt:
-            raise ValueError("data.hand_net_ckpt is not set: the feature windows need a hand-network checkpoint "
-                             "(run an experiment such as +experiment=k10, which resolves it, or pass hand_net_ckpt=)")
-        from ego_lightning.utils.stages import read_checkpoint_meta
-
-        meta = read_checkpoint_meta(hp.hand_net_ckpt, "hand_net", "data.hand_net_ckpt")
-        self._image_size = tuple(int(v) for v in meta["image_size"])
+        if not hp.features_dir:
+            raise UserError("data.features_dir is not set: the feature windows read a feature cache that the "
+                            "pipeline builds (`python -m ego_lightning.train +experiment=k10`)")
+        try:
+            self.cache = FeatureCache(hp.features_dir)
+        except FileNotFoundError as e:
+            raise UserError(f"data.features_dir={hp.features_dir}: {e}") from None
+        self._image_size = tuple(int(v) for v in self.cache.meta["image_size"])
         self.videos = InteractionVideos(self.data_root(), None, None, hp.skip_bad)
-        cache_dir = Path(hp.cache_dir) if hp.cache_dir else self.videos.root.parent / ".features"
-        self.cache, self.feature_cache_s, self.feature_cache_reused = ensure_feature_cache(
-            self.videos, hp.hand_net_ckpt, cache_dir, self._image_size, dtype=hp.feature_dtype,
-            batch_size=hp.feature_batch_size)
+        if self.cache.meta.get("data_sha1") != data_fingerprint(self.videos):
+            raise UserError(f"data.features_dir={hp.features_dir}: the feature cache was built from other videos "
+                            f"than {self.videos.root} (its FEATURES.json data_sha1 differs); let the pipeline "
+                            "rebuild it (leave data.features_dir unset)")
         self.split = split_clips(list(self.videos.clips), hp.n_test, hp.n_val, hp.split_seed)
         self.datasets: dict[str, FeatureWindows] = {}
         for name, ids in self.split.items():

@@ -10,10 +10,10 @@ import cv2
 import numpy as np
 
 from ego_lightning.classes import ARMS, HAND_CLASSES, HAND_COLORS_RGB
-from ego_lightning.data import egohands as eh
-from ego_lightning.data import robot_logs as rl
-from ego_lightning.data import videos as vd
 from ego_lightning.data.errors import BadItems, DataFormatError
+from ego_lightning.data.formats import egohands as eh
+from ego_lightning.data.formats import robot_logs as rl
+from ego_lightning.data.formats import videos as vd
 
 log = logging.getLogger(__name__)
 
@@ -134,7 +134,7 @@ def draw_boxes(rgb: np.ndarray, boxes: list[dict], thickness: int = 2) -> np.nda
     """Boxes ({"hand", "box"}) drawn in the paper's colours on a copy of ``rgb``."""
     out = rgb.copy()
     for b in boxes:
-        x1, y1, x2, y2 = (int(round(v)) for v in b["box"])
+        x1, y1, x2, y2 = (round(v) for v in b["box"])
         cv2.rectangle(out, (x1, y1), (x2, y2), HAND_COLORS_RGB[b["hand"]], thickness)
     return out
 
@@ -142,10 +142,10 @@ def draw_boxes(rgb: np.ndarray, boxes: list[dict], thickness: int = 2) -> np.nda
 def contact_sheet(tiles: list[tuple[np.ndarray, str]], cols: int = 4, tile_w: int = 320) -> np.ndarray:
     """A grid of captioned RGB tiles, each resized to ``tile_w`` wide."""
     rows = []
-    th = max(int(round(t.shape[0] * tile_w / t.shape[1])) for t, _ in tiles)
+    th = max(round(t.shape[0] * tile_w / t.shape[1]) for t, _ in tiles)
     resized = []
     for img, caption in tiles:
-        h = int(round(img.shape[0] * tile_w / img.shape[1]))
+        h = round(img.shape[0] * tile_w / img.shape[1])
         tile = np.zeros((th + 18, tile_w, 3), np.uint8)
         tile[:h] = cv2.resize(img, (tile_w, h), interpolation=cv2.INTER_AREA)
         cv2.putText(tile, caption[:48], (3, th + 13), cv2.FONT_HERSHEY_SIMPLEX, 0.38, (255, 255, 255), 1, cv2.LINE_AA)

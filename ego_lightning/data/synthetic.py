@@ -2,8 +2,13 @@
 
 ``generate(kind, scale, seed, out_dir)`` writes ``out_dir/<kind>/`` (kind: egohands | videos | robot_logs)
 atomically: the folder appears only when complete, so an interrupted generation is redone, never mistaken
-for complete. ``ensure_synthetic`` does the same once per (generator version, scale, data seed) under the
-data cache, with a file lock so that parallel sweep jobs generate it once.
+for complete. ``ensure_synthetic`` does the same once per (kind's version, its scale values, data seed) under
+the data cache, with a file lock so that parallel sweep jobs generate it once.
+
+Each kind reads ``scale.name``, ``scale.image_size`` and its own subtree of the scale node: ``scale.egohands``
+(``frames_per_video``), ``scale.videos`` (``clips``, ``clip_frames``), ``scale.robot_logs`` (``logs``,
+``log_frames``); :func:`kind_version` names the generator and writer it depends on. So more interaction clips,
+or a new clip generator, leave the EgoHands set (and the hand networks trained on it) alone.
 """
 
 from __future__ import annotations
@@ -12,8 +17,9 @@ import hashlib
 import json
 import logging
 import time
+from collections.abc import Mapping
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any
 
 import cv2
 import numpy as np
@@ -22,23 +28,33 @@ from omegaconf import DictConfig, OmegaConf
 from tqdm.auto import tqdm
 
 from ego_lightning.classes import HAND_CLASSES, TASKS
-from ego_lightning.data import egohands as eh
-from ego_lightning.data import robot_logs as rl
-from ego_lightning.data import videos as vd
+from ego_lightning.data.formats import egohands as eh
+from ego_lightning.data.formats import robot_logs as rl
+from ego_lightning.data.formats import videos as vd
 from ego_lightning.utils.io import atomic_dir, atomic_write_json
 
 log = logging.getLogger(__name__)
 
 KINDS = ("egohands", "videos", "robot_logs")
-FORMAT_VERSION = "1"  # bump when this module's output changes
+FORMAT_VERSIONS = {"egohands": "1", "videos": "1", "robot_logs": "1"}
+"""Bump a kind's entry when its writer here (or the format module it writes with) changes the bytes it writes."""
 EGOHANDS_VIDEO_FRAMES = 2700  # frames per EgoHands video (90 s at 30 fps), as the real dataset
 FUTURE_OFFSET = 30  # Δ of the future annotations: the all-frames folder holds f - Δ of each labelled frame f
 VIEWER_PAIRS = (("B", "S"), ("S", "B"), ("H", "T"), ("T", "H"))
-SCALE_KEYS = ("name", "image_size", "egohands_frames_per_video", "clips", "clip_frames", "logs", "log_frames")
+COMMON_SCALE_KEYS = ("name", "image_size")
+"""The scale keys every kind reads, beside its own subtree ``scale[kind]``."""
 JPEG_QUALITY = 95
 
 
-def _scale_dict(scale: str | Mapping | DictConfig) -> dict:
+def _check_kind(kind: str) -> None:
+    if kind not in KINDS:
+        raise ValueError(f"unknown kind {kind!r}: expected one of {KINDS}")
+
+
+def _scale_dict(scale: str | Mapping | DictConfig, kind: str) -> dict:
+    """What ``kind``'s generator reads of a scale (a name or the whole scale node): ``{"name", "image_size",
+    kind: {...}}``, resolved to plain containers."""
+    _check_kind(kind)
     if isinstance(scale, str):
         from ego_lightning.config import load_scale
 
@@ -46,17 +62,30 @@ def _scale_dict(scale: str | Mapping | DictConfig) -> dict:
     if not isinstance(scale, DictConfig):
         scale = OmegaConf.create(dict(scale))
     scale = OmegaConf.to_container(scale, resolve=True)
-    missing = [k for k in SCALE_KEYS if k not in scale]
+    missing = [k for k in (*COMMON_SCALE_KEYS, kind) if k not in scale]
     if missing:
-        raise ValueError(f"scale config lacks keys {missing}")
-    return {k: scale[k] for k in SCALE_KEYS}
+        raise ValueError(f"scale config lacks keys {missing} (the {kind} generator reads name, image_size and "
+                         f"the {kind} subtree)")
+    if not isinstance(scale[kind], dict):
+        raise TypeError(f"scale.{kind} must be a mapping of the {kind} generator's settings, got {scale[kind]!r}")
+    return {**{k: scale[k] for k in COMMON_SCALE_KEYS}, kind: scale[kind]}
 
 
-def generator_version() -> str:
-    from ego_lightning.sim.operator import GENERATOR_VERSION as OPERATOR_VERSION
-    from ego_lightning.world import GENERATOR_VERSION
+def kind_version(kind: str) -> str:
+    """The version of what writes ``kind``: its generator's version and its format writer's (FORMAT_VERSIONS).
 
-    return f"w{GENERATOR_VERSION}-o{OPERATOR_VERSION}-f{FORMAT_VERSION}"
+    egohands: ``world.EGOHANDS_VERSION``; videos: ``world.CLIPS_VERSION``; robot_logs:
+    ``sim.operator.GENERATOR_VERSION``. It names the kind's cache folder and is recorded in its GENERATED.json.
+    """
+    _check_kind(kind)
+    if kind == "robot_logs":
+        from ego_lightning.sim import operator
+
+        return f"operator-{operator.GENERATOR_VERSION}-f{FORMAT_VERSIONS[kind]}"
+    from ego_lightning import world
+
+    gen = world.EGOHANDS_VERSION if kind == "egohands" else world.CLIPS_VERSION
+    return f"{gen}-f{FORMAT_VERSIONS[kind]}"
 
 
 def _imwrite(path: Path, rgb: np.ndarray) -> None:
@@ -81,7 +110,7 @@ def write_egohands(out: Path, scale: dict, seed: int) -> None:
     from ego_lightning.world import ACTIVITIES, LOCATIONS, make_egohands_video
 
     size = tuple(scale["image_size"])
-    n_lab = int(scale["egohands_frames_per_video"])
+    n_lab = int(scale["egohands"]["frames_per_video"])
     rng = np.random.default_rng([seed, 1])
     videos = []
     combos = [(a, loc, pair) for a in ACTIVITIES for loc in LOCATIONS for pair in VIEWER_PAIRS]
@@ -110,14 +139,14 @@ def write_egohands(out: Path, scale: dict, seed: int) -> None:
 
 
 def write_videos(out: Path, scale: dict, seed: int, clip_format: str = "mp4") -> None:
-    """``clips`` interaction clips of both tasks as mp4 (or frame folders), with evaluation boxes."""
+    """``scale.videos.clips`` interaction clips of both tasks as mp4 (or frame folders), with evaluation boxes."""
     from ego_lightning.world import make_interaction_clip
 
     size = tuple(scale["image_size"])
-    lo, hi = scale["clip_frames"]
+    lo, hi = scale["videos"]["clip_frames"]
     rng = np.random.default_rng([seed, 2])
     clips = []
-    for i in tqdm(range(int(scale["clips"])), desc="interaction clips", leave=False):
+    for i in tqdm(range(int(scale["videos"]["clips"])), desc="interaction clips", leave=False):
         clip_id = f"clip_{i:03d}"
         task = TASKS[i % len(TASKS)]
         n = int(rng.integers(lo, hi + 1))
@@ -144,7 +173,8 @@ def write_videos(out: Path, scale: dict, seed: int, clip_format: str = "mp4") ->
 
 
 def write_robot_logs(out: Path, scale: dict, seed: int) -> None:
-    """``logs`` operator-motion logs of the Baxter URDF in PyBullet, and the head camera's ``camera.json``."""
+    """``scale.robot_logs.logs`` operator-motion logs of the Baxter URDF in PyBullet, and the head camera's
+    ``camera.json``."""
     from ego_lightning.sim.baxter import Baxter
     from ego_lightning.sim.camera import baxter_head_camera
     from ego_lightning.sim.operator import generate_operator_log
@@ -155,8 +185,9 @@ def write_robot_logs(out: Path, scale: dict, seed: int) -> None:
     rng = np.random.default_rng([seed, 3])
     robot = Baxter(table=False)
     try:
-        for i in tqdm(range(int(scale["logs"])), desc="robot logs", leave=False):
-            cols = generate_operator_log(int(rng.integers(2**31)), int(scale["log_frames"]), 30, camera, robot)
+        n_frames = int(scale["robot_logs"]["log_frames"])
+        for i in tqdm(range(int(scale["robot_logs"]["logs"])), desc="robot logs", leave=False):
+            cols = generate_operator_log(int(rng.integers(2**31)), n_frames, 30, camera, robot)
             rl.write_log(out / "logs" / f"log_{i:03d}.csv", cols)
     finally:
         robot.close()
@@ -173,39 +204,30 @@ def generate(kind: str, scale: str | Mapping, seed: int, out_dir: str | Path, **
         return Path(out_dir)
     if kind not in WRITERS:
         raise ValueError(f"unknown kind {kind!r}: expected one of {KINDS} or 'all'")
-    sc = _scale_dict(scale)
+    sc = _scale_dict(scale, kind)
     target = Path(out_dir) / kind
     t0 = time.perf_counter()
     with atomic_dir(target) as tmp:
         WRITERS[kind](tmp, sc, seed, **kwargs)
-        atomic_write_json(tmp / "GENERATED.json", {"generator": generator_version(), "kind": kind, "scale": sc,
+        atomic_write_json(tmp / "GENERATED.json", {"version": kind_version(kind), "kind": kind, "scale": sc,
                                                      "seed": seed})
     log.info("generated synthetic %s (scale %s, seed %d) in %.1f s -> %s", kind, sc["name"], seed,
              time.perf_counter() - t0, target)
     return target
 
 
-KIND_SCALE_KEYS = {
-    "egohands": ("image_size", "egohands_frames_per_video"),
-    "videos": ("image_size", "clips", "clip_frames"),
-    "robot_logs": ("image_size", "logs", "log_frames"),
-}
-"""The scale keys each kind's content depends on (each writer draws from its own seeded stream)."""
-
-
 def cache_key(scale: str | Mapping, seed: int, kind: str) -> str:
-    """Folder name of ``kind``'s cached dataset: its generator version, scale name, data seed and a hash of the
-    scale keys it depends on, so e.g. more interaction clips leave the EgoHands set (and hand networks) alone."""
-    if kind not in KIND_SCALE_KEYS:
-        raise ValueError(f"unknown kind {kind!r}: expected one of {KINDS}")
-    sc = _scale_dict(scale)
-    digest = hashlib.sha1(json.dumps({k: sc[k] for k in KIND_SCALE_KEYS[kind]}, sort_keys=True).encode())
-    return f"{kind}-{generator_version()}-{sc['name']}-seed{seed}-{digest.hexdigest()[:8]}"
+    """Folder name of ``kind``'s cached dataset: :func:`kind_version`, scale name, data seed and a hash of what
+    its content depends on (``image_size`` and ``scale[kind]``; each writer draws from its own seeded stream), so
+    e.g. more interaction clips leave the EgoHands set (and hand networks) alone."""
+    sc = _scale_dict(scale, kind)
+    digest = hashlib.sha1(json.dumps({"image_size": sc["image_size"], kind: sc[kind]}, sort_keys=True).encode())
+    return f"{kind}-{kind_version(kind)}-{sc['name']}-seed{seed}-{digest.hexdigest()[:8]}"
 
 
 def ensure_synthetic(kind: str, scale: str | Mapping = "default", seed: int = 0, data_dir: str | Path = "data",
                      return_seconds: bool = False):
-    """The cached synthetic ``kind`` folder for (generator version, scale, seed), generated on first use.
+    """The cached synthetic ``kind`` folder for (kind version, scale, seed), generated on first use.
 
     Returns the folder (and the seconds spent generating, 0 when cached, with ``return_seconds``).
     """

@@ -19,7 +19,8 @@ Other keys of ``target`` (``image_id``, ``video_id``, ``frame_num``) pass throug
 
 from __future__ import annotations
 
-from typing import Any, Sequence
+from collections.abc import Sequence
+from typing import Any
 
 import torch
 from torchvision import tv_tensors

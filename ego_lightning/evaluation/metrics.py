@@ -39,6 +39,7 @@ import torch
 from torchvision.ops import box_iou
 
 from ego_lightning.classes import HAND_CLASSES, REFERENCE_SIZE
+from ego_lightning.utils.io import json_safe
 
 STD_DDOF = 0
 """Degrees of freedom of every reported std (population std)."""
@@ -422,21 +423,6 @@ def map50(records: Sequence[FrameRecord], iou_threshold: float = 0.5) -> dict:
 
 
 # ------------------------------------------------------------------------------------- output helpers
-
-
-def json_safe(obj: Any) -> Any:
-    """A copy of ``obj`` fit for strict JSON: NaN/±inf → None, numpy scalars/arrays → Python, tuples → lists."""
-    if isinstance(obj, Mapping):
-        return {str(k): json_safe(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [json_safe(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return json_safe(obj.tolist())
-    if isinstance(obj, np.generic):
-        obj = obj.item()
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return None
-    return obj
 
 
 def _fmt(m: Mapping | None) -> str:

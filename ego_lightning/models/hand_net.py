@@ -198,6 +198,8 @@ class HandNet(nn.Module):
         ``autoencoder``: :class:`ConvAutoEncoder` keys. ``detector``: the remaining :class:`HandNet` keys
         (``nms_thresh``, ``negatives_per_empty_image``, ...). A ``preset`` key (a label) is ignored.
         """
+        config = {"backbone": dict(backbone), "autoencoder": dict(autoencoder), "detector": dict(detector or {}),
+                  "image_size": [int(v) for v in image_size]}
         bb = {k: v for k, v in dict(backbone).items() if k != "preset"}
         if "name" not in bb:
             raise ValueError("model.backbone.name is missing (vgg16 or narrow_vgg)")
@@ -216,7 +218,9 @@ class HandNet(nn.Module):
         )
         if boxes:
             raise ValueError(f"model.backbone.default_boxes: unknown keys {sorted(boxes)}")
-        return cls(back, ae, anchors, image_size, **dict(detector or {}))
+        net = cls(back, ae, anchors, image_size, **dict(detector or {}))
+        net.config = config  # what rebuilds it (stored by the regressor, whose checkpoint then needs no other file)
+        return net
 
     # ------------------------------------------------------------------------------------------ parts
     @property

@@ -1,5 +1,7 @@
-"""LightningModules, one per stage. ``HandNetModule``: the hand representation network (stage ``hand_net``)."""
+"""LightningModules, one per stage: ``HandNetModule`` (stage ``hand_net``), ``FutureRegressorModule``
+(``regressor``), ``ManipulationModule`` (``manipulation``). Trained networks are read back with
+:mod:`ego_lightning.checkpoints`."""
 
-from ego_lightning.modules.hand_net import HandNetModule, load_hand_net
+from ego_lightning.modules.hand_net import HandNetModule
 
-__all__ = ["HandNetModule", "load_hand_net"]
+__all__ = ["HandNetModule"]

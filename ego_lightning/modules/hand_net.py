@@ -35,7 +35,9 @@ from ego_lightning.evaluation.metrics import (
     map50,
     one_box_per_class,
 )
+from ego_lightning.checkpoints import stamp
 from ego_lightning.models.hand_net import HandNet
+from ego_lightning.modules.common import configure_adamw, gather_records
 
 log = logging.getLogger(__name__)
 
@@ -148,20 +150,8 @@ class HandNetModule(L.LightningModule):
         return loss
 
     def configure_optimizers(self):
-        cfg = self.optimizer_cfg
-        opt = torch.optim.AdamW(self.parameters(), lr=float(cfg.get("lr", 2e-3)),
-                                weight_decay=float(cfg.get("weight_decay", 5e-4)))
-        name = str(self.scheduler_cfg.get("name", "onecycle")).lower()
-        if name in ("none", "null", "constant"):
-            return opt
-        if name != "onecycle":
-            raise ValueError(f"model.scheduler.name: {name!r} is not one of onecycle, none")
-        total = int(self.trainer.estimated_stepping_batches)
-        sched = torch.optim.lr_scheduler.OneCycleLR(
-            opt, max_lr=float(cfg.get("lr", 2e-3)), total_steps=max(1, total),
-            pct_start=float(self.scheduler_cfg.get("pct_start", 0.15)),
-        )
-        return {"optimizer": opt, "lr_scheduler": {"scheduler": sched, "interval": "step"}}
+        return configure_adamw(self, self.parameters(), self.optimizer_cfg, self.scheduler_cfg,
+                               default_lr=2e-3, default_weight_decay=5e-4, default_pct_start=0.15)
 
     # ------------------------------------------------------------------------------------------ evaluation
     def validation_step(self, batch, batch_idx: int) -> None:
@@ -181,7 +171,7 @@ class HandNetModule(L.LightningModule):
         images, targets = batch
         losses, dets = self.net.loss_and_detections(images, targets)
         loss = losses["bbox_regression"] + losses["classification"]
-        self.log(f"{split}/loss", loss, on_epoch=True, batch_size=images.shape[0])
+        self.log(f"{split}/loss", loss, on_epoch=True, batch_size=images.shape[0], sync_dist=True)
         w, h = self.net.image_size
         for i, (d, t) in enumerate(zip(dets, targets)):
             rec = frame_record(d, t, (w, h), i)
@@ -190,7 +180,7 @@ class HandNetModule(L.LightningModule):
                 self._shown.append((images[i].detach().cpu(), t, rec.pred))
 
     def on_validation_epoch_end(self) -> None:
-        recs = self._records["val"]
+        recs = gather_records(self, self._records["val"])
         if not recs:
             return
         thr = self.fixed_threshold
@@ -262,15 +252,8 @@ class HandNetModule(L.LightningModule):
 
     # ------------------------------------------------------------------------------------------ checkpoints
     def on_save_checkpoint(self, checkpoint: dict) -> None:
-        checkpoint["ego_lightning"] = {
-            "stage": STAGE,
-            "score_threshold": float(self.score_threshold),
-            "image_size": list(self.net.image_size),
-            "feature_shape": list(self.net.feature_shape()),
-        }
-
-    def on_load_checkpoint(self, checkpoint: dict) -> None:
-        check_stage(checkpoint, "checkpoint")
+        stamp(checkpoint, STAGE, score_threshold=float(self.score_threshold), image_size=list(self.net.image_size),
+              feature_shape=list(self.net.feature_shape()))
 
 
 # ---------------------------------------------------------------------------------------------- helpers
@@ -325,25 +308,3 @@ def draw_detections(image: Tensor, target: Mapping[str, Any], pred: Sequence[dic
     return img
 
 
-def check_stage(checkpoint: Mapping[str, Any], where: str) -> None:
-    """Raise ``ValueError`` unless ``checkpoint`` was written by a hand-network run."""
-    meta = checkpoint.get("ego_lightning") or {}
-    if meta.get("stage") != STAGE:
-        raise ValueError(
-            f"{where}: not a hand-network checkpoint (stage {meta.get('stage')!r}, expected {STAGE!r})"
-        )
-
-
-def load_hand_net(path: str | Path, map_location: str | torch.device = "cpu") -> tuple[HandNet, dict]:
-    """The trained :class:`HandNet` (eval mode) of a hand-network checkpoint, and its ``ego_lightning`` metadata
-    (``stage``, ``score_threshold``, ``image_size``, ``feature_shape``). Refuses other stages' checkpoints."""
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"hand-network checkpoint {path} does not exist")
-    ckpt = torch.load(path, map_location=map_location, weights_only=False)
-    check_stage(ckpt, str(path))
-    hp = ckpt["hyper_parameters"]
-    net = HandNet.from_config(hp["backbone"], hp["autoencoder"], hp["detector"], hp["image_size"])
-    state = {k[len("net."):]: v for k, v in ckpt["state_dict"].items() if k.startswith("net.")}
-    net.load_state_dict(state)
-    return net.eval(), dict(ckpt["ego_lightning"])

@@ -1,20 +1,16 @@
 """LightningModule of the manipulation component (stage ``manipulation``; paper §III-C, §IV-D).
 
-Holds one :class:`~ego_lightning.models.manipulation.ManipulationMLP` per (variant, arm):
+Trains one :class:`~ego_lightning.models.manipulation.ManipulationPolicy` (``self.policy``): a network per
+(variant, arm) with its normalisation statistics, the ``target`` mode, the logs' camera calibration and Δ.
 
-- ``ours``: (Z_t, Y_t, Y_{t+Δ}) -> Z_{t+Δ} (paper Eq. 7); ``target="offset"`` predicts Z_{t+Δ} - Z_t (the
-  authors' later code), ``"absolute"`` predicts Z_{t+Δ};
-- ``base``: the paper's base control, the 2-D hand location alone -> the 7 joints at that instant (trained on
-  (Y_{t+Δ}, Z_{t+Δ}) pairs, i.e. the same instant).
-
-Batches come from :class:`~ego_lightning.data.robot_logs.RobotLogDataModule` with ``arm=both`` and
-``normalise=false``: x ``[B, 2, 11]``, y ``[B, 2, 7]`` raw (radians, pixels of the logs' ``camera.json``). The
-module normalises with training-split statistics it copies from the datamodule at fit time (buffers, so a
-checkpoint carries them), and stores the logs' camera calibration in the checkpoint. The experiments
-(``+experiment=manipulation|table4``) turn on the datamodule's joint-noise augmentation
-(``data.joint_noise_copies``): trained on the logs alone, ``ours`` drifts off the operator's postures in closed
-loop (its input Z_t is the robot's own pose; 7 joints for a 2-D target leave a 5-D null space) and pushed the
-trivet in 55 % of the oracle episodes; with perturbed-pose samples it learns to come back (90-95 %).
+Batches come from :class:`~ego_lightning.data.robot_logs.RobotLogDataModule` with ``arm=both``: x ``[B, 2, 11]``,
+y ``[B, 2, 7]`` raw (radians, pixels of the logs' ``camera.json``). At fit time ``setup`` fills the policy's
+statistics from the raw training split (buffers, so a checkpoint carries them) and copies the logs' camera
+calibration and Δ into it. The experiments (``+experiment=manipulation|table4``) turn on the datamodule's
+joint-noise augmentation (``data.joint_noise_copies``): trained on the logs alone, ``ours`` drifts off the
+operator's postures in closed loop (its input Z_t is the robot's own pose; 7 joints for a 2-D target leave a 5-D
+null space) and pushed the trivet in 55 % of the oracle episodes; with perturbed-pose samples it learns to come
+back (90-95 %).
 
 Logged: ``train/loss``, ``val/loss``, ``val/joint_rmse`` (rad, the first variant; the checkpoint monitor). Test
 (``test_report`` for results.json): ``metrics.joint_rmse`` and ``metrics.reach_error_px`` of the first variant
@@ -23,6 +19,11 @@ the gripper projected at the predicted joints (forward kinematics in PyBullet) a
 ``metrics_per_class`` per arm, and ``references``: ``no_motion`` (Z_t kept), ``ik`` (PyBullet's
 ``calculateInverseKinematics`` towards Y_{t+Δ} back-projected onto the plane ``ik_plane_height`` above the
 table), and every other trained variant (e.g. ``base``).
+
+Checkpoints: ``checkpoint["ego_lightning"]`` gains ``format``, ``stage``, ``variants``, ``target``, ``camera`` and
+``delta`` (:func:`ego_lightning.checkpoints.stamp`: what other callbacks stored there is kept);
+``ego_lightning.checkpoints.manipulation_from(read(path))`` (= :meth:`ManipulationPolicy.from_checkpoint`)
+rebuilds the policy.
 """
 
 from __future__ import annotations
@@ -37,14 +38,14 @@ import numpy as np
 import torch
 from torch import Tensor, nn
 
+from ego_lightning.checkpoints import stamp
 from ego_lightning.classes import ARMS
-from ego_lightning.models.manipulation import INPUT_DIMS, PAPER_HIDDEN, ManipulationMLP
+from ego_lightning.models.manipulation import PAPER_HIDDEN, TARGETS, VARIANTS, ManipulationPolicy
 
 log = logging.getLogger(__name__)
 
 STAGE = "manipulation"
-VARIANTS = tuple(INPUT_DIMS)
-TARGETS = ("offset", "absolute")
+__all__ = ["STAGE", "TARGETS", "VARIANTS", "ManipulationModule", "evaluate_offline"]
 
 
 class ManipulationModule(L.LightningModule):
@@ -66,79 +67,31 @@ class ManipulationModule(L.LightningModule):
                  hidden: Sequence[int] = PAPER_HIDDEN, lr: float = 3e-3, weight_decay: float = 0.0,
                  reach_eval_samples: int = 1000, ik_reference: bool = True, ik_plane_height: float = 0.06):
         super().__init__()
-        variants = tuple(str(v) for v in variants)
-        bad = [v for v in variants if v not in VARIANTS]
-        if bad or not variants:
-            raise ValueError(f"model.variants must be a non-empty subset of {VARIANTS}, got {list(variants)}")
-        if target not in TARGETS:
-            raise ValueError(f"model.target must be one of {TARGETS}, got {target!r}")
+        self.policy = ManipulationPolicy(variants, target, hidden)
         self.save_hyperparameters()
-        self.variants, self.target = variants, target
-        self.nets = nn.ModuleDict({f"{v}_{a}": ManipulationMLP(INPUT_DIMS[v], hidden, 7) for v in variants for a in ARMS})
-        for a in ARMS:  # training-split statistics (filled at fit time, restored from checkpoints)
-            for name, dim, fill in (("x_mean", 11, 0.0), ("x_std", 11, 1.0), ("z_mean", 7, 0.0), ("z_std", 7, 1.0),
-                                    ("d_mean", 7, 0.0), ("d_std", 7, 1.0)):
-                self.register_buffer(f"{name}_{a}", torch.full((dim,), fill))
-        self.camera: dict | None = None
-        self.delta: int | None = None
         self.test_report: dict = {}
         self.timing: dict = {}
         self._test: list = []
 
-    # ------------------------------------------------------------------ statistics
-    def _stat(self, name: str, arm: str) -> Tensor:
-        return getattr(self, f"{name}_{arm}")
+    @property
+    def variants(self) -> tuple[str, ...]:
+        return self.policy.variants
 
     def setup(self, stage: str) -> None:
         dm = getattr(self.trainer, "datamodule", None) if self._trainer is not None else None
         if dm is None or stage != "fit":
             return
         dm.setup("fit")
-        if getattr(dm.hparams, "arm", None) != "both" or getattr(dm.hparams, "normalise", True):
-            raise ValueError("the manipulation module needs data.arm=both and data.normalise=false "
-                             "(it normalises with its own copy of the training statistics)")
+        if getattr(dm.hparams, "arm", None) != "both":
+            raise ValueError("the manipulation module needs data.arm=both (one network per arm, both arms per sample)")
         ds = dm.datasets["train"]
-        self.fit_statistics(ds.x, ds.y)
-        self.delta = int(dm.hparams.delta)
+        self.policy.fit_statistics(ds.x, ds.y)
+        self.policy.delta = int(dm.hparams.delta)
         cam = Path(dm.root_dir) / "camera.json" if getattr(dm, "root_dir", None) else None
         if cam is not None and cam.is_file():
             from ego_lightning.sim.camera import CameraCalibration
 
-            self.camera = CameraCalibration.from_json(cam).to_dict()
-
-    def fit_statistics(self, x: np.ndarray, y: np.ndarray) -> None:
-        """Copy normalisation statistics from raw training samples x [N, 2, 11], y [N, 2, 7] into the buffers."""
-        eps = 1e-6
-        for i, a in enumerate(ARMS):
-            d = y[:, i] - x[:, i, :7]
-            for name, arr in (("x_mean", x[:, i].mean(0)), ("x_std", x[:, i].std(0) + eps),
-                              ("z_mean", y[:, i].mean(0)), ("z_std", y[:, i].std(0) + eps),
-                              ("d_mean", d.mean(0)), ("d_std", d.std(0) + eps)):
-                self._stat(name, a).copy_(torch.as_tensor(arr, dtype=torch.float32))
-
-    # ------------------------------------------------------------------ prediction
-    def _net_out(self, variant: str, arm: str, z: Tensor, yt: Tensor, yf: Tensor) -> Tensor:
-        """Normalised network output [B, 7]."""
-        xm, xs = self._stat("x_mean", arm), self._stat("x_std", arm)
-        if variant == "ours":
-            inp = (torch.cat([z, yt, yf], dim=1) - xm) / xs
-        else:
-            inp = (yf - xm[9:11]) / xs[9:11]
-        return self.nets[f"{variant}_{arm}"](inp)
-
-    def _decode(self, variant: str, arm: str, out: Tensor, z: Tensor) -> Tensor:
-        if variant == "ours" and self.target == "offset":
-            return z + out * self._stat("d_std", arm) + self._stat("d_mean", arm)
-        return out * self._stat("z_std", arm) + self._stat("z_mean", arm)
-
-    def _encode_target(self, variant: str, arm: str, y: Tensor, z: Tensor) -> Tensor:
-        if variant == "ours" and self.target == "offset":
-            return (y - z - self._stat("d_mean", arm)) / self._stat("d_std", arm)
-        return (y - self._stat("z_mean", arm)) / self._stat("z_std", arm)
-
-    def predict_joints(self, variant: str, arm: str, z_t: Tensor, y_t: Tensor, y_future: Tensor) -> Tensor:
-        """Ẑ_{t+Δ} [B, 7] radians from Z_t [B, 7], Y_t [B, 2], Y_{t+Δ} [B, 2] (pixels of :attr:`camera`)."""
-        return self._decode(variant, arm, self._net_out(variant, arm, z_t, y_t, y_future), z_t)
+            self.policy.camera = CameraCalibration.from_json(cam).to_dict()
 
     # ------------------------------------------------------------------ training
     def _loss(self, batch) -> Tensor:
@@ -146,9 +99,9 @@ class ManipulationModule(L.LightningModule):
         total = x.new_zeros(())
         for i, a in enumerate(ARMS):
             z, yt, yf = x[:, i, :7], x[:, i, 7:9], x[:, i, 9:11]
-            for v in self.variants:
-                out = self._net_out(v, a, z, yt, yf)
-                total = total + nn.functional.mse_loss(out, self._encode_target(v, a, y[:, i], z))
+            for v in self.policy.variants:
+                out = self.policy.net_out(v, a, z, yt, yf)
+                total = total + nn.functional.mse_loss(out, self.policy.encode_target(v, a, y[:, i], z))
         return total
 
     def training_step(self, batch, batch_idx: int) -> Tensor:
@@ -161,7 +114,7 @@ class ManipulationModule(L.LightningModule):
         self.log("val/loss", self._loss(batch), on_epoch=True, prog_bar=True)
         sq = []
         for i, a in enumerate(ARMS):
-            pred = self.predict_joints(self.variants[0], a, x[:, i, :7], x[:, i, 7:9], x[:, i, 9:11])
+            pred = self.policy.predict_joints(self.policy.variants[0], a, x[:, i, :7], x[:, i, 7:9], x[:, i, 9:11])
             sq.append((pred - y[:, i]) ** 2)
         self.log("val/joint_rmse", torch.cat(sq).mean().sqrt(), on_epoch=True, prog_bar=True)
 
@@ -180,44 +133,25 @@ class ManipulationModule(L.LightningModule):
         t0 = time.perf_counter()
         x = np.concatenate([b[0] for b in self._test])
         y = np.concatenate([b[1] for b in self._test])
-        report = evaluate_offline(self, x, y)
+        hp = self.hparams
+        report = evaluate_offline(self.policy, x, y, reach_eval_samples=int(hp.reach_eval_samples),
+                                  ik_reference=bool(hp.ik_reference), ik_plane_height=float(hp.ik_plane_height))
         self.timing["offline_eval"] = time.perf_counter() - t0
         for k, v in report["metrics"].items():
             self.log(f"test/{k}", float(v["mean"]))
-        old = self.test_report or {}
-        report["metrics"] = {**report["metrics"], **{k: v for k, v in (old.get("metrics") or {}).items()
-                                                       if k.startswith("sim/")}}
-        report["extra"] = {**(old.get("extra") or {}), **report.get("extra", {})}
         self.test_report = report
         self._test = []
 
     # ------------------------------------------------------------------ checkpoints
     def on_save_checkpoint(self, checkpoint: dict) -> None:
-        meta = checkpoint.setdefault("ego_lightning", {})
-        meta.update({"stage": STAGE, "variants": list(self.variants), "target": self.target,
-                     "camera": self.camera, "delta": self.delta})
+        stamp(checkpoint, STAGE, variants=list(self.policy.variants), target=self.policy.target,
+              camera=self.policy.camera, delta=self.policy.delta)
 
     def on_load_checkpoint(self, checkpoint: dict) -> None:
         meta = checkpoint.get("ego_lightning") or {}
         if meta.get("stage") != STAGE:
             raise ValueError(f"not a manipulation checkpoint (stage {meta.get('stage')!r}, expected {STAGE!r})")
-        self.camera, self.delta = meta.get("camera"), meta.get("delta")
-
-
-def load_manipulation(path: str | Path) -> ManipulationModule:
-    """A trained :class:`ManipulationModule` (eval mode, CPU) from its checkpoint; a clear ``UserError`` for a
-    missing file, a non-checkpoint or a checkpoint of another stage."""
-    from ego_lightning.utils.run import load_checkpoint_meta
-
-    meta = load_checkpoint_meta(path, expect_stage=STAGE)
-    ckpt = meta["checkpoint"]
-    hp = dict(ckpt.get("hyper_parameters") or {})
-    module = ManipulationModule(**{k: hp[k] for k in ("variants", "target", "hidden", "lr", "weight_decay",
-                                                      "reach_eval_samples", "ik_reference", "ik_plane_height")
-                                   if k in hp})
-    module.load_state_dict(ckpt["state_dict"])
-    module.on_load_checkpoint(ckpt)
-    return module.eval()
+        self.policy.camera, self.policy.delta = meta.get("camera"), meta.get("delta")
 
 
 # ---------------------------------------------------------------------------------------------- offline metrics
@@ -233,38 +167,40 @@ def _rmse(pred: np.ndarray, y: np.ndarray) -> dict:
     return {"mean": float(np.sqrt(((pred - y) ** 2).mean())), "std": float(per.std()), "n": len(per)}
 
 
-def evaluate_offline(module: ManipulationModule, x: np.ndarray, y: np.ndarray) -> dict:
-    """Offline metrics on raw test samples x [N, 2, 11], y [N, 2, 7] (see the module docstring)."""
+def evaluate_offline(policy: ManipulationPolicy, x: np.ndarray, y: np.ndarray, *, reach_eval_samples: int = 1000,
+                     ik_reference: bool = True, ik_plane_height: float = 0.06) -> dict:
+    """Offline metrics of ``policy`` on raw test samples x [N, 2, 11], y [N, 2, 7] (see the module docstring):
+    ``reach_eval_samples`` samples, evenly spaced, are scored by forward kinematics; ``ik_reference`` adds the
+    IK row (targets back-projected onto the plane ``ik_plane_height`` m above the table)."""
     from ego_lightning.sim.baxter import Baxter
     from ego_lightning.sim.camera import CameraCalibration, baxter_head_camera
 
-    hp = module.hparams
-    cam = CameraCalibration.from_dict(module.camera) if module.camera else baxter_head_camera()
+    cam = CameraCalibration.from_dict(policy.camera) if policy.camera else baxter_head_camera()
     ref_cam = cam.resized(1280, 720)
     to_ref = np.array([1280.0 / cam.width, 720.0 / cam.height])
-    n_fk = min(len(x), int(hp.reach_eval_samples))
+    n_fk = min(len(x), int(reach_eval_samples))
     fk_idx = np.linspace(0, len(x) - 1, n_fk).round().astype(int) if n_fk else np.zeros(0, int)
     preds: dict[str, np.ndarray] = {"no_motion": x[:, :, :7].copy()}
     with torch.no_grad():
-        for v in module.variants:
+        for v in policy.variants:
             out = np.empty_like(y)
             for i, a in enumerate(ARMS):
-                t = torch.as_tensor(x[:, i], dtype=torch.float32, device=module.device)
-                out[:, i] = module.predict_joints(v, a, t[:, :7], t[:, 7:9], t[:, 9:11]).cpu().numpy()
+                t = torch.as_tensor(x[:, i], dtype=torch.float32, device=policy.device)
+                out[:, i] = policy.predict_joints(v, a, t[:, :7], t[:, 7:9], t[:, 9:11]).cpu().numpy()
             preds[v] = out
     robot = Baxter(table=False)
     try:
-        if hp.ik_reference:
+        if ik_reference:
             from ego_lightning.sim.scene import table_point
 
             ik = np.full((len(fk_idx), 2, 7), np.nan)
             for k, s in enumerate(fk_idx):
                 for i, a in enumerate(ARMS):
-                    target = table_point(ref_cam, x[s, i, 9:11] * to_ref, hp.ik_plane_height)
+                    target = table_point(ref_cam, x[s, i, 9:11] * to_ref, ik_plane_height)
                     ik[k, i] = robot.inverse_kinematics(a, target)
             preds_ik = ik
         rows: dict[str, dict] = {}
-        for name, pred in [*preds.items(), *([("ik", None)] if hp.ik_reference else [])]:
+        for name, pred in [*preds.items(), *([("ik", None)] if ik_reference else [])]:
             sub = preds_ik if name == "ik" else pred[fk_idx]
             clipped = np.stack([robot.clip(a, sub[:, i]) for i, a in enumerate(ARMS)], axis=1)
             reach = np.empty((len(fk_idx), 2))
@@ -280,13 +216,13 @@ def evaluate_offline(module: ManipulationModule, x: np.ndarray, y: np.ndarray) -
             }
     finally:
         robot.close()
-    main = module.variants[0]
+    main = policy.variants[0]
     references = {k: {"metrics": v["metrics"], "metrics_per_class": v["per_arm"]} for k, v in rows.items() if k != main}
     lines = [f"{'method':<14}{'joint RMSE (rad)':>18}{'reach error (px)':>18}"]
     for k, v in rows.items():
         m = v["metrics"]
         lines.append(f"{k:<14}{m['joint_rmse']['mean']:>18.4f}{m['reach_error_px']['mean']:>18.1f}")
     return {"metrics": rows[main]["metrics"], "metrics_per_class": rows[main]["per_arm"], "references": references,
-            "extra": {"offline": {"variant": main, "target": module.target, "test_samples": len(x),
-                                  "reach_samples": len(fk_idx), "ik_plane_height_m": float(hp.ik_plane_height)}},
+            "extra": {"offline": {"variant": main, "target": policy.target, "test_samples": len(x),
+                                  "reach_samples": len(fk_idx), "ik_plane_height_m": float(ik_plane_height)}},
             "table": "\n".join(lines)}

@@ -4,7 +4,7 @@ Trains r on K-windows of cached hand-network features (:mod:`ego_lightning.data.
 ``{"inputs": [B, K, C_F, H_F, W_F] (oldest first), "target": [B, C_F, H_F, W_F], ...}``, loss the squared L2
 distance ‖r(F_{t-K+1} … F_t) − F_{t+Δ}‖² (summed over C, H, W; mean over the batch). g and h are frozen and live in
 the module (``hand_net``), so a regressor checkpoint alone predicts future boxes: Y_{t+Δ} = h(r([g(X_{t-K+1}), …,
-g(X_t)])) (:meth:`FutureRegressorModule.predict_boxes`).
+g(X_t)])) (:class:`~ego_lightning.models.future.FutureHandPredictor`, the module's ``predictor``).
 
 Evaluation (SPEC §5) on the clips' ground-truth boxes of t+Δ, for the regressor and for the no-motion reference
 h(F_t) (today's detections used as the future), each with its own score threshold chosen on the validation clips
@@ -30,7 +30,6 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from ego_lightning.classes import HAND_CLASSES
 from ego_lightning.evaluation.metrics import (
     FrameRecord,
     apply_threshold,
@@ -40,9 +39,12 @@ from ego_lightning.evaluation.metrics import (
     one_box_per_class,
     paired_distances,
 )
+from ego_lightning.checkpoints import stamp
 from ego_lightning.evaluation.predictions import write_predictions
+from ego_lightning.models.future import FutureHandPredictor
 from ego_lightning.models.hand_net import HandNet
-from ego_lightning.models.regressor import build_regressor, squared_l2
+from ego_lightning.models.regressor import FutureRegressor, build_regressor, squared_l2
+from ego_lightning.modules.common import configure_adamw, gather_records, gather_sum
 
 log = logging.getLogger(__name__)
 
@@ -81,6 +83,7 @@ class FutureRegressorModule(L.LightningModule):
         k: int = 10,
         delta: int = 30,
         regressor: Mapping[str, Any] | None = None,
+        hand_net: HandNet | None = None,
         hand_net_ckpt: str | None = None,
         hand_net_config: Mapping[str, Any] | None = None,
         optimizer: Mapping[str, Any] | None = None,
@@ -94,32 +97,24 @@ class FutureRegressorModule(L.LightningModule):
         super().__init__()
         regressor, optimizer, scheduler = _plain(regressor), _plain(optimizer), _plain(scheduler)
         threshold_candidates, hand_net_config = _plain(threshold_candidates), _plain(hand_net_config)
-        state = None
-        if hand_net_config is None:
-            if not hand_net_ckpt:
-                raise ValueError("model.hand_net_ckpt is not set: the regressor needs a trained hand network "
-                                 "(run +experiment=k10, which resolves it, or pass hand_net_ckpt=PATH)")
-            from ego_lightning.utils.stages import load_hand_net_checked
-
-            net, meta, hp = load_hand_net_checked(hand_net_ckpt, "hand_net_ckpt")
-            hand_net_config = {key: hp[key] for key in ("backbone", "autoencoder", "detector", "image_size")}
-            hand_net_config.update(score_threshold=meta.get("score_threshold"), ckpt=str(hand_net_ckpt),
-                                   feature_shape=list(net.feature_shape()))
-            state = net.state_dict()
+        if hand_net is None:
+            if hand_net_config is None:
+                raise ValueError("the regressor needs a trained hand network: run it through the pipeline "
+                                 "(`python -m ego_lightning.train +experiment=k10`, optionally hand_net_ckpt=PATH)")
+            hc = hand_net_config
+            hand_net = HandNet.from_config(hc["backbone"], hc["autoencoder"], hc["detector"], hc["image_size"])
+        else:
+            hand_net_config = {**hand_net.config, "ckpt": hand_net_ckpt}
         self.save_hyperparameters({
             "k": int(k), "delta": int(delta), "regressor": regressor, "hand_net_ckpt": hand_net_ckpt,
             "hand_net_config": hand_net_config, "optimizer": optimizer, "scheduler": scheduler,
             "score_threshold": score_threshold, "threshold_candidates": threshold_candidates,
             "figure_examples": figure_examples, "figure_inputs": figure_inputs, "output_dir": output_dir,
         })
-        hc = hand_net_config
-        self.hand_net = HandNet.from_config(hc["backbone"], hc["autoencoder"], hc["detector"], hc["image_size"])
-        if state is not None:
-            self.hand_net.load_state_dict(state)
-        self.hand_net.requires_grad_(False).eval()
+        hand_net.requires_grad_(False).eval()
         self.k, self.delta = int(k), int(delta)
-        c_f = self.hand_net.feature_shape()[0]
-        self.regressor = build_regressor(c_f, self.k, regressor)
+        r = build_regressor(hand_net.feature_shape()[0], self.k, regressor)
+        self.predictor = FutureHandPredictor(hand_net, r, self.k, self.delta)
         self.optimizer_cfg = dict(optimizer or {"lr": 1e-3, "weight_decay": 1e-4})
         self.scheduler_cfg = dict(scheduler or {"name": "onecycle", "pct_start": 0.1})
         self.fixed_threshold = score_threshold
@@ -133,43 +128,18 @@ class FutureRegressorModule(L.LightningModule):
         self._records: dict[str, dict[str, list]] = {}
         self._nm_val: list[FrameRecord] | None = None
 
-    # ------------------------------------------------------------------------------------------ modes
-    def train(self, mode: bool = True):
-        super().train(mode)
-        self.hand_net.eval()  # frozen g and h: BatchNorm statistics never move
-        return self
+    @property
+    def hand_net(self) -> HandNet:
+        return self.predictor.hand_net
+
+    @property
+    def regressor(self) -> FutureRegressor:
+        return self.predictor.regressor
 
     # ------------------------------------------------------------------------------------------ forward
     def forward(self, inputs: Tensor) -> Tensor:
         """F̂_{t+Δ} ``[B, C_F, H_F, W_F]`` from cached features ``[B, K, C_F, H_F, W_F]`` (oldest first)."""
-        return self.regressor(inputs)
-
-    @torch.no_grad()
-    def predict_features(self, frames: Tensor) -> Tensor:
-        """F̂_{t+Δ} from K frames ``[B, K, 3, H, W]`` (or ``[K, 3, H, W]``), uint8 or float in [0, 1], oldest first."""
-        if frames.dim() == 4:
-            frames = frames.unsqueeze(0)
-        if frames.dim() != 5 or frames.shape[1] != self.k:
-            raise ValueError(f"frames must be [B, K={self.k}, 3, H, W] (oldest first), got {tuple(frames.shape)}")
-        b = frames.shape[0]
-        feats = self.hand_net.g(frames.flatten(0, 1))
-        return self.regressor(feats.view(b, self.k, *feats.shape[1:]))
-
-    @torch.no_grad()
-    def predict_boxes(self, frames: Tensor, score_threshold: float | None = None) -> list[list[dict]]:
-        """Future hand boxes Δ frames after the newest of ``frames`` (see :meth:`predict_features`): per window
-        one box dict per class at most (``score_threshold`` default: the one chosen on validation), in pixels of
-        the given frames."""
-        if frames.dim() == 4:
-            frames = frames.unsqueeze(0)
-        h, w = frames.shape[-2:]
-        nw, nh = self.hand_net.image_size
-        thr = float(self.score_threshold if score_threshold is None else score_threshold)
-        out = []
-        for d in self.hand_net.h(self.predict_features(frames)):
-            boxes = d["boxes"] * torch.tensor([w / nw, h / nh, w / nw, h / nh], device=d["boxes"].device)
-            out.append(one_box_per_class(boxes, d["scores"], d["labels"], thr))
-        return out
+        return self.predictor.regress(inputs)
 
     # ------------------------------------------------------------------------------------------ training
     def training_step(self, batch: Mapping[str, Any], batch_idx: int) -> Tensor:
@@ -178,17 +148,8 @@ class FutureRegressorModule(L.LightningModule):
         return loss
 
     def configure_optimizers(self):
-        cfg = self.optimizer_cfg
-        lr = float(cfg.get("lr", 1e-3))
-        opt = torch.optim.AdamW(self.regressor.parameters(), lr=lr, weight_decay=float(cfg.get("weight_decay", 1e-4)))
-        name = str(self.scheduler_cfg.get("name", "onecycle")).lower()
-        if name in ("none", "null", "constant"):
-            return opt
-        if name != "onecycle":
-            raise ValueError(f"model.scheduler.name: {name!r} is not one of onecycle, none")
-        sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=lr, total_steps=max(1, int(self.trainer.estimated_stepping_batches)),
-                                                    pct_start=float(self.scheduler_cfg.get("pct_start", 0.1)))
-        return {"optimizer": opt, "lr_scheduler": {"scheduler": sched, "interval": "step"}}
+        return configure_adamw(self, self.regressor.parameters(), self.optimizer_cfg, self.scheduler_cfg,
+                               default_lr=1e-3, default_weight_decay=1e-4, default_pct_start=0.1)
 
     # ------------------------------------------------------------------------------------------ evaluation
     def on_validation_epoch_start(self) -> None:
@@ -208,8 +169,8 @@ class FutureRegressorModule(L.LightningModule):
         pred = self(x)
         b = len(target)
         loss, nm_loss = squared_l2(pred, target), squared_l2(x[:, -1], target)
-        self.log(f"{split}/loss", loss, on_epoch=True, batch_size=b, prog_bar=split == "val")
-        self.log(f"{split}/loss_no_motion", nm_loss, on_epoch=True, batch_size=b)
+        self.log(f"{split}/loss", loss, on_epoch=True, batch_size=b, prog_bar=split == "val", sync_dist=True)
+        self.log(f"{split}/loss_no_motion", nm_loss, on_epoch=True, batch_size=b, sync_dist=True)
         rec = self._records[split]
         rec["sums"] = rec.get("sums", 0.0) + float(loss) * b
         rec["sums_nm"] = rec.get("sums_nm", 0.0) + float(nm_loss) * b
@@ -226,32 +187,32 @@ class FutureRegressorModule(L.LightningModule):
     def _frame_records(self, batch, features: Tensor) -> list[FrameRecord]:
         """Records of t+Δ whose ``pred`` holds each class's top detection of h(features) (any score), in pixels of
         the clip's own frames."""
-        nw, nh = self.hand_net.image_size
+        sizes = [(int(w), int(h)) for w, h in batch["image_size"]]
         out = []
-        for i, d in enumerate(self.hand_net.h(features)):
-            w, h = batch["image_size"][i]
-            scale = torch.tensor([w / nw, h / nh, w / nw, h / nh], device=d["boxes"].device)
-            top = one_box_per_class(d["boxes"] * scale, d["scores"], d["labels"], -math.inf)
+        for i, d in enumerate(self.predictor.detect(features, sizes)):
+            top = one_box_per_class(d["boxes"], d["scores"], d["labels"], -math.inf)
             out.append(FrameRecord(batch["clip_id"][i], int(batch["frame"][i]), int(batch["target_frame"][i]),
-                                   (int(w), int(h)), top, list(batch["gt"][i])))
+                                   sizes[i], top, list(batch["gt"][i])))
         return out
 
     def on_validation_epoch_end(self) -> None:
         rec = self._records.get("val") or {}
-        if not rec.get(METHOD):
+        method = gather_records(self, rec.get(METHOD, []))
+        if not method:
             return
         if self._nm_val is None:
-            self._nm_val = rec[NO_MOTION]
+            self._nm_val = gather_records(self, rec[NO_MOTION])
         if self.fixed_threshold is None:
-            self.score_threshold.fill_(choose_score_threshold(rec[METHOD], self.threshold_candidates))
+            self.score_threshold.fill_(choose_score_threshold(method, self.threshold_candidates))
             self.no_motion_threshold.fill_(choose_score_threshold(self._nm_val, self.threshold_candidates))
             self.thresholds_chosen.fill_(True)
-        m = evaluate(apply_threshold(rec[METHOD], float(self.score_threshold)))["metrics"]
+        m = evaluate(apply_threshold(method, float(self.score_threshold)))["metrics"]
         self._log_metrics("val", m)
         self.log("val/score_threshold", float(self.score_threshold))
         self.log("val/no_motion_score_threshold", float(self.no_motion_threshold))
-        if rec.get("sums_nm", 0.0) > 0:
-            self.log("val/loss_ratio", rec["sums"] / rec["sums_nm"])
+        sums, sums_nm = gather_sum(self, rec.get("sums", 0.0)), gather_sum(self, rec.get("sums_nm", 0.0))
+        if sums_nm > 0:
+            self.log("val/loss_ratio", sums / sums_nm)
 
     def _log_metrics(self, prefix: str, metrics: Mapping[str, Mapping]) -> None:
         for key in ("precision", "recall", "f_measure", "dist_all", "dist_right"):
@@ -297,11 +258,6 @@ class FutureRegressorModule(L.LightningModule):
             },
             "table": format_table({name: rep_m, "no motion": rep_nm}) + "\n" + _paired_line(paired),
         }
-        dm = getattr(self.trainer, "datamodule", None) if self.trainer else None
-        if dm is not None and getattr(dm, "cache", None) is not None:
-            self.test_report["upstream"] = {"feature_cache": {"dir": str(dm.cache.folder), "key": dm.cache.key,
-                                                              "reused": bool(dm.feature_cache_reused)}}
-            self.timing = {"feature_cache": float(dm.feature_cache_s)}
 
     def _figure(self, out_dir: Path, items: list[dict], method: list[FrameRecord]) -> Path | None:
         """The Fig. 5-like PNG (and TensorBoard image) of a few test windows; None when frames are unavailable."""
@@ -333,17 +289,10 @@ class FutureRegressorModule(L.LightningModule):
 
     # ------------------------------------------------------------------------------------------ checkpoints
     def on_save_checkpoint(self, checkpoint: dict) -> None:
-        checkpoint["ego_lightning"] = {
-            "stage": STAGE, "k": self.k, "delta": self.delta,
-            "score_threshold": float(self.score_threshold), "no_motion_threshold": float(self.no_motion_threshold),
-            "image_size": list(self.hand_net.image_size), "feature_shape": list(self.hand_net.feature_shape()),
-            "hand_net_ckpt": self.hparams.hand_net_config.get("ckpt"),
-        }
-
-    def on_load_checkpoint(self, checkpoint: dict) -> None:
-        stage = (checkpoint.get("ego_lightning") or {}).get("stage")
-        if stage != STAGE:
-            raise ValueError(f"checkpoint: not a regressor checkpoint (stage {stage!r}, expected {STAGE!r})")
+        stamp(checkpoint, STAGE, k=self.k, delta=self.delta, score_threshold=float(self.score_threshold),
+              no_motion_threshold=float(self.no_motion_threshold), image_size=list(self.hand_net.image_size),
+              feature_shape=list(self.hand_net.feature_shape()),
+              hand_net_ckpt=self.hparams.hand_net_config.get("ckpt"))
 
 
 def _paired_line(paired: Mapping[str, Mapping]) -> str:
@@ -357,12 +306,4 @@ def _paired_line(paired: Mapping[str, Mapping]) -> str:
     return f"on the pairs both predict (regressor vs no motion): {fmt('dist_all')}, {fmt('dist_right')}"
 
 
-def load_regressor(path: str | Path, map_location: str | torch.device = "cpu") -> FutureRegressorModule:
-    """A trained :class:`FutureRegressorModule` (eval mode) from its checkpoint alone (g, h and r inside)."""
-    from ego_lightning.utils.stages import read_checkpoint_meta
-
-    read_checkpoint_meta(path, STAGE, "regressor checkpoint")
-    return FutureRegressorModule.load_from_checkpoint(str(path), map_location=map_location).eval()
-
-
-__all__ = ["HAND_CLASSES", "STAGE", "FutureRegressorModule", "load_regressor"]
+__all__ = ["STAGE", "FutureRegressorModule"]

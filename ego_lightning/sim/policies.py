@@ -4,29 +4,27 @@ Perception: robot-camera observation -> future ``my_*`` locations (gripper palm 
 pixels of the 1280x720 plane), ``{arm: (2,) array or None}`` (None: nothing predicted, the arm holds).
 
 - :class:`OraclePerception`: the scripted demonstrator's path at t+Δ (no network; the upper bound).
-- :class:`FuturePerception` (``ours``): a future-box predictor over a window of the last K robot-camera
-  frames; the predicted box centre of ``my_*`` is turned into a palm position with the drawn gripper's own
-  box-to-palm offset.
+- :class:`FuturePerception` (``ours``): a :class:`~ego_lightning.models.future.FutureHandPredictor` stepped
+  one robot-camera frame at a time (it keeps the last K feature maps); the predicted box centre of ``my_*`` is
+  turned into a palm position with the drawn gripper's own box-to-palm offset.
 - ``ssd_future`` (Base SSD): a later baseline issue; :func:`make_perception` raises :class:`NotYet`.
 
 Control: ``act(arm, z_t (7,), y_t (2,), y_future (2,)) -> (7,)`` joint targets (radians, before clipping), or
-None to keep the previous target. :class:`NetworkControl` (``ours`` / ``base`` from a manipulation
-checkpoint), :class:`IKControl` (PyBullet IK towards the 2-D target back-projected onto a plane above the
+None to keep the previous target. :class:`NetworkControl` (``ours`` / ``base`` of a
+:class:`~ego_lightning.models.manipulation.ManipulationPolicy`), :class:`IKControl` (PyBullet IK towards the 2-D target back-projected onto a plane above the
 table) and :class:`HoldControl` (never moves: the score can fail).
 """
 
 from __future__ import annotations
 
 from collections import deque
-from collections.abc import Callable
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any, Protocol
 
 import numpy as np
 import torch
 
-from ego_lightning.classes import ARMS, HAND_CLASSES
+from ego_lightning.classes import ARMS
 from ego_lightning.utils.run import UserError
 
 REF_W, REF_H = 1280.0, 720.0
@@ -77,34 +75,32 @@ class OraclePerception:
 
 
 class FuturePerception:
-    """``ours``: ``predictor(window)`` with ``window`` a float tensor [K, 3, H, W] in [0, 1] (oldest first) returns
-    ``{hand class: (box xyxy (4,) in pixels of the frame, score)}`` for the frame Δ ahead (or omits a class).
-    Until K frames have been seen it predicts nothing (the arms hold)."""
+    """``ours``: a :class:`~ego_lightning.models.future.FutureHandPredictor` (h∘r∘g with its own ring buffer of K
+    feature maps) fed one robot-camera frame per :meth:`predict`. Its future ``my_*`` box of the top score per
+    class (at least ``score_threshold``) is turned into a palm position: the box centre (frame pixels -> 1280x720)
+    minus the drawn gripper's box-to-palm offset. For the first K-1 observations after :meth:`reset` the
+    predictor is warming up and nothing is predicted (the arms hold)."""
 
     name = "ours"
     needs_frames = True
 
-    def __init__(self, predictor: Callable[[torch.Tensor], dict], k: int, score_threshold: float = 0.0):
-        self.predictor, self.k, self.thr = predictor, int(k), float(score_threshold)
-        self.window: deque = deque(maxlen=self.k)
+    def __init__(self, predictor, score_threshold: float | None = None):
+        self.predictor = predictor
+        self.k = int(predictor.k)
+        self.thr = float(getattr(predictor, "score_threshold", 0.0) if score_threshold is None else score_threshold)
 
     def reset(self, scene) -> None:
-        self.window.clear()
-        if hasattr(self.predictor, "reset"):
-            self.predictor.reset()
+        self.predictor.reset()
 
     def predict(self, obs: Observation) -> dict[str, np.ndarray | None]:
-        with torch.inference_mode():
-            img = torch.from_numpy(np.ascontiguousarray(obs.frame)).permute(2, 0, 1).float().div_(255.0)
-            self.window.append(img)
-            if len(self.window) < self.k:
-                return {}
-            h, w = obs.frame.shape[:2]
-            window = img[None] if self.k == 1 else torch.stack(list(self.window))
-            dets = self.predictor(window)
+        det = self.predictor.step(obs.frame)
+        if det is None:
+            return {}
+        top = self.predictor.top_per_class(det)
+        h, w = obs.frame.shape[:2]
         out: dict[str, np.ndarray | None] = {}
         for arm in ARMS:
-            hit = dets.get(f"my_{arm}")
+            hit = top.get(f"my_{arm}")
             if hit is None or float(hit[1]) < self.thr:
                 continue
             b = np.asarray(hit[0], dtype=np.float64)
@@ -113,92 +109,16 @@ class FuturePerception:
         return out
 
 
-class FeatureRingPredictor:
-    """h(r([g(X_{t-K+1}), ..., g(X_t)])) with a ring buffer of feature maps: each call runs g on the newest frame
-    of the window only (the calls come one frame apart, as :class:`FuturePerception` makes them), as the
-    authors' online code does. ``hand_net``: :class:`~ego_lightning.models.hand_net.HandNet`; ``regressor``:
-    :class:`~ego_lightning.models.regressor.FutureRegressor` with ``k`` input maps.
-
-    The K maps live in two preallocated tensors [1, K*C, h, w] (oldest first) used in turn: each call copies
-    the newer K-1 maps of one into the other and writes g of the newest frame into its last slot, so there is
-    no per-step concatenation or allocation of the window; the networks are put in eval mode once, here, and
-    run under ``torch.inference_mode``.
-    """
-
-    def __init__(self, hand_net, regressor, k: int):
-        self.g_h, self.r, self.k = hand_net.eval(), regressor.eval(), int(k)
-        self._bufs: list[torch.Tensor] = []  # two [1, K*C, h, w]; _bufs[0] is the current window
-        self.filled = 0
-        self._scale: dict = {}
-
-    def reset(self) -> None:
-        self.filled = 0
-
-    def __call__(self, window: torch.Tensor) -> dict:
-        with torch.inference_mode():
-            f = self.g_h.g(window[-1:])  # [1, C, h, w]
-            c = f.shape[1]
-            shape = (1, self.k * c, *f.shape[2:])
-            if not self._bufs or tuple(self._bufs[0].shape) != shape:
-                self._bufs = [torch.empty(shape, dtype=f.dtype), torch.empty(shape, dtype=f.dtype)]
-                self.filled = 0
-            if self.filled == 0:  # first call: every slot holds the newest map
-                buf = self._bufs[0]
-                buf.copy_(f.expand(self.k, -1, -1, -1).reshape(shape))
-            else:
-                src, buf = self._bufs
-                buf[:, : shape[1] - c].copy_(src[:, c:])
-                buf[:, shape[1] - c:].copy_(f)
-                self._bufs.reverse()
-            self.filled = min(self.filled + 1, self.k)
-            f_future = self.r(buf)
-            h, w = window.shape[-2:]
-            det = self.g_h.h(f_future)[0]
-            key = (h, w)
-            if key not in self._scale:
-                sx, sy = w / self.g_h.image_size[0], h / self.g_h.image_size[1]
-                self._scale[key] = torch.tensor([sx, sy, sx, sy])
-            det = {**det, "boxes": det["boxes"] * self._scale[key]}
-        return top_boxes(det)
-
-
-def load_future_predictor(path: str | Path) -> tuple[Callable[[torch.Tensor], dict], int, float]:
-    """(predictor, K, score threshold) from a future-regressor checkpoint (stage ``regressor``; g, h and r all in
-    it): :func:`ego_lightning.modules.regressor.load_regressor`, run as a :class:`FeatureRingPredictor` with the
-    score threshold chosen on the validation clips. A checkpoint of another stage gives a clear error."""
-    from ego_lightning.utils.run import load_checkpoint_meta
-
-    meta = load_checkpoint_meta(path)
-    if meta["stage"] != "regressor":
-        raise UserError(f"{path} is a checkpoint of stage {meta['stage']!r}; perception=ours needs a future-"
-                        "regressor checkpoint (stage 'regressor', from `python -m ego_lightning.train +experiment=k10`)")
-    try:
-        from ego_lightning.modules.regressor import load_regressor
-    except ImportError as e:
-        raise NotYet(f"perception=ours: ego_lightning.modules.regressor is not in this checkout ({e})") from None
-    module = load_regressor(path)
-    return FeatureRingPredictor(module.hand_net, module.regressor, module.k), 1, float(module.score_threshold)
-
-
-def top_boxes(det: dict) -> dict:
-    """The top-scoring box per hand class of one image's detections ``{"boxes" [N, 4], "scores", "labels" 1..4}``."""
-    out: dict = {}
-    for b, s, lab in zip(det["boxes"].tolist(), det["scores"].tolist(), det["labels"].tolist()):
-        name = HAND_CLASSES[int(lab) - 1]
-        if name not in out or s > out[name][1]:
-            out[name] = (b, float(s))
-    return out
-
-
-def make_perception(name: str, delta: int = 30, ckpt: str | None = None) -> Perception:
-    """``oracle`` | ``ours`` (needs ``ckpt``) | ``ssd_future`` (:class:`NotYet`)."""
+def make_perception(name: str, delta: int = 30, predictor=None, score_threshold: float | None = None) -> Perception:
+    """``oracle`` | ``ours`` (needs ``predictor``: a :class:`~ego_lightning.models.future.FutureHandPredictor`,
+    e.g. ``ego_lightning.checkpoints.regressor_from(read(path, expect_stage="regressor"))``; ``score_threshold``
+    defaults to the predictor's own) | ``ssd_future`` (:class:`NotYet`)."""
     if name == "oracle":
         return OraclePerception(delta)
     if name == "ours":
-        if not ckpt:
+        if predictor is None:
             raise NotYet("perception=ours needs a future-regressor checkpoint: perception_ckpt=PATH")
-        predictor, k, thr = load_future_predictor(ckpt)
-        return FuturePerception(predictor, k, thr)
+        return FuturePerception(predictor, score_threshold)
     if name == "ssd_future":
         raise NotYet("perception=ssd_future (Base SSD, SSD with future annotations) is a later baseline issue")
     raise UserError(f"perception must be one of {PERCEPTIONS}, got {name!r}")
@@ -206,8 +126,8 @@ def make_perception(name: str, delta: int = 30, ckpt: str | None = None) -> Perc
 
 # ---------------------------------------------------------------------------------------------- control
 class NetworkControl:
-    """``ours`` or ``base`` of a :class:`~ego_lightning.modules.manipulation.ManipulationModule`; pixels are
-    converted from 1280x720 to the plane of the logs' camera the module was trained on.
+    """``ours`` or ``base`` of a :class:`~ego_lightning.models.manipulation.ManipulationPolicy`; pixels are
+    converted from 1280x720 to the plane of the logs' camera the policy was trained on (``policy.camera``).
 
     ``servo_gain`` > 0 adds an image-space integral correction (a deviation from the paper, which sends m's
     output as is; 0 turns it off): the robot sees its own gripper, so the error between where the perception
@@ -216,12 +136,12 @@ class NetworkControl:
     steady bias (tens of pixels: its offline reach error) that otherwise leaves the gripper short of the trivet.
     """
 
-    def __init__(self, module, variant: str, servo_gain: float = 0.0, servo_limit: float = 150.0, delta: int = 30):
-        if variant not in module.variants:
-            raise UserError(f"control={variant}: the manipulation checkpoint holds {list(module.variants)}; train "
+    def __init__(self, policy, variant: str, servo_gain: float = 0.0, servo_limit: float = 150.0, delta: int = 30):
+        if variant not in policy.variants:
+            raise UserError(f"control={variant}: the manipulation checkpoint holds {list(policy.variants)}; train "
                             f"it with model.variants=[{variant}] (+experiment={'base_control' if variant == 'base' else 'manipulation'})")
-        self.module, self.variant, self.name = module, variant, variant
-        cam = module.camera or {"width": REF_W, "height": REF_H}
+        self.policy, self.variant, self.name = policy, variant, variant
+        cam = policy.camera or {"width": REF_W, "height": REF_H}
         self.scale = np.array([cam["width"] / REF_W, cam["height"] / REF_H])
         self.servo_gain, self.servo_limit, self.delta = float(servo_gain), float(servo_limit), int(delta)
         self.reset(None)
@@ -231,7 +151,8 @@ class NetworkControl:
         self._integral = {a: np.zeros(2) for a in ARMS}
 
     def act(self, arm: str, z_t: np.ndarray, y_t: np.ndarray, y_future: np.ndarray) -> np.ndarray:
-        f = lambda a: torch.from_numpy(np.asarray(a, np.float32)[None]).to(self.module.device)  # noqa: E731
+        device = self.policy.device
+        f = lambda a: torch.from_numpy(np.asarray(a, np.float32)[None]).to(device)
         if self.servo_gain > 0:
             past = self._past[arm]
             if len(past) == past.maxlen:
@@ -241,7 +162,7 @@ class NetworkControl:
             past.append(np.asarray(y_future, dtype=np.float64).copy())
             y_future = y_future + self._integral[arm]
         with torch.inference_mode():
-            out = self.module.predict_joints(self.variant, arm, f(z_t), f(y_t * self.scale), f(y_future * self.scale))
+            out = self.policy.predict_joints(self.variant, arm, f(z_t), f(y_t * self.scale), f(y_future * self.scale))
         return out[0].cpu().numpy().astype(np.float64)
 
 
@@ -280,14 +201,14 @@ class HoldControl:
         return None
 
 
-def make_control(name: str, module=None, ik_plane_height: float = 0.06, servo_gain: float = 0.0, delta: int = 30):
-    """``ours`` | ``base`` (need ``module``: a ManipulationModule; ``servo_gain``: see :class:`NetworkControl`) |
-    ``ik`` | ``hold``."""
+def make_control(name: str, policy=None, ik_plane_height: float = 0.06, servo_gain: float = 0.0, delta: int = 30):
+    """``ours`` | ``base`` (need ``policy``: a :class:`~ego_lightning.models.manipulation.ManipulationPolicy`;
+    ``servo_gain``: see :class:`NetworkControl`) | ``ik`` | ``hold``."""
     if name in ("ours", "base"):
-        if module is None:
+        if policy is None:
             raise UserError(f"control={name} needs a manipulation checkpoint: control_ckpt=PATH (from "
                             "`python -m ego_lightning.train +experiment=manipulation` or +experiment=base_control)")
-        return NetworkControl(module, name, servo_gain=servo_gain, delta=delta)
+        return NetworkControl(policy, name, servo_gain=servo_gain, delta=delta)
     if name == "ik":
         return IKControl(ik_plane_height)
     if name == "hold":

@@ -14,7 +14,8 @@ import hydra
 from lightning.pytorch.callbacks import Callback
 from omegaconf import DictConfig, OmegaConf
 
-from ego_lightning.utils.io import atomic_write_json
+from ego_lightning.utils.errors import UserError
+from ego_lightning.utils.io import atomic_write_json, json_safe
 
 log = logging.getLogger(__name__)
 
@@ -23,20 +24,16 @@ RESULT_KEYS = ("schema_version", "experiment", "stage", "seed", "git_commit", "c
                "metrics_per_class", "references", "timing", "upstream")
 
 
-class UserError(RuntimeError):
-    """An error a user can fix (missing file, wrong checkpoint, unbuilt stage): printed without a traceback."""
 
 
 @contextmanager
 def exit_on_user_error(code: int = 2) -> Iterator[None]:
-    """The entry points' error contract: a :class:`UserError` or a
-    :class:`~ego_lightning.data.errors.DataFormatError` (a bad data file) becomes ``error: ...`` on stderr and exit
-    ``code``, without a traceback; anything else propagates."""
-    from ego_lightning.data.errors import DataFormatError
-
+    """The entry points' error contract: a :class:`UserError` (its subclasses include a bad data file and a
+    wrong checkpoint) becomes ``error: ...`` on stderr and exit ``code``, without a traceback; anything else
+    propagates."""
     try:
         yield
-    except (UserError, DataFormatError) as e:
+    except UserError as e:
         log.error("%s", e)
         print(f"error: {e}", file=sys.stderr)
         sys.exit(code)
@@ -113,8 +110,6 @@ def run_config_dict(cfg: DictConfig) -> dict:
 def write_results(path: str | Path, cfg: DictConfig, *, stage: str, metrics: dict, metrics_per_class: dict | None,
                   references: dict | None, timing: dict, upstream: dict | None, extra: dict | None = None) -> dict:
     """Write ``results.json`` atomically with every SPEC §8 key."""
-    from ego_lightning.evaluation.metrics import json_safe
-
     res = {
         "schema_version": SCHEMA_VERSION,
         "experiment": cfg.get("experiment"),
@@ -150,24 +145,3 @@ class RunConfigInCheckpoint(Callback):
         meta = checkpoint.setdefault("ego_lightning", {})
         meta.setdefault("stage", self.stage)
         meta["run_config"] = self.run_cfg
-
-
-def load_checkpoint_meta(path: str | Path, expect_stage: str | None = None) -> dict:
-    """Read a checkpoint file and its ``ego_lightning`` metadata; clear errors for a missing file, a file that
-    is not a checkpoint, or a checkpoint of another stage."""
-    import torch
-
-    path = Path(path)
-    if not path.is_file():
-        raise UserError(f"checkpoint {path} does not exist")
-    try:
-        ckpt = torch.load(path, map_location="cpu", weights_only=False)
-    except Exception as e:  # torch raises several types for non-checkpoints
-        raise UserError(f"{path} is not a PyTorch Lightning checkpoint ({type(e).__name__}: {e})") from None
-    if not isinstance(ckpt, dict) or "state_dict" not in ckpt:
-        raise UserError(f"{path} is not a PyTorch Lightning checkpoint (no state_dict)")
-    meta = ckpt.get("ego_lightning") or {}
-    stage = meta.get("stage")
-    if expect_stage is not None and stage != expect_stage:
-        raise UserError(f"{path} is a checkpoint of stage {stage!r}, expected {expect_stage!r}")
-    return {"checkpoint": ckpt, "stage": stage, "run_config": meta.get("run_config")}

@@ -1,0 +1,146 @@
+"""The paper's whole perception, Y_{t+Δ} = h(r(g(X_{t-K+1}), …, g(X_t))), in one module (paper §III-B, Fig. 2).
+
+    features : frames [B, 3, H, W] (uint8, or float in [0, 1])    →  F [B, C_F, H_F, W_F]       (g)
+    regress  : window [B, K, C_F, H_F, W_F] (oldest first)        →  F̂_{t+Δ} [B, C_F, H_F, W_F]  (r)
+    detect   : F [B, C_F, H_F, W_F], each image's (W, H)          →  per image {"boxes" [N, 4] xyxy in that image's
+                                                                      pixels, "scores" [N], "labels" [N] in 1..4} (h)
+    predict  : window of features                                →  detect(regress(window))
+    step     : one frame (H, W, 3) uint8 RGB or [3, H, W]         →  the future boxes in that frame's pixels, or
+                                                                      ``None`` until K frames have been seen
+
+:meth:`FutureHandPredictor.rescale` is the project's only mapping of boxes between the network's plane and an
+image's own pixels. The regressor's training module, the feature cache, the robot's perception and (later) the
+streaming predictor all go through this class, so the data path exists once.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+import torch
+from torch import Tensor, nn
+
+from ego_lightning.classes import HAND_CLASSES
+from ego_lightning.models.hand_net import HandNet
+from ego_lightning.models.regressor import FutureRegressor
+
+
+class FutureHandPredictor(nn.Module):
+    """h ∘ r ∘ g with a K-slot ring buffer of feature maps for frame-by-frame use.
+
+    Args:
+        hand_net: the trained hand network (g and h; frozen here).
+        regressor: r, taking ``k`` maps.
+        k: K, frames per window. delta: Δ, frames ahead (recorded, for the caller's bookkeeping).
+        score_threshold: the threshold chosen on validation (used by :meth:`top_per_class` callers).
+    """
+
+    def __init__(self, hand_net: HandNet, regressor: FutureRegressor, k: int, delta: int = 30,
+                 score_threshold: float = 0.5):
+        super().__init__()
+        self.hand_net, self.regressor = hand_net, regressor
+        self.k, self.delta, self.score_threshold = int(k), int(delta), float(score_threshold)
+        self._bufs: list[Tensor] = []  # two [1, K, C_F, H_F, W_F]; _bufs[0] holds the current window
+        self.frames_seen = 0
+
+    @property
+    def image_size(self) -> tuple[int, int]:
+        """(W, H) of the plane g and h work in."""
+        return self.hand_net.image_size
+
+    # ------------------------------------------------------------------------------------------ the data path
+    def features(self, frames: Tensor) -> Tensor:
+        """F = g(frames): ``[B, 3, H, W]`` → ``[B, C_F, H_F, W_F]`` (other sizes are resized by g)."""
+        return self.hand_net.g(frames)
+
+    def regress(self, window: Tensor) -> Tensor:
+        """F̂_{t+Δ} ``[B, C_F, H_F, W_F]`` from ``[B, K, C_F, H_F, W_F]`` (oldest first)."""
+        if window.dim() != 5 or window.shape[1] != self.k:
+            raise ValueError(f"window must be [B, K={self.k}, C_F, H_F, W_F] (oldest first), got {tuple(window.shape)}")
+        return self.regressor(window)
+
+    def detect(self, features: Tensor, image_sizes: Sequence[Sequence[int]] | None = None) -> list[dict[str, Tensor]]:
+        """h(features): one detection dict per map, its boxes in pixels of ``image_sizes[i]`` (W, H) (default:
+        the network's plane)."""
+        dets = self.hand_net.h(features)
+        if image_sizes is None:
+            return dets
+        if len(image_sizes) != len(dets):
+            raise ValueError(f"{len(dets)} feature maps but {len(image_sizes)} image sizes")
+        return [self.rescale(d, self.image_size, s) for d, s in zip(dets, image_sizes)]
+
+    def predict(self, window: Tensor, image_sizes: Sequence[Sequence[int]] | None = None) -> list[dict[str, Tensor]]:
+        """detect(regress(window)): the boxes of frame t+Δ from the features of t-K+1 … t."""
+        return self.detect(self.regress(window), image_sizes)
+
+    @torch.no_grad()
+    def predict_frames(self, frames: Tensor) -> list[dict[str, Tensor]]:
+        """The future boxes of ``[B, K, 3, H, W]`` (or ``[K, 3, H, W]``) frames, oldest first, in their pixels."""
+        if frames.dim() == 4:
+            frames = frames.unsqueeze(0)
+        if frames.dim() != 5 or frames.shape[1] != self.k:
+            raise ValueError(f"frames must be [B, K={self.k}, 3, H, W] (oldest first), got {tuple(frames.shape)}")
+        b, (h, w) = frames.shape[0], frames.shape[-2:]
+        feats = self.features(frames.flatten(0, 1))
+        return self.predict(feats.view(b, self.k, *feats.shape[1:]), [(w, h)] * b)
+
+    # ------------------------------------------------------------------------------------------ streaming
+    def reset(self) -> None:
+        """Forget the frames seen: the next :meth:`step` starts a new warm-up."""
+        self.frames_seen = 0
+
+    @property
+    def warming_up(self) -> bool:
+        """True until K frames have been seen since :meth:`reset`: no prediction comes from copies."""
+        return self.frames_seen < self.k
+
+    @torch.inference_mode()
+    def step(self, frame: np.ndarray | Tensor) -> dict[str, Tensor] | None:
+        """Push one frame (the newest) through g into the ring buffer; the future boxes of frame t+Δ in this
+        frame's pixels once K frames have been seen, ``None`` before. One g pass per call, no window rebuilt."""
+        x = torch.from_numpy(np.ascontiguousarray(frame)).permute(2, 0, 1) if isinstance(frame, np.ndarray) else frame
+        if x.dim() != 3 or x.shape[0] != 3:
+            raise ValueError(f"step takes one RGB frame (H, W, 3) or [3, H, W], got shape {tuple(x.shape)}")
+        h, w = x.shape[-2:]
+        f = self.features(x[None])  # [1, C_F, H_F, W_F]
+        shape = (1, self.k, *f.shape[1:])
+        if not self._bufs or tuple(self._bufs[0].shape) != shape:
+            self._bufs = [torch.zeros(shape, dtype=f.dtype), torch.zeros(shape, dtype=f.dtype)]
+            self.frames_seen = 0
+        src, dst = self._bufs
+        dst[:, :-1].copy_(src[:, 1:])
+        dst[:, -1].copy_(f[0])
+        self._bufs.reverse()
+        self.frames_seen += 1
+        if self.warming_up:
+            return None
+        return self.predict(self._bufs[0], [(w, h)])[0]
+
+    # ------------------------------------------------------------------------------------------ boxes
+    @staticmethod
+    def rescale(det: dict[str, Tensor], from_size: Sequence[int], to_size: Sequence[int]) -> dict[str, Tensor]:
+        """``det`` with its boxes mapped from pixels of ``from_size`` (W, H) to pixels of ``to_size``."""
+        (fw, fh), (tw, th) = from_size, to_size
+        if (int(fw), int(fh)) == (int(tw), int(th)):
+            return det
+        s = torch.tensor([tw / fw, th / fh, tw / fw, th / fh], dtype=det["boxes"].dtype, device=det["boxes"].device)
+        return {**det, "boxes": det["boxes"] * s}
+
+    @staticmethod
+    def top_per_class(det: dict[str, Tensor]) -> dict[str, tuple[list[float], float]]:
+        """The top-scoring box of each hand class: ``{class name: (xyxy box, score)}`` (classes without one omitted)."""
+        out: dict[str, tuple[list[float], float]] = {}
+        for b, s, lab in zip(det["boxes"].tolist(), det["scores"].tolist(), det["labels"].tolist()):
+            name = HAND_CLASSES[int(lab) - 1]
+            if name not in out or s > out[name][1]:
+                out[name] = (b, float(s))
+        return out
+
+    def train(self, mode: bool = True):
+        super().train(mode)
+        self.hand_net.eval()  # g and h are frozen: BatchNorm statistics never move
+        return self
+
+
+__all__ = ["FutureHandPredictor"]

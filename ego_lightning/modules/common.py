@@ -1,0 +1,63 @@
+"""What the training modules share: AdamW with an optional one-cycle schedule, and validation records gathered
+over every process (DDP), so each rank chooses the same threshold from the whole validation set."""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Mapping, Sequence
+from typing import Any
+
+import lightning as L
+import torch
+
+from ego_lightning.evaluation.metrics import FrameRecord
+
+
+def configure_adamw(module: L.LightningModule, params: Iterable[torch.nn.Parameter], optimizer: Mapping[str, Any],
+                    scheduler: Mapping[str, Any], default_lr: float, default_weight_decay: float,
+                    default_pct_start: float):
+    """AdamW over ``params`` (``optimizer``: ``lr``, ``weight_decay``) and, with ``scheduler.name: onecycle``, a
+    per-step OneCycleLR over the trainer's estimated steps; ``none`` keeps the learning rate constant."""
+    lr = float(optimizer.get("lr", default_lr))
+    opt = torch.optim.AdamW(params, lr=lr, weight_decay=float(optimizer.get("weight_decay", default_weight_decay)))
+    name = str(scheduler.get("name", "onecycle")).lower()
+    if name in ("none", "null", "constant"):
+        return opt
+    if name != "onecycle":
+        raise ValueError(f"model.scheduler.name: {name!r} is not one of onecycle, none")
+    total = max(1, int(module.trainer.estimated_stepping_batches))
+    sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=lr, total_steps=total,
+                                                pct_start=float(scheduler.get("pct_start", default_pct_start)))
+    return {"optimizer": opt, "lr_scheduler": {"scheduler": sched, "interval": "step"}}
+
+
+def _key(r: FrameRecord) -> tuple:
+    return (str(r.clip_id), int(r.frame), int(r.target_frame))
+
+
+def gather_records(module: L.LightningModule, records: Sequence[FrameRecord]) -> list[FrameRecord]:
+    """Every process's records, one per (clip, frame, target frame), in a fixed order.
+
+    Under DDP each rank sees its share of the validation set (DistributedSampler pads the last share with
+    repeats, which the key removes); all ranks get the same list, so the same threshold and metrics. On one
+    process it only sorts."""
+    parts: list[Sequence[FrameRecord]] = [records]
+    trainer = module._trainer
+    if trainer is not None and trainer.world_size > 1 and torch.distributed.is_available() \
+            and torch.distributed.is_initialized():
+        parts = [None] * trainer.world_size  # type: ignore[list-item]
+        torch.distributed.all_gather_object(parts, list(records))
+    merged: dict[tuple, FrameRecord] = {}
+    for part in parts:
+        for r in part:
+            merged.setdefault(_key(r), r)
+    return [merged[k] for k in sorted(merged)]
+
+
+def gather_sum(module: L.LightningModule, value: float) -> float:
+    """``value`` summed over every process (itself on one process)."""
+    trainer = module._trainer
+    if trainer is None or trainer.world_size <= 1 or not torch.distributed.is_initialized():
+        return float(value)
+    t = torch.tensor([float(value)], dtype=torch.float64)
+    torch.distributed.all_reduce(t)
+    return float(t.item())

@@ -1,0 +1,260 @@
+"""The chaining of stages, in one place: resolve, train and register upstream stages, and build the feature cache.
+
+``python -m ego_lightning.train`` instantiates ``cfg.pipeline`` (``_target_: ego_lightning.pipeline.prepare``) and
+calls it before building anything; ``prepare`` may call :func:`ego_lightning.train.train` for an upstream stage
+that the store does not hold yet, and ``train`` never calls back into this module (it only names it in the
+config). What ``prepare`` does for a run:
+
+1. its **store key** (:func:`store_key`): a hash of the experiment, the model and data nodes (without paths), the
+   common scale keys plus the scale subtrees of its own stage and of the data kind it reads, the seeds, the
+   trainer's schedule, the **version of that data kind** (``data.synthetic.kind_version``; a real ``data.root``
+   counts by its path) and its **upstream's key**. So more interaction clips do not retrain a hand network, and
+   a new clip generator does not retrain one either, while a new EgoHands generator does;
+2. its **upstream** (``cfg.pipeline.upstream``, e.g. ``{hand_net: {experiment: hand_net, overrides: []}}``): a
+   given ``hand_net_ckpt=PATH`` or the store's finished run of that experiment at this scale and seeds, trained
+   there first (once, under a lock) when missing. The checkpoint is opened once (:func:`ego_lightning.checkpoints.read`)
+   and the network handed to the model;
+3. the **feature cache** of the regressor's data (:func:`feature_step`), keyed by g's weights;
+4. writes the resolved upstream checkpoint, the feature folder and the key into the run's config, before the
+   checkpoint callback stores it, so every checkpoint can be evaluated on its own.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+from hydra.utils import get_class
+from omegaconf import DictConfig, OmegaConf, open_dict
+
+from ego_lightning import checkpoints
+from ego_lightning.data.features import FeatureCache, ensure_feature_cache
+from ego_lightning.data.synthetic import ensure_synthetic, kind_version
+from ego_lightning.data.videos import InteractionVideos
+from ego_lightning.utils import stages as store
+from ego_lightning.utils.errors import UserError
+from ego_lightning.utils.hashing import config_hash, state_digest, strip_keys
+
+log = logging.getLogger(__name__)
+
+IGNORED_KEYS = frozenset({"cache_dir", "data_dir", "num_workers", "persistent_workers", "pin_memory", "log_images",
+                          "output_dir", "log_dir", "root_dir", "default_root_dir", "enable_progress_bar",
+                          "synthetic", "features_dir", "hand_net_ckpt"})
+"""Key names dropped (at any depth) before hashing: where things are written or read from, not what is computed
+(the data a stage reads counts through its version and scale subtree, the upstream through its key)."""
+COMMON_SCALE_KEYS = ("name", "image_size", "batch_size", "limit_batches")
+TRAINER_SCHEDULE_KEYS = ("max_epochs", "min_epochs", "max_steps", "precision", "limit_train_batches",
+                         "accumulate_grad_batches", "gradient_clip_val", "gradient_clip_algorithm", "deterministic")
+UPSTREAM_STAGES = ("hand_net",)
+
+
+# ----------------------------------------------------------------------------------------------- keys
+def stage_of(cfg: DictConfig) -> str:
+    """The stage a run's model trains (its LightningModule's ``stage``)."""
+    cls = get_class(cfg.model._target_)
+    return str(getattr(cls, "stage", cls.__name__))
+
+
+def data_kind_of(cfg: DictConfig) -> str | None:
+    """The data kind (egohands | videos | robot_logs) a run's DataModule reads."""
+    return getattr(get_class(cfg.data._target_), "synthetic_kind", None) or None
+
+
+def data_version(cfg: DictConfig, kind: str) -> str:
+    """The version of the data a run reads: the generator's for synthetic data, the folder for a real root."""
+    root = OmegaConf.select(cfg, "data.root")
+    return f"root:{Path(str(root)).expanduser().resolve()}" if root else kind_version(kind)
+
+
+def _plain(cfg: DictConfig, key: str) -> Any:
+    node = OmegaConf.select(cfg, key)
+    return OmegaConf.to_container(node, resolve=True) if isinstance(node, DictConfig) else node
+
+
+def store_key(cfg: DictConfig, upstream_keys: Mapping[str, str] | None = None) -> dict:
+    """``{"stage", "key", "deciding", "versions", "upstream"}`` of a run (see the module docstring)."""
+    stage, kind = stage_of(cfg), data_kind_of(cfg)
+    versions = {kind: data_version(cfg, kind)} if kind else {}
+    scale = _plain(cfg, "scale") or {}
+    trainer = _plain(cfg, "trainer") or {}
+    deciding = strip_keys({
+        "experiment": cfg.get("experiment"),
+        "model": _plain(cfg, "model"),
+        "data": _plain(cfg, "data"),
+        "scale": {k: scale.get(k) for k in (*COMMON_SCALE_KEYS, stage, kind) if k in scale},
+        "seed": cfg.get("seed"),
+        "data_seed": cfg.get("data_seed"),
+        "trainer": {k: trainer.get(k) for k in TRAINER_SCHEDULE_KEYS if k in trainer},
+        "versions": versions,
+        "upstream": dict(upstream_keys or {}),
+    }, IGNORED_KEYS)
+    return {"stage": stage, "key": config_hash(deciding), "deciding": deciding, "versions": versions,
+            "upstream": dict(upstream_keys or {})}
+
+
+# ----------------------------------------------------------------------------------------------- composing
+def _hydra_choices() -> dict:
+    from hydra.core.hydra_config import HydraConfig
+
+    return dict(HydraConfig.get().runtime.choices) if HydraConfig.initialized() else {}
+
+
+def compose_upstream(cfg: DictConfig, experiment: str, overrides: Sequence[str] = ()) -> DictConfig:
+    """The config ``python -m ego_lightning.train +experiment=<experiment> <overrides>`` would run with this run's
+    scale, seeds, trainer / callbacks / logger choices and paths."""
+    from hydra import compose, initialize_config_dir
+    from hydra.core.global_hydra import GlobalHydra
+
+    from ego_lightning.config import CONF_DIR
+
+    choices = _hydra_choices()
+    ovr = [f"+experiment={experiment}", f"scale={cfg.scale.name}", f"seed={cfg.seed}", f"data_seed={cfg.data_seed}"]
+    ovr += [f"{g}={choices[g]}" for g in ("trainer", "callbacks", "logger") if choices.get(g)]
+    ovr += list(overrides)
+    try:
+        if GlobalHydra.instance().is_initialized():
+            up = compose(config_name="train", overrides=ovr)
+        else:
+            with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
+                up = compose(config_name="train", overrides=ovr)
+    except Exception as e:  # noqa: BLE001 - a bad override is the user's to fix
+        raise UserError(f"cannot compose the upstream {experiment!r} config with overrides {ovr}: {e}") from None
+    with open_dict(up):
+        up.scale = OmegaConf.create(OmegaConf.to_container(cfg.scale, resolve=True))
+        for key in ("root_dir", "data_dir", "outputs_dir", "stage_store"):
+            up.paths[key] = str(OmegaConf.select(cfg, f"paths.{key}"))
+    return up
+
+
+def ensure_stage(up: DictConfig) -> dict:
+    """Reuse the store's finished run of ``up`` or train it (once, under the store's lock).
+
+    Returns the store record plus ``"reused"`` (bool) and ``"seconds"`` (time spent here, waiting included)."""
+    from ego_lightning.train import train
+
+    t0 = time.perf_counter()
+    if OmegaConf.select(up, "pipeline.upstream"):
+        raise UserError(f"the upstream experiment {up.get('experiment')!r} has upstream stages of its own; "
+                        "train it first and pass its checkpoint")
+    key = store_key(up)
+    root = up.paths.stage_store
+    rec = store.lookup(root, key["stage"], key["key"])
+    if rec is None:
+        with store.locked(root, key["stage"], key["key"]):
+            rec = store.lookup(root, key["stage"], key["key"])
+            if rec is None:
+                run_dir = store.remove_unfinished(root, key["stage"], key["key"])
+                with open_dict(up):
+                    up.paths.output_dir = str(run_dir)
+                    up.paths.log_dir = str(run_dir)
+                log.info("stage store: no finished %s run with key %s; training it in %s", key["stage"], key["key"],
+                         run_dir)
+                res, objs = train(up)
+                ckpt = objs.get("checkpoint")
+                if not ckpt or not Path(ckpt).is_file():
+                    raise UserError(f"the upstream {key['stage']} run in {run_dir} finished without a checkpoint")
+                rec = store.record(root, key["stage"], key["key"], run_dir, ckpt, key["deciding"],
+                                   versions=key["versions"], upstream=key["upstream"],
+                                   results=str(run_dir / "results.json"),
+                                   test_metrics={k: (v or {}).get("mean") for k, v in (res.get("metrics") or {}).items()
+                                                 if isinstance(v, dict)})
+                rec["reused"] = False
+    if "reused" not in rec:
+        rec["reused"] = True
+        log.info("stage store: reusing the finished %s run %s", key["stage"], rec["run_dir"])
+    rec["seconds"] = time.perf_counter() - t0
+    return rec
+
+
+# ----------------------------------------------------------------------------------------------- steps
+def resolve_hand_net(cfg: DictConfig, experiment: str = "hand_net", overrides: Sequence[str] = ()) -> dict:
+    """The hand network of a run: ``cfg.hand_net_ckpt`` if given, else the store's (trained first if missing).
+
+    Returns ``{"ckpt": loaded checkpoint dict, "info": for results.json, "key": the upstream key, "seconds"}``."""
+    given = cfg.get("hand_net_ckpt")
+    t0 = time.perf_counter()
+    if given:
+        path = Path(str(given)).expanduser().resolve()
+        ckpt = checkpoints.read(path, expect_stage="hand_net")
+        run_dir = path.parent.parent if path.parent.name == "checkpoints" else path.parent
+        info = {"source": "hand_net_ckpt", "ckpt": str(path), "run_dir": str(run_dir)}
+        key = "weights:" + state_digest(checkpoints.hand_net_from(ckpt).state_dict())[:16]
+        return {"ckpt": ckpt, "info": info, "key": key, "seconds": time.perf_counter() - t0}
+    rec = ensure_stage(compose_upstream(cfg, experiment, overrides))
+    ckpt = checkpoints.read(rec["ckpt"], expect_stage="hand_net")
+    info = {"source": "stage_store" if rec["reused"] else "trained", "ckpt": rec["ckpt"], "run_dir": rec["run_dir"],
+            "key": rec["key"], "results": rec.get("results"), "test_metrics": rec.get("test_metrics"),
+            "overrides": list(overrides)}
+    return {"ckpt": ckpt, "info": info, "key": rec["key"], "seconds": 0.0 if rec["reused"] else rec["seconds"]}
+
+
+def videos_root(data: DictConfig) -> tuple[Path, float]:
+    """The interaction-video folder a data node reads (``root``, or the synthetic clips, generated on first use)
+    and the seconds spent generating."""
+    if data.get("root"):
+        return Path(str(data.root)).expanduser(), 0.0
+    syn = OmegaConf.to_container(data.synthetic, resolve=True)
+    return ensure_synthetic("videos", return_seconds=True, **syn)
+
+
+def feature_step(data: DictConfig, hand_net) -> dict:
+    """Build (or reuse) the feature cache of ``data``'s videos under ``hand_net``'s g.
+
+    Returns ``{"cache": FeatureCache, "seconds", "reused", "generation_s"}``."""
+    root, gen_s = videos_root(data)
+    videos = InteractionVideos(root, None, None, bool(data.get("skip_bad", False)))
+    cache_dir = Path(str(data.cache_dir)) if data.get("cache_dir") else root.parent / ".features"
+    cache, secs, reused = ensure_feature_cache(videos, hand_net.g, state_digest(hand_net.state_dict()), cache_dir,
+                                               hand_net.image_size, dtype=str(data.get("feature_dtype", "float16")),
+                                               batch_size=int(data.get("feature_batch_size", 32)))
+    return {"cache": cache, "seconds": secs, "reused": reused, "generation_s": gen_s}
+
+
+def uses_features(cfg: DictConfig) -> bool:
+    return data_kind_of(cfg) == "videos" and "features_dir" in cfg.data
+
+
+def attach_features(cfg: DictConfig, hand_net) -> dict:
+    """Run :func:`feature_step` for ``cfg.data`` and point ``cfg.data.features_dir`` at the result."""
+    step = feature_step(cfg.data, hand_net)
+    with open_dict(cfg):
+        cfg.data.features_dir = str(step["cache"].folder)
+    return step
+
+
+def prepare(cfg: DictConfig, upstream: Mapping[str, Mapping] | None = None) -> dict:
+    """``cfg.pipeline``'s target: the upstream stages, the feature cache and the store key of a run (module
+    docstring). Returns ``{"upstream": info for results.json, "model_kwargs", "timing": seconds per step}``."""
+    infos: dict[str, Any] = {}
+    model_kwargs: dict[str, Any] = {}
+    timing: dict[str, float] = {}
+    up_keys: dict[str, str] = {}
+    for name, spec in (upstream or {}).items():
+        if name not in UPSTREAM_STAGES:
+            raise UserError(f"pipeline.upstream.{name}: unknown upstream stage (known: {', '.join(UPSTREAM_STAGES)})")
+        spec = dict(spec or {})
+        got = resolve_hand_net(cfg, spec.get("experiment", "hand_net"), list(spec.get("overrides") or []))
+        hand_net = checkpoints.hand_net_from(got["ckpt"])
+        infos["hand_net"], up_keys["hand_net"], timing["hand_net"] = got["info"], got["key"], got["seconds"]
+        model_kwargs.update(hand_net=hand_net, hand_net_ckpt=got["info"]["ckpt"])
+        with open_dict(cfg):
+            cfg.hand_net_ckpt = got["info"]["ckpt"]
+            if "hand_net_ckpt" in cfg.model:
+                cfg.model.hand_net_ckpt = got["info"]["ckpt"]
+        if uses_features(cfg):
+            step = attach_features(cfg, hand_net)
+            cache: FeatureCache = step["cache"]
+            infos["feature_cache"] = {"dir": str(cache.folder), "key": cache.key, "reused": step["reused"]}
+            timing["feature_cache"], timing["data_generation"] = step["seconds"], step["generation_s"]
+    key = store_key(cfg, up_keys)
+    with open_dict(cfg):
+        cfg.store = {k: key[k] for k in ("stage", "key", "versions", "upstream", "deciding")}
+    infos["data_versions"] = key["versions"]
+    return {"upstream": infos, "model_kwargs": model_kwargs, "timing": timing}
+
+
+__all__ = ["attach_features", "compose_upstream", "data_kind_of", "data_version", "ensure_stage", "feature_step",
+           "prepare", "resolve_hand_net", "stage_of", "store_key", "uses_features", "videos_root"]

@@ -1,0 +1,139 @@
+"""The one episode loop of the closed-loop evaluation (LeRobot's ``eval_policy`` shape), used alike by
+``python -m ego_lightning.rollout`` and the training-time :class:`~ego_lightning.callbacks.sim_rollout.SimRollout`.
+
+:func:`evaluate` runs ``episodes`` seeded episodes (seeds ``seed … seed+episodes-1``) of each task with one
+perception and one control (:func:`ego_lightning.sim.episode.run_episode`) and returns
+``(summary, records, videos)``: ``summary`` ``{"<task>/<measure>": {"mean", "std", "n"}}`` over episodes
+(:func:`~ego_lightning.sim.episode.summarise`), ``records`` one dict per episode
+(:meth:`~ego_lightning.sim.episode.EpisodeResult.record`) and ``videos`` ``[{"task", "seed", "frames" [T, H, W, 3]
+uint8}]`` for the first ``record_videos`` episodes of each task. :class:`EpisodeSettings` holds what both callers
+share (the config node ``sim``, ``conf/sim/default.yaml``); :func:`make_combination` builds the perception and
+control of a named combination from them.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from ego_lightning.classes import TASKS
+from ego_lightning.sim.episode import DEFAULT_FRAMES, run_episode, summarise, write_mp4
+from ego_lightning.sim.policies import make_control, make_perception
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class EpisodeSettings:
+    """The settings every closed-loop episode shares (``conf/sim/default.yaml``).
+
+    ``image_size``: robot-camera frames (W, H); ``delta``: Δ, frames ahead of the predicted location; ``alpha``:
+    low-pass of the commanded pose per step (:mod:`ego_lightning.sim.episode`); ``servo_gain``: control
+    ``ours``/``base`` image-space integral correction (:class:`~ego_lightning.sim.policies.NetworkControl`; 0:
+    off); ``perception_every``: run the perception every n control steps; ``ik_plane_height``: control ``ik``'s
+    plane above the table (m); ``frames``: episode length (control steps at 30 Hz) per task."""
+
+    image_size: tuple[int, int] = (256, 144)
+    delta: int = 30
+    alpha: float = 0.1
+    servo_gain: float = 0.1
+    perception_every: int = 1
+    ik_plane_height: float = 0.06
+    frames: Mapping[str, int] = field(default_factory=lambda: dict(DEFAULT_FRAMES))
+
+    def __post_init__(self) -> None:
+        set_ = object.__setattr__  # frozen: normalise the types once, here
+        set_(self, "image_size", tuple(int(v) for v in self.image_size))
+        set_(self, "delta", int(self.delta))
+        set_(self, "alpha", float(self.alpha))
+        set_(self, "servo_gain", float(self.servo_gain))
+        set_(self, "perception_every", int(self.perception_every))
+        set_(self, "ik_plane_height", float(self.ik_plane_height))
+        set_(self, "frames", {**DEFAULT_FRAMES, **{str(k): int(v) for k, v in dict(self.frames or {}).items()}})
+        if len(self.image_size) != 2:
+            raise ValueError(f"sim.image_size must be (W, H), got {self.image_size}")
+        unknown = sorted(set(self.frames) - set(TASKS))
+        if unknown:
+            raise ValueError(f"sim.frames: unknown tasks {unknown}; expected some of {TASKS}")
+
+    @classmethod
+    def of(cls, settings: EpisodeSettings | Mapping[str, Any] | None) -> EpisodeSettings:
+        """``settings`` as :class:`EpisodeSettings` (from a dict or a config node; None: the defaults)."""
+        if isinstance(settings, cls):
+            return settings
+        values = dict(settings or {})
+        names = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(values) - names)
+        if unknown:
+            raise ValueError(f"sim settings: unknown {unknown}; expected some of {sorted(names)}")
+        return cls(**values)
+
+    def as_dict(self) -> dict:
+        return {"image_size": list(self.image_size), "delta": self.delta, "alpha": self.alpha,
+                "servo_gain": self.servo_gain, "perception_every": self.perception_every,
+                "ik_plane_height": self.ik_plane_height, "frames": dict(self.frames)}
+
+
+def make_combination(perception: str, control: str, settings: EpisodeSettings | Mapping | None = None, *,
+                     policy=None, predictor=None):
+    """(perception, control) of a named combination with the shared settings: ``policy`` a
+    :class:`~ego_lightning.models.manipulation.ManipulationPolicy` for control ``ours``/``base``, ``predictor`` a
+    :class:`~ego_lightning.models.future.FutureHandPredictor` for perception ``ours``. Raises
+    :class:`~ego_lightning.sim.policies.NotYet` for a component not built or not given."""
+    s = EpisodeSettings.of(settings)
+    return (make_perception(perception, s.delta, predictor),
+            make_control(control, policy, s.ik_plane_height, s.servo_gain, s.delta))
+
+
+def evaluate(perception, control, tasks: Sequence[str], episodes: int, seed: int,
+             settings: EpisodeSettings | Mapping | None = None, robot=None, record_videos: int = 0,
+             camera=None) -> tuple[dict, list[dict], list[dict]]:
+    """Run ``episodes`` seeded episodes of each task; see the module docstring for what comes back.
+
+    ``robot``: a loaded :class:`~ego_lightning.sim.baxter.Baxter` (its table on) reused across episodes, or None
+    to load one for this call; ``camera``: the scene camera (:class:`~ego_lightning.sim.camera.CameraCalibration`
+    or its dict; default the Baxter head camera), the logs' calibration when the control was trained on them."""
+    from ego_lightning.sim.camera import CameraCalibration
+
+    s = EpisodeSettings.of(settings)
+    tasks = [str(t) for t in tasks]
+    bad = [t for t in tasks if t not in TASKS]
+    if bad or not tasks:
+        raise ValueError(f"tasks must be a non-empty subset of {TASKS}, got {tasks}")
+    if int(episodes) < 1:
+        raise ValueError(f"episodes must be >= 1, got {episodes}")
+    if isinstance(camera, Mapping):
+        camera = CameraCalibration.from_dict(dict(camera))
+    own = robot is None
+    if own:
+        from ego_lightning.sim.baxter import Baxter
+
+        robot = Baxter()
+    results, videos = [], []
+    try:
+        for task in tasks:
+            for i in range(int(episodes)):
+                r = run_episode(robot, task, int(seed) + i, perception, control, num_frames=s.frames.get(task),
+                                image_size=s.image_size, camera=camera, delta=s.delta, alpha=s.alpha,
+                                record=i < int(record_videos), perception_every=s.perception_every)
+                results.append(r)
+                log.info("%s %s+%s seed %d: %s", task, getattr(perception, "name", "?"), getattr(control, "name", "?"),
+                         r.seed, {k: round(v, 3) for k, v in r.record().items() if isinstance(v, float)})
+                if r.frames is not None:
+                    videos.append({"task": task, "seed": r.seed, "frames": r.frames})
+    finally:
+        if own:
+            robot.close()
+    return summarise(results), [r.record() for r in results], videos
+
+
+def write_videos(videos: Sequence[dict], folder: str | Path, prefix: str = "") -> list[str]:
+    """Write :func:`evaluate`'s videos as ``<folder>/<prefix><task>_seed<seed>.mp4`` (30 fps); returns the paths."""
+    return [str(write_mp4(Path(folder) / f"{prefix}{v['task']}_seed{v['seed']}.mp4", v["frames"])) for v in videos]
+
+
+__all__ = ["EpisodeSettings", "evaluate", "make_combination", "write_videos"]
