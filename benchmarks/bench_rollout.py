@@ -3,7 +3,8 @@ closed-loop episode with robot-camera rendering and the CPU-preset networks (tar
 
 The networks are built from the CPU presets (conf/model/backbone/cpu.yaml, conf/model/autoencoder/cpu.yaml, a
 FutureRegressor with K=10 at width 0.25, the paper's manipulation MLP) with untrained weights: speed does not
-depend on the weights. Perception runs g on the newest frame only (a ring buffer of K feature maps).
+depend on the weights. Perception is a FutureHandPredictor stepped frame by frame: g on the newest frame only (a
+ring buffer of K feature maps), then r and h.
 
     .venv/bin/python benchmarks/bench_rollout.py [--steps 150] [--size 256 144] [--k 10] [--threads 1]
 """
@@ -18,13 +19,14 @@ from omegaconf import OmegaConf
 
 from ego_lightning.classes import ARMS
 from ego_lightning.config import CONF_DIR
+from ego_lightning.models.future import FutureHandPredictor
 from ego_lightning.models.hand_net import HandNet
+from ego_lightning.models.manipulation import ManipulationPolicy
 from ego_lightning.models.regressor import FutureRegressor
-from ego_lightning.modules.manipulation import ManipulationModule
 from ego_lightning.sim.baxter import Baxter
 from ego_lightning.sim.camera import baxter_head_camera
 from ego_lightning.sim.episode import run_episode
-from ego_lightning.sim.policies import FeatureRingPredictor, FuturePerception, NetworkControl
+from ego_lightning.sim.policies import FuturePerception, NetworkControl
 from ego_lightning.sim.scene import FPS, TaskScene, sample_layout
 
 
@@ -55,10 +57,10 @@ def main() -> None:
     det = {"score_thresh": 0.01, "nms_thresh": 0.45, "topk_candidates": 400, "detections_per_img": 200}
     net = HandNet.from_config(bb, ae, det, size)
     reg = FutureRegressor(net.feature_shape()[0], args.k, width=0.25)
-    perception = FuturePerception(FeatureRingPredictor(net, reg, args.k), k=1)
-    module = ManipulationModule().eval()
+    perception = FuturePerception(FutureHandPredictor(net, reg, args.k).eval(), score_threshold=0.5)
+    policy = ManipulationPolicy().eval()
     timings: dict = {}
-    res = run_episode(robot, "push_trivet", 0, perception, NetworkControl(module, "ours", servo_gain=0.1),
+    res = run_episode(robot, "push_trivet", 0, perception, NetworkControl(policy, "ours", servo_gain=0.1),
                       num_frames=args.steps, image_size=size, perception_every=args.perception_every,
                       timings=timings)
     robot.close()

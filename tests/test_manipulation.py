@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 import torch
 
+from ego_lightning.checkpoints import CheckpointError, manipulation_from, read
 from ego_lightning.classes import ARMS, JOINTS
 from ego_lightning.data import robot_logs as rl
-from ego_lightning.checkpoints import CheckpointError, manipulation_from, read
 from ego_lightning.models.manipulation import ManipulationMLP, ManipulationPolicy, layer_widths
 from ego_lightning.modules.manipulation import ManipulationModule
 

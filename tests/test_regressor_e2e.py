@@ -1,38 +1,23 @@
 """`+experiment=k10 scale=tiny` from nothing to results.json: data, hand network (stage store), features, r, test.
 
-A second run with another K reuses the hand network and the feature cache instead of rebuilding them.
+A second run with another K reuses the hand network and the feature cache instead of rebuilding them, and
+`python -m ego_lightning.eval` reproduces a run's test metrics from its checkpoint alone.
 """
 
 import json
-import os
-import subprocess
-import sys
+import shutil
 from pathlib import Path
+
+from _pipeline import TINY, run_cli
 
 from ego_lightning.classes import HAND_CLASSES
 from ego_lightning.evaluation.metrics import METRIC_KEYS
 from ego_lightning.evaluation.predictions import read_predictions, recompute_metrics
 from ego_lightning.utils.run import RESULT_KEYS
 
-ROOT = Path(__file__).resolve().parent.parent
-SMALL = ["scale=tiny", "scale.hand_net_epochs=1", "scale.regressor_epochs=1", "logger=tensorboard"]
 
-
-def _run(args, tmp_path):
-    env = dict(os.environ, PYTHONUNBUFFERED="1")
-    env.setdefault("OMP_WAIT_POLICY", "PASSIVE")  # idle OpenMP threads yield: a shared CPU stays usable
-    r = subprocess.run([sys.executable, "-m", "ego_lightning.train", *args, *SMALL,
-                        f"paths.data_dir={tmp_path / 'data'}", f"paths.outputs_dir={tmp_path / 'outputs'}"],
-                       check=False, cwd=ROOT, capture_output=True, text=True,
-                       timeout=300, env=env)
-    assert r.returncode == 0, (r.stdout[-2000:], r.stderr[-4000:])
-    return r
-
-
-def test_k10_chains_from_nothing_to_results_and_k1_reuses_the_upstream(tmp_path):
-    run = tmp_path / "k10"
-    r = _run(["+experiment=k10", f"hydra.run.dir={run}"], tmp_path)
-    res = json.loads((run / "results.json").read_text())
+def test_k10_chains_from_nothing_to_results(tiny_pipeline):
+    run, res, root = tiny_pipeline.run, tiny_pipeline.results, tiny_pipeline.root
     assert set(RESULT_KEYS) <= set(res)
     assert res["stage"] == "regressor" and res["experiment"] == "k10"
     for block in (res["metrics"], res["references"]["no_motion"]["metrics"]):
@@ -41,34 +26,82 @@ def test_k10_chains_from_nothing_to_results_and_k1_reuses_the_upstream(tmp_path)
     assert set(res["metrics_per_class"]) == set(HAND_CLASSES)
     hn = res["upstream"]["hand_net"]
     assert hn["source"] == "trained" and Path(hn["ckpt"]).is_file()
-    assert Path(hn["run_dir"]).parent.parent == tmp_path / "outputs" / "stages"
+    assert Path(hn["run_dir"]).parent.parent == root / "outputs" / "stages"
     assert (Path(hn["run_dir"]) / "results.json").is_file()
     assert res["upstream"]["feature_cache"]["reused"] is False
+    assert set(res["upstream"]["data_versions"]) == {"videos"}
     for key in ("wall_s", "hand_net_s", "feature_cache_s", "train_s", "test_s"):
         assert res["timing"][key] > 0, key
+    # the run's config names what it was built from, so its checkpoint can be evaluated on its own
+    assert res["config"]["hand_net_ckpt"] == hn["ckpt"]
+    assert Path(res["config"]["data"]["features_dir"]) == Path(res["upstream"]["feature_cache"]["dir"])
     # the printed table and the exact boxes the metrics counted
-    assert "regressor K=10" in r.stdout and "no motion" in r.stdout
+    assert "regressor K=10" in tiny_pipeline.stdout and "no motion" in tiny_pipeline.stdout
     lines = read_predictions(run / "predictions" / "test.jsonl")
     assert len(lines) == res["extra"]["n_frames"] and all(d["target_frame"] == d["frame"] + 30 for d in lines)
     from ego_lightning.data.videos import InteractionVideos
 
-    videos = InteractionVideos(next((tmp_path / "data" / "synthetic").glob("videos-*/videos")))
+    videos = InteractionVideos(next((root / "data" / "synthetic").glob("videos-*/videos")))
     boxes = {c: videos.boxes(c) for c in {d["clip_id"] for d in lines}}
     again = recompute_metrics(run / "predictions" / "test.jsonl", lambda c, f: boxes[c].get(f, []))
     assert again["method"]["metrics"]["f_measure"]["mean"] == res["metrics"]["f_measure"]["mean"]
     assert again["no_motion"]["metrics"]["dist_all"]["n"] == res["references"]["no_motion"]["metrics"]["dist_all"]["n"]
     assert (run / "figures" / "future_boxes.png").stat().st_size > 1000
     assert list((run / "tensorboard").glob("events.*"))
-    # the regressor checkpoint alone predicts
-    from ego_lightning.modules.regressor import load_regressor
 
-    m = load_regressor(res["extra"]["checkpoint"])
-    assert m.k == 10 and m.hparams.hand_net_config["ckpt"] == hn["ckpt"]
 
-    run1 = tmp_path / "k1"
-    _run(["+experiment=k1", f"hydra.run.dir={run1}"], tmp_path)
+def test_k1_reuses_the_hand_network_and_the_feature_cache(tiny_pipeline):
+    res, root = tiny_pipeline.results, tiny_pipeline.root
+    run1 = root / "k1"
+    run_cli("train", ["+experiment=k1", *TINY, "logger=csv", f"hydra.run.dir={run1}"], root)
     res1 = json.loads((run1 / "results.json").read_text())
     assert res1["upstream"]["hand_net"]["source"] == "stage_store"
-    assert res1["upstream"]["hand_net"]["ckpt"] == hn["ckpt"]
+    assert res1["upstream"]["hand_net"]["ckpt"] == tiny_pipeline.hand_net_ckpt
     assert res1["upstream"]["feature_cache"] == {**res["upstream"]["feature_cache"], "reused": True}
     assert res1["timing"]["hand_net_s"] == 0 and res1["timing"]["feature_cache_s"] == 0
+    assert res1["extra"]["k"] == 1
+
+
+def _metrics(res):
+    return {k: v["mean"] for k, v in res["metrics"].items()}, \
+        {k: v["mean"] for k, v in res["references"]["no_motion"]["metrics"].items()}
+
+
+def test_eval_reproduces_the_test_metrics_from_the_checkpoint_alone(tiny_pipeline, tmp_path):
+    """Lightning's own save order (callbacks before the module) keeps the run config; the feature folder and the
+    hand-network file are gone, and eval rebuilds the features from the g inside the regressor checkpoint."""
+    root = tiny_pipeline.root
+    ckpt = tmp_path / "k10.ckpt"
+    shutil.copy(tiny_pipeline.regressor_ckpt, ckpt)
+    out = tmp_path / "eval"
+    moved = tmp_path / "features_moved"
+    features = Path(tiny_pipeline.results["config"]["data"]["features_dir"])
+    hand_net = Path(tiny_pipeline.hand_net_ckpt)
+    shutil.move(features, moved)
+    shutil.move(hand_net, tmp_path / "hand_net_moved.ckpt")
+    try:
+        r = run_cli("eval", [f"ckpt_path={ckpt}", f"hydra.run.dir={out}"], root)
+    finally:
+        shutil.move(tmp_path / "hand_net_moved.ckpt", hand_net)
+    res = json.loads((out / "results.json").read_text())
+    assert res["stage"] == "regressor" and res["experiment"] == "eval:k10"
+    assert _metrics(res) == _metrics(tiny_pipeline.results)
+    assert res["upstream"]["feature_cache"]["reused"] is False and Path(res["upstream"]["feature_cache"]["dir"]).name \
+        == features.name  # keyed by g's weights: the same folder name as the run's
+    assert "regressor K=10" in r.stdout
+    assert (out / "predictions" / "test.jsonl").is_file()
+
+
+def test_eval_of_a_hand_network_checkpoint(tiny_pipeline, tmp_path):
+    out = tmp_path / "eval_hn"
+    run_cli("eval", [f"ckpt_path={tiny_pipeline.hand_net_ckpt}", f"hydra.run.dir={out}"], tiny_pipeline.root)
+    res = json.loads((out / "results.json").read_text())
+    trained = json.loads((Path(tiny_pipeline.hand_net_run) / "results.json").read_text())
+    assert res["stage"] == "hand_net"
+    assert {k: v["mean"] for k, v in res["metrics"].items()} == {k: v["mean"] for k, v in trained["metrics"].items()}
+
+
+def test_k_larger_than_every_clip_is_a_clear_error(tiny_pipeline, tmp_path):
+    r = run_cli("train", ["+experiment=k10", *TINY, "data.k=500", "logger=csv", f"hydra.run.dir={tmp_path / 'k500'}"],
+                tiny_pipeline.root, expect_rc=2)
+    assert "data.k=500" in r.stderr and "long enough" in r.stderr and "Traceback" not in r.stderr

@@ -1,4 +1,5 @@
-"""The simulated tasks, the robot camera, the episode loop, the rollout entry point and the sim-rollout callback."""
+"""The simulated tasks, the robot camera, the episode loop, the perception and control adapters, the rollout entry
+point and the sim-rollout callback (both through ``ego_lightning.sim.evaluate.evaluate``)."""
 
 from __future__ import annotations
 
@@ -11,7 +12,7 @@ import torch
 from hydra import compose, initialize_config_dir
 from hydra.core.global_hydra import GlobalHydra
 
-from ego_lightning.classes import ARMS
+from ego_lightning.classes import ARMS, label_of
 from ego_lightning.config import CONF_DIR
 from ego_lightning.sim.baxter import Baxter
 from ego_lightning.sim.camera import baxter_head_camera
@@ -23,12 +24,10 @@ from ego_lightning.sim.policies import (
     NotYet,
     Observation,
     OraclePerception,
-    load_future_predictor,
     make_perception,
 )
 from ego_lightning.sim.robot_camera import hand_box_offsets, render_robot_frame
 from ego_lightning.sim.scene import TaskScene, sample_layout
-from ego_lightning.utils.run import UserError
 
 PUSH_FRAMES = 240
 
@@ -78,34 +77,62 @@ def test_robot_camera_draws_grippers_as_my_hands(robot):
         scene.close()
 
 
-def test_future_perception_turns_box_centres_into_palm_positions():
-    seen = []
+def _scripted_predictor(k: int, score_threshold: float = 0.5):
+    """A real FutureHandPredictor (CPU-preset g, a small r over K maps; its own ring buffer and warm-up) whose h
+    is replaced by fixed detections in the network's 256x144 plane: my_right scored 0.9, my_left 0.1."""
+    from omegaconf import OmegaConf
 
-    def predictor(window):
-        seen.append(tuple(window.shape))
-        return {"my_right": ([100.0, 50.0, 140.0, 90.0], 0.9), "my_left": ([0, 0, 10, 10], 0.1)}
+    from ego_lightning.models.future import FutureHandPredictor
+    from ego_lightning.models.hand_net import HandNet
+    from ego_lightning.models.regressor import FutureRegressor
 
-    per = FuturePerception(predictor, k=2, score_threshold=0.5)
-    per.reset(None)
+    class ScriptedH(FutureHandPredictor):
+        def detect(self, features, image_sizes=None):
+            det = {"boxes": torch.tensor([[200.0, 100.0, 280.0, 180.0], [0.0, 0.0, 20.0, 20.0]]),
+                   "scores": torch.tensor([0.9, 0.1]),
+                   "labels": torch.tensor([label_of("my_right"), label_of("my_left")])}
+            return [self.rescale(det, self.image_size, s) for s in image_sizes]
+
+    bb = OmegaConf.to_container(OmegaConf.load(CONF_DIR / "model/backbone/cpu.yaml"))
+    ae = OmegaConf.to_container(OmegaConf.load(CONF_DIR / "model/autoencoder/cpu.yaml"))
+    net = HandNet.from_config(bb, ae, {}, (256, 144))
+    reg = FutureRegressor(net.feature_shape()[0], k, hidden=8, num_convs=1, wide=8)
+    return ScriptedH(net, reg, k, score_threshold=score_threshold).eval()
+
+
+def test_future_perception_waits_k_frames_then_turns_box_centres_into_palm_positions():
+    k = 3
+    per = FuturePerception(_scripted_predictor(k, score_threshold=0.5))
+    assert per.k == k and per.thr == 0.5  # the threshold chosen on validation travels with the predictor
     frame = np.zeros((72, 128, 3), np.uint8)
     obs = Observation(0, frame, {}, {"right": np.array([5.0, -10.0])}, {})
-    assert per.predict(obs) == {}  # fewer than K frames: nothing predicted
-    out = per.predict(obs)
-    assert seen == [(2, 3, 72, 128)] and set(out) == {"right"}  # low-score left dropped
+    for _ in range(2):  # after every reset: exactly the first K-1 observations predict nothing (the arms hold)
+        per.reset(None)
+        outs = [per.predict(obs) for _ in range(k + 1)]
+        assert [o == {} for o in outs] == [True] * (k - 1) + [False, False]
+    out = outs[-1]
+    assert set(out) == {"right"}  # the low-score left box is dropped
+    # box (100, 50)-(140, 90) in the 128x72 frame: centre (120, 70) -> x10 in 1280x720, minus the palm offset
     np.testing.assert_allclose(out["right"], [120 * 10 - 5.0, 70 * 10 + 10.0])
+    assert set(FuturePerception(per.predictor, score_threshold=0.0).predict(obs)) == {"left", "right"}
 
 
 def test_not_yet_and_wrong_checkpoints(tmp_path):
+    from ego_lightning.checkpoints import FORMAT, CheckpointError
+    from ego_lightning.rollout import rollout
+
     with pytest.raises(NotYet, match="later baseline"):
         make_perception("ssd_future")
     with pytest.raises(NotYet, match="perception_ckpt"):
         make_perception("ours")
-    torch.save({"state_dict": {}, "ego_lightning": {"stage": "manipulation"}}, tmp_path / "m.ckpt")
-    with pytest.raises(UserError, match="stage 'manipulation'; perception=ours needs a future-regressor"):
-        load_future_predictor(tmp_path / "m.ckpt")
+    torch.save({"state_dict": {}, "ego_lightning": {"stage": "manipulation", "format": FORMAT}}, tmp_path / "m.ckpt")
+    cfg = _rollout_cfg(tmp_path / "run", ["perception=ours", f"perception_ckpt={tmp_path / 'm.ckpt'}", "control=ik"])
+    with pytest.raises(CheckpointError, match="m.ckpt is a checkpoint of stage 'manipulation'; this needs stage 'regressor'"):
+        rollout(cfg)
     (tmp_path / "junk.ckpt").write_text("not a checkpoint")
-    with pytest.raises(UserError, match="not a PyTorch Lightning checkpoint"):
-        load_future_predictor(tmp_path / "junk.ckpt")
+    cfg = _rollout_cfg(tmp_path / "run", ["control=ours", f"control_ckpt={tmp_path / 'junk.ckpt'}"])
+    with pytest.raises(CheckpointError, match="junk.ckpt: not a PyTorch checkpoint"):
+        rollout(cfg)
 
 
 def _rollout_cfg(tmp_path, overrides):
@@ -123,7 +150,7 @@ def test_rollout_entry_writes_results(tmp_path):
     from ego_lightning.rollout import rollout
 
     cfg = _rollout_cfg(tmp_path / "hold", ["control=hold", "episodes=1", "videos=1", "scale=tiny",
-                                           "frames.push_trivet=45"])
+                                           "sim.frames.push_trivet=45"])
     res = rollout(cfg)
     saved = json.loads((tmp_path / "hold" / "results.json").read_text())
     assert saved["stage"] == "rollout" and saved["metrics"]["push_trivet/success_rate"]["mean"] == 0.0
@@ -134,89 +161,86 @@ def test_rollout_entry_writes_results(tmp_path):
     assert saved["metrics"] == {} and saved["extra"]["status"].startswith("not yet")
 
 
-def test_callback_runs_on_a_tiny_trainer_and_logs_its_keys(tmp_path):
+def _random_logs(root, n: int = 3, frames: int = 60) -> None:
+    """Random robot logs and camera.json at 256x144: the plumbing, not the network's skill, is tested with them."""
+    from ego_lightning.data import robot_logs as rl
+
+    rng = np.random.default_rng(0)
+    for i in range(n):
+        cols = {"t": np.arange(frames) / 30.0}
+        for arm in ARMS:
+            cols[f"{arm}_u"], cols[f"{arm}_v"] = rng.uniform(0, 256, frames), rng.uniform(0, 144, frames)
+            for j in ("s0", "s1", "e0", "e1", "w0", "w1", "w2"):
+                cols[f"{arm}_{j}"] = rng.uniform(-0.3, 0.3, frames) + (0.8 if j == "e1" else 0.0)
+        rl.write_log(root / "logs" / f"log_{i}.csv", cols)
+    baxter_head_camera(256, 144).to_json(root / "camera.json")
+
+
+def test_callback_logs_and_reports_and_the_cli_gives_the_same_numbers(tmp_path):
+    """One tiny trainer.fit with the callback: its final numbers reach the loggers, trainer.callback_metrics,
+    SimRollout.report and <out_dir>/sim_rollout/final.json (never the module); then the rollout entry point,
+    given the checkpoint of that fit and the same `sim` settings node, scores the same episodes identically."""
     from lightning.pytorch.loggers import CSVLogger
 
     from ego_lightning.callbacks import SimRollout
+    from ego_lightning.checkpoints import manipulation_from, read
     from ego_lightning.data import robot_logs as rl
+    from ego_lightning.models.manipulation import ManipulationPolicy
     from ego_lightning.modules.manipulation import ManipulationModule
+    from ego_lightning.rollout import rollout
+    from ego_lightning.sim.policies import NetworkControl
 
-    rng = np.random.default_rng(0)
-    for i in range(3):  # random logs: the callback's plumbing, not the network's skill, is tested here
-        cols = {"t": np.arange(60) / 30.0}
-        for arm in ARMS:
-            cols[f"{arm}_u"], cols[f"{arm}_v"] = rng.uniform(0, 256, 60), rng.uniform(0, 144, 60)
-            for j in ("s0", "s1", "e0", "e1", "w0", "w1", "w2"):
-                cols[f"{arm}_{j}"] = rng.uniform(-0.3, 0.3, 60) + (0.8 if j == "e1" else 0.0)
-        rl.write_log(tmp_path / "logs" / f"log_{i}.csv", cols)
-    baxter_head_camera(256, 144).to_json(tmp_path / "camera.json")
+    _random_logs(tmp_path)
+    cfg = _rollout_cfg(tmp_path / "cli", ["perception=oracle", "control=ours", "episodes=2", "videos=0",
+                                          "sim.image_size=[128,72]", "sim.frames.push_trivet=40",
+                                          f"control_ckpt={tmp_path / 'm.ckpt'}"])
     dm = rl.RobotLogDataModule(root=str(tmp_path), arm="both")
     cb = SimRollout(combinations=[{"name": "Oracle perception + Our control", "perception": "oracle", "control": "ours"},
                                   {"name": "Base SSD + Our control", "perception": "ssd_future", "control": "ours"}],
-                    episodes=1, tasks=["push_trivet"], frames={"push_trivet": 40}, videos=1, image_size=(128, 72),
+                    episodes=2, tasks=["push_trivet"], seed=int(cfg.seed), settings=cfg.sim, videos=1,
                     out_dir=str(tmp_path / "run"))
     logger = CSVLogger(tmp_path / "csv", name="")
     trainer = L.Trainer(max_epochs=1, logger=logger, callbacks=[cb], enable_progress_bar=False,
                         enable_model_summary=False, enable_checkpointing=False, default_root_dir=tmp_path)
     model = ManipulationModule()
     trainer.fit(model, datamodule=dm)
-    logged = cb.last["scalars"]
+    trainer.save_checkpoint(tmp_path / "m.ckpt")  # the weights the final rollout used
+
     for key in ("sim/push_trivet/success_rate", "sim/push_trivet/trivet_progress_cm",
                 "sim/push_trivet/hand_path_error_px", "sim/oracle_ours/push_trivet/success_rate"):
-        assert key in logged
+        assert key in cb.last["scalars"] and key in trainer.callback_metrics
     csv = next((tmp_path / "csv").rglob("metrics.csv")).read_text()
     assert "sim/push_trivet/success_rate" in csv.splitlines()[0]
-    assert "sim/push_trivet/success_rate" in model.test_report["metrics"]
-    combos = model.test_report["extra"]["sim_rollout"]["combinations"]
-    assert combos["ssd_future_ours"]["status"].startswith("not yet")
-    assert "not yet" in model.test_report["extra"]["sim_rollout"]["table"]
-    assert list((tmp_path / "run" / "sim_rollout").glob("*.mp4"))
+    rep = cb.report
+    assert set(rep) == {"metrics", "extra"} and model.test_report == {}  # nothing written into the module
+    assert rep["metrics"]["sim/push_trivet/success_rate"] == rep["metrics"]["sim/oracle_ours/push_trivet/success_rate"]
+    assert float(trainer.callback_metrics["sim/push_trivet/success_rate"]) == \
+        pytest.approx(rep["metrics"]["sim/push_trivet/success_rate"]["mean"])
+    final = json.loads((tmp_path / "run" / "sim_rollout" / "final.json").read_text())
+    assert final == rep["extra"]["sim_rollout"]
+    assert final["combinations"]["ssd_future_ours"]["status"].startswith("not yet") and "not yet" in final["table"]
+    assert final["settings"]["image_size"] == [128, 72] and final["settings"]["frames"]["push_trivet"] == 40
+    assert len(list((tmp_path / "run" / "sim_rollout").glob("*.mp4"))) == 1
 
+    # the robot's control from that fit's checkpoint: a plain policy, the same joints as the trained module's
+    policy = ManipulationPolicy.from_checkpoint(torch.load(tmp_path / "m.ckpt", map_location="cpu", weights_only=False))
+    z, y_now, y_future = np.full(7, 0.1), np.array([600.0, 400.0]), np.array([640.0, 420.0])
+    got = NetworkControl(policy, "ours").act("right", z, y_now, y_future)
+    f = lambda a: torch.as_tensor(np.asarray(a, np.float32)[None])
+    with torch.no_grad():  # 1280x720 pixels -> the logs' 256x144
+        want = model.policy.predict_joints("ours", "right", f(z), f(y_now / 5), f(y_future / 5))[0].numpy()
+    np.testing.assert_array_equal(got, want.astype(np.float64))
 
-def test_feature_ring_runs_g_on_the_newest_frame_and_keeps_the_last_k_maps():
-    """The ring buffer gives r exactly [g(X_{t-K+1}), ..., g(X_t)] (the first call repeats the newest map)."""
-    from collections import deque
-
-    from ego_lightning.sim.policies import FeatureRingPredictor
-
-    class G:
-        image_size = (8, 4)
-        calls = 0
-
-        def eval(self):
-            return self
-
-        def g(self, x):
-            G.calls += 1
-            assert x.shape[0] == 1  # the newest frame only
-            return x.mean(1, keepdim=True).repeat(1, 3, 1, 1) + torch.arange(3.0)[None, :, None, None]
-
-        def h(self, f):
-            return [{"boxes": torch.tensor([[0.0, 0.0, 4.0, 2.0]]), "scores": torch.tensor([0.9]),
-                     "labels": torch.tensor([2])}]
-
-    class R:
-        def eval(self):
-            return self
-
-        def __call__(self, x):
-            self.last = x.clone()
-            return x
-
-    k, g, r = 4, G(), R()
-    pred, ref = FeatureRingPredictor(g, r, k), deque(maxlen=k)
-    for t in range(7):
-        frame = torch.rand(1, 3, 4, 8)
-        out = pred(frame)
-        ref.append(g.g(frame))
-        while len(ref) < k:
-            ref.appendleft(ref[0])
-        torch.testing.assert_close(r.last, torch.cat(list(ref), 1), rtol=0, atol=0)
-    assert G.calls == 14 and out["my_right"][0] == [0.0, 0.0, 4.0, 2.0]
-    pred.reset()
-    frame = torch.rand(1, 3, 4, 8)
-    pred(frame)
-    torch.testing.assert_close(r.last, g.g(frame).repeat(1, k, 1, 1), rtol=0, atol=0)
+    res = rollout(cfg)
+    assert res["upstream"]["manipulation"]["ckpt"] == str(tmp_path / "m.ckpt")
+    assert {"push_trivet/success_rate", "push_trivet/hand_path_error_px"} <= set(res["metrics"])
+    assert manipulation_from(read(tmp_path / "m.ckpt")).variants == ("ours",)
+    combo = final["combinations"]["oracle_ours"]
+    drop = lambda recs: [{k: v for k, v in r.items() if k != "steps_per_s"} for r in recs]
+    assert len(combo["episodes"]) == 2 and drop(res["extra"]["episodes"]) == drop(combo["episodes"])
+    for k, v in res["metrics"].items():
+        if not k.endswith("steps_per_s"):
+            assert v == combo["metrics"][k] == rep["metrics"][f"sim/oracle_ours/{k}"], k
 
 
 def test_episode_reports_where_the_time_goes(robot):

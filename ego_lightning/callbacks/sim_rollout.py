@@ -168,12 +168,13 @@ class SimRollout(Callback):
         trainer.callback_metrics.update({k: torch.tensor(float(v)) for k, v in scalars.items()})
 
     def _finish(self, trainer, results: dict, metrics: dict) -> None:
-        from ego_lightning.utils.io import atomic_write_json
+        from ego_lightning.utils.io import atomic_write_json, json_safe
 
         path = self._root(trainer) / "final.json"
         record = {"episodes_per_task": self.episodes, "seeds": [self.seed, self.seed + self.episodes - 1],
                   "tasks": self.tasks, "settings": self.settings.as_dict(), "combinations": results,
                   "table": table4_text(results, self.tasks), "file": str(path)}
+        record = json_safe(record)  # strict JSON: a NaN measure (no active window) becomes null
         if trainer is None or trainer.is_global_zero:
             atomic_write_json(path, record)
         self._report = {"metrics": metrics, "extra": {"sim_rollout": record}}

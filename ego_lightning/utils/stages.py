@@ -107,6 +107,8 @@ def stale_reason(rec: Mapping, current_versions: Callable[[str], str | None]) ->
     if not rec.get("ckpt_exists"):
         return f"checkpoint {rec.get('ckpt')} is gone"
     for kind, version in (rec.get("versions") or {}).items():
+        if str(version).startswith("root:"):  # a real data folder: kept while its checkpoint exists
+            continue
         now = current_versions(kind)
         if now is not None and version != now:
             return f"{kind} data version {version} is not the current {now}"
