@@ -13,4 +13,5 @@ experiment: eval
 seed: 0
 data_seed: 0
 ckpt_path: ???
+split: test                 # test | val (the validation loop: thresholds chosen again, gathered under DDP)
 data_overrides: {}

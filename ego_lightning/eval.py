@@ -1,9 +1,12 @@
-"""``python -m ego_lightning.eval ckpt_path=PATH [+data_overrides.root=...]`` — test a checkpoint, write results.json.
+"""``python -m ego_lightning.eval ckpt_path=PATH [split=test|val] [+data_overrides.root=...]`` — test (or validate) a
+checkpoint, write results.json.
 
 The checkpoint is opened once (:func:`ego_lightning.checkpoints.read`). It carries its stage and the resolved run
 config (``RunConfigInCheckpoint``, with the pipeline's resolved upstream paths), so the module and its data are
 rebuilt from it alone; a regressor's feature cache is rebuilt from the g inside the checkpoint when its folder is
-gone. ``data_overrides`` (e.g. ``+data_overrides.root=/real/egohands``) change the data.
+gone. ``data_overrides`` (e.g. ``+data_overrides.root=/real/egohands``) change the data. ``split=val`` runs the
+validation loop instead (thresholds chosen again on the validation set, gathered over every process with
+``trainer=ddp``) and reports its ``val/*`` metrics.
 """
 
 from __future__ import annotations
@@ -59,14 +62,24 @@ def evaluate(cfg: DictConfig) -> dict:
     datamodule = hydra.utils.instantiate(data_cfg)
     loggers = instantiate_dict(cfg.get("logger"), "logger")
     trainer = hydra.utils.instantiate(cfg.trainer, logger=loggers or False, callbacks=[])
-    with timer("test"):
-        trainer.test(model=model, datamodule=datamodule)
-    report = dict(getattr(model, "test_report", None) or {})
+    split = str(cfg.get("split", "test"))
+    if split not in ("test", "val"):
+        raise UserError(f"split must be test or val, got {split!r}")
+    report: dict = {}
+    with timer(split):
+        if split == "test":
+            trainer.test(model=model, datamodule=datamodule)
+            report = dict(getattr(model, "test_report", None) or {})
+        else:
+            trainer.validate(model=model, datamodule=datamodule)
     if not report.get("metrics"):
-        report["metrics"] = {k[5:]: float(v) for k, v in trainer.callback_metrics.items() if k.startswith("test/")}
+        prefix = f"{split}/"
+        report["metrics"] = {k[len(prefix):]: float(v) for k, v in trainer.callback_metrics.items()
+                             if k.startswith(prefix)}
     out = Path(cfg.paths.output_dir)
     out.mkdir(parents=True, exist_ok=True)
-    cfg_for_results = OmegaConf.merge(run, {"experiment": f"eval:{run.get('experiment')}"})
+    cfg_for_results = OmegaConf.merge(run, {"experiment": f"eval:{run.get('experiment')}" + (
+        "" if split == "test" else f":{split}")})
     res = write_results(out / "results.json", cfg_for_results, stage=meta["stage"],
                         metrics=report["metrics"], metrics_per_class=report.get("metrics_per_class"),
                         references=report.get("references"), timing=timer.as_dict(), upstream=upstream,

@@ -124,8 +124,8 @@ def compose_upstream(cfg: DictConfig, experiment: str, overrides: Sequence[str] 
         raise UserError(f"cannot compose the upstream {experiment!r} config with overrides {ovr}: {e}") from None
     with open_dict(up):
         up.scale = OmegaConf.create(OmegaConf.to_container(cfg.scale, resolve=True))
-        for key in ("root_dir", "data_dir", "outputs_dir", "stage_store"):
-            up.paths[key] = str(OmegaConf.select(cfg, f"paths.{key}"))
+        for key in ("root_dir", "data_dir", "outputs_dir", "stage_store", "output_dir", "log_dir"):
+            up.paths[key] = str(OmegaConf.select(cfg, f"paths.{key}"))  # output dirs: set again by ensure_stage
     return up
 
 

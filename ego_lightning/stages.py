@@ -41,12 +41,12 @@ def main(argv: list[str] | None = None) -> int:
 
     if args.command == "list":
         recs = store.entries(root)
-        print(f"{'stage':<13}{'key':<18}{'finished':<18}{'ckpt':<6}{'status':<48}run dir")
+        print(f"{'stage':<13}{'key':<18}{'finished':<18}{'ckpt':<6}{'run dir':<60} status")
         for r in recs:
             when = time.strftime("%Y-%m-%d %H:%M", time.localtime(r["finished"])) if r.get("finished") else "-"
             reason = store.stale_reason(r, current_version)
             print(f"{r.get('stage', '?'):<13}{r.get('key', '?'):<18}{when:<18}{'yes' if r['ckpt_exists'] else 'NO':<6}"
-                  f"{(reason or 'ok')[:46]:<48}{r.get('run_dir', '-')}")
+                  f"{r.get('run_dir', '-'):<60} {reason or 'ok'}")
         print(f"{len(recs)} entries in {root}")
         return 0
     removed = store.prune(root, current_version, dry_run=args.dry_run)

@@ -63,24 +63,30 @@ def test_tiny_experiment_writes_results_with_every_key(tiny_run):
 
 
 def test_checkpoint_has_stage_and_loads_as_g_and_h(tiny_run, tmp_path):
-    from ego_lightning.modules.hand_net import load_hand_net
+    from ego_lightning import checkpoints
 
     run_dir, _ = tiny_run
     ckpts = sorted((run_dir / "checkpoints").glob("*.ckpt"))
     assert any(c.name == "last.ckpt" for c in ckpts) and len(ckpts) >= 2  # best + last
     best = [c for c in ckpts if c.name != "last.ckpt"][0]
-    net, meta = load_hand_net(best)
-    assert meta["stage"] == "hand_net" and meta["image_size"] == [128, 72]
+    ckpt = checkpoints.read(best, expect_stage="hand_net")
+    meta = checkpoints.meta_of(ckpt)
+    # Lightning's save order (callbacks, then the module) keeps both the run config and the stage
+    assert meta["stage"] == "hand_net" and meta["image_size"] == [128, 72] and meta["run_config"]["experiment"] == "hand_net"
+    net = checkpoints.hand_net_from(ckpt)
     x = torch.rand(1, 3, 72, 128)
     with torch.no_grad():
         f = net.g(x)
         assert list(f.shape[1:]) == meta["feature_shape"]
         assert torch.equal(net.h(f)[0]["boxes"], net(x)[0]["boxes"])
-    wrong = torch.load(best, map_location="cpu", weights_only=False)
-    wrong["ego_lightning"]["stage"] = "regressor"
-    torch.save(wrong, tmp_path / "wrong.ckpt")
-    with pytest.raises(ValueError, match="not a hand-network checkpoint"):
-        load_hand_net(tmp_path / "wrong.ckpt")
+    with pytest.raises(checkpoints.CheckpointError, match="is a checkpoint of stage 'hand_net'; this needs stage "
+                                                          "'regressor', from `python -m ego_lightning.train"):
+        checkpoints.read(best, expect_stage="regressor")
+    old = torch.load(best, map_location="cpu", weights_only=False)
+    del old["ego_lightning"]["format"]  # as written before the checkpoint module
+    torch.save(old, tmp_path / "old.ckpt")
+    with pytest.raises(checkpoints.CheckpointError, match="older ego_lightning.*retrain it.*stages prune"):
+        checkpoints.read(tmp_path / "old.ckpt")
 
 
 def test_run_resumes_from_last_checkpoint(tiny_run, tmp_path):

@@ -117,8 +117,10 @@ def test_short_clips_are_skipped_with_a_count(tmp_path, caplog):
     assert ds.skipped == ["short1", "short2"]
     assert "skipped 2 of 3 clips" in caplog.text
     assert {w[0] for w in ds.windows} == {"long"}
-    with pytest.raises(ValueError, match="long enough"):
-        FeatureWindows(cache, ["short1"], 10, 30)
+    from ego_lightning.utils.errors import UserError
+
+    with pytest.raises(UserError, match="data.k=10: no val clip is long enough.*the longest has 20 frames"):
+        FeatureWindows(cache, ["short1"], 10, 30, split="val")
 
 
 def test_collate_keeps_metadata_as_lists(tmp_path):
@@ -140,17 +142,12 @@ def _hand_net_hparams():
     return {k: m[k] for k in ("backbone", "autoencoder", "detector", "image_size")}
 
 
-def make_hand_net_ckpt(path, seed=0, stage="hand_net"):
-    """A hand-network checkpoint as HandNetModule writes it (random weights)."""
+def make_hand_net(seed=0):
+    """The tiny scale's hand network with random weights (the feature cache only needs some g)."""
     from ego_lightning.models.hand_net import HandNet
 
     torch.manual_seed(seed)
-    hp = _hand_net_hparams()
-    net = HandNet.from_config(hp["backbone"], hp["autoencoder"], hp["detector"], hp["image_size"])
-    torch.save({"state_dict": {f"net.{k}": v for k, v in net.state_dict().items()}, "hyper_parameters": hp,
-                "ego_lightning": {"stage": stage, "score_threshold": 0.5, "image_size": list(net.image_size),
-                                  "feature_shape": list(net.feature_shape())}}, path)
-    return Path(path)
+    return HandNet.from_config(**_hand_net_hparams()).eval()
 
 
 def _videos(tmp_path, lengths, size=(128, 72)):
@@ -169,41 +166,47 @@ def _videos(tmp_path, lengths, size=(128, 72)):
     return InteractionVideos(root)
 
 
-def test_feature_cache_is_reused_and_invalidated_when_the_checkpoint_changes(tmp_path):
+def test_feature_cache_is_reused_and_invalidated_when_g_changes(tmp_path):
+    from ego_lightning.utils.hashing import state_digest
+
     videos = _videos(tmp_path, {"c0": 6, "c1": 4})
-    ck = make_hand_net_ckpt(tmp_path / "a.ckpt", seed=0)
-    cache, secs, reused = ensure_feature_cache(videos, ck, tmp_path / "feat", (128, 72), batch_size=4)
+    net = make_hand_net(seed=0)
+
+    def cache_of(n, vids=videos, **kw):
+        return ensure_feature_cache(vids, n.g, state_digest(n.state_dict()), tmp_path / "feat", (128, 72), **kw)
+
+    cache, secs, reused = cache_of(net, batch_size=4)
     assert not reused and secs > 0
     assert cache.features("c0").shape == (6, *cache.feature_shape) and cache.clips == {"c0": 6, "c1": 4}
-    again, secs2, reused2 = ensure_feature_cache(videos, ck, tmp_path / "feat", (128, 72))
+    again, secs2, reused2 = cache_of(net)
     assert reused2 and secs2 == 0 and again.folder == cache.folder
     # the features are g of the frames
-    from ego_lightning.utils.stages import load_hand_net_checked
-
-    net = load_hand_net_checked(ck)[0]
     frame = torch.from_numpy(videos.frames("c1")[2]).permute(2, 0, 1)[None]
-    np.testing.assert_allclose(cache.features("c1")[2], net.g(frame)[0].numpy(), rtol=1e-2, atol=1e-2)
-    # a new checkpoint (other weights) gives a new cache
-    make_hand_net_ckpt(ck, seed=1)
-    other, _, reused3 = ensure_feature_cache(videos, ck, tmp_path / "feat", (128, 72))
+    with torch.no_grad():
+        np.testing.assert_allclose(cache.features("c1")[2], net.g(frame)[0].numpy(), rtol=1e-2, atol=1e-2)
+    # the same weights in another module (as a regressor checkpoint holds them) find the same cache
+    copy = make_hand_net(seed=5)
+    copy.load_state_dict(net.state_dict())
+    assert cache_of(copy)[0].folder == cache.folder
+    # other weights give a new cache
+    other, _, reused3 = cache_of(make_hand_net(seed=1))
     assert not reused3 and other.folder != cache.folder
     assert not np.allclose(other.features("c0")[0], cache.features("c0")[0])
     # changed data (a new index) gives a new cache too
     write_index(videos.root, [ClipInfo("c0", "clear_table", 30.0, 5)])
-    third, _, reused4 = ensure_feature_cache(InteractionVideos(videos.root), ck, tmp_path / "feat", (128, 72))
+    third, _, reused4 = cache_of(net, InteractionVideos(videos.root))
     assert not reused4 and third.folder not in (cache.folder, other.folder)
 
 
 # ---------------------------------------------------------------------------------------------------- module
-def _module(tmp_path, k=2, **kw):
+def _module(k=2, **kw):
     from ego_lightning.modules.regressor import FutureRegressorModule
 
-    ck = make_hand_net_ckpt(tmp_path / "hand.ckpt")
-    return FutureRegressorModule(k=k, delta=30, regressor={"width": 0.0625}, hand_net_ckpt=str(ck), **kw), ck
+    return FutureRegressorModule(k=k, delta=30, regressor={"width": 0.0625}, hand_net=make_hand_net(), **kw)
 
 
-def test_module_freezes_g_and_h_and_optimises_only_r(tmp_path):
-    m, _ = _module(tmp_path)
+def test_module_freezes_g_and_h_and_optimises_only_r():
+    m = _module()
     m.train()
     assert not m.hand_net.training and all(not p.requires_grad for p in m.hand_net.parameters())
     assert m.regressor.training
@@ -212,21 +215,23 @@ def test_module_freezes_g_and_h_and_optimises_only_r(tmp_path):
         p.numel() for p in m.regressor.parameters())
 
 
-def test_regressor_checkpoint_alone_predicts(tmp_path):
-    from ego_lightning.modules.regressor import load_regressor
-
-    m, ck = _module(tmp_path, k=3)
-    m.score_threshold.fill_(0.0)
-    ckpt = {"state_dict": m.state_dict(), "hyper_parameters": dict(m.hparams), "pytorch-lightning_version": "2.6.0"}
-    m.on_save_checkpoint(ckpt)
-    path = tmp_path / "reg.ckpt"
-    torch.save(ckpt, path)
-    ck.unlink()  # the hand-network file is gone: the regressor checkpoint holds g and h
-    loaded = load_regressor(path)
-    frames = torch.randint(0, 255, (2, 3, 3, 72, 128), dtype=torch.uint8)
-    m.eval()
-    assert torch.allclose(loaded.predict_features(frames), m.predict_features(frames), atol=1e-5)
-    boxes = loaded.predict_boxes(frames)
-    assert len(boxes) == 2 and all(len({b["hand"] for b in bs}) == len(bs) <= 4 for bs in boxes)
+def test_future_hand_predictor_is_h_of_r_of_g_and_warms_up_on_k_real_frames():
+    """step() (one g pass per frame, ring buffer) gives the same boxes as the whole window at once, and nothing
+    until K frames have been seen; boxes come back in the pixels of the frames given."""
+    m = _module(k=3).eval()
+    p = m.predictor
+    frames = torch.randint(0, 255, (5, 3, 144, 256), dtype=torch.uint8)  # twice the network's 128x72
+    outs = [p.step(f.permute(1, 2, 0).numpy()) for f in frames]
+    assert outs[:2] == [None, None] and p.frames_seen == 5 and not p.warming_up
+    for t in (2, 4):
+        whole = p.predict_frames(frames[t - 2 : t + 1])[0]
+        assert torch.allclose(outs[t]["boxes"], whole["boxes"], atol=1e-3)
+        assert torch.equal(outs[t]["labels"], whole["labels"])
+    with torch.no_grad():
+        f = p.features(frames[2:5])
+        net_plane = p.detect(p.regress(f[None]))[0]["boxes"]
+    assert torch.allclose(outs[4]["boxes"], net_plane * torch.tensor([2.0, 2.0, 2.0, 2.0]), atol=1e-3)
+    p.reset()
+    assert p.warming_up and p.step(frames[0].permute(1, 2, 0).numpy()) is None
     with pytest.raises(ValueError, match="K=3"):
-        loaded.predict_features(torch.zeros(1, 2, 3, 72, 128))
+        p.predict_frames(torch.zeros(1, 2, 3, 72, 128))

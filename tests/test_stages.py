@@ -1,64 +1,70 @@
-"""The stage store: config hash, reuse, train-once under a lock, and checkpoint validation with clear errors."""
+"""The stage store: per-stage keys (own scale subtree, data versions, upstream key), reuse, train-once under a lock,
+registering a plain run, and `python -m ego_lightning.stages list|prune`."""
 
-import os
-import subprocess
-import sys
+import json
 import threading
 import time
 from pathlib import Path
 
 import pytest
-import torch
-from omegaconf import OmegaConf
-from test_regressor import make_hand_net_ckpt
+from _pipeline import run_cli
+from hydra import compose, initialize_config_dir
+from hydra.core.global_hydra import GlobalHydra
 
-from ego_lightning.utils import stages
-from ego_lightning.utils.run import UserError
-
-ROOT = Path(__file__).resolve().parent.parent
-
-
-def _cfg(**over):
-    base = {"experiment": "hand_net", "seed": 0, "data_seed": 0,
-            "model": {"_target_": "M", "width": 1, "log_images": 4},
-            "data": {"batch_size": 8, "num_workers": 0, "cache_dir": "/a", "synthetic": {"data_dir": "/x", "seed": 0}},
-            "scale": {"name": "tiny", "hand_net_epochs": 2, "regressor_epochs": 2},
-            "trainer": {"max_epochs": 2, "accelerator": "cpu", "default_root_dir": "/out"},
-            "paths": {"output_dir": "/out"}}
-    cfg = OmegaConf.create(base)
-    for k, v in over.items():
-        OmegaConf.update(cfg, k, v)
-    return cfg
+from ego_lightning import pipeline
+from ego_lightning.config import CONF_DIR
+from ego_lightning.utils import stages as store
 
 
-def test_hash_ignores_paths_workers_and_logging_but_not_what_decides_the_result():
-    key = stages.config_hash(stages.deciding_config(_cfg()))
-    same = [{"data.cache_dir": "/b"}, {"data.num_workers": 4}, {"data.synthetic.data_dir": "/y"},
-            {"model.log_images": 0}, {"paths.output_dir": "/else"}, {"trainer.accelerator": "gpu"}]
-    for over in same:
-        assert stages.config_hash(stages.deciding_config(_cfg(**over))) == key, over
-    for over in [{"seed": 1}, {"data_seed": 1}, {"model.width": 2}, {"data.batch_size": 4},
-                 {"scale.hand_net_epochs": 3}, {"trainer.max_epochs": 3}]:
-        assert stages.config_hash(stages.deciding_config(_cfg(**over))) != key, over
-    # keys another stage's schedule sets can be left out of the hash
-    k1 = stages.config_hash(stages.deciding_config(_cfg(), ["regressor_epochs"]))
-    assert k1 == stages.config_hash(stages.deciding_config(_cfg(**{"scale.regressor_epochs": 9}), ["regressor_epochs"]))
+def _cfg(experiment="hand_net", *over, root="/r"):
+    GlobalHydra.instance().clear()
+    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
+        return compose(config_name="train", overrides=[f"+experiment={experiment}", "scale=tiny",
+                                                       f"paths.root_dir={root}", f"paths.output_dir={root}/run",
+                                                       f"paths.log_dir={root}/run", *over])
 
 
-def test_hand_net_key_ignores_the_interaction_clips_but_the_regressor_key_does_not():
-    base = _cfg(**{"scale.clips": 47, "scale.val_clips": 4})
-    more = _cfg(**{"scale.clips": 120, "scale.val_clips": 10})
-    key = lambda cfg, stage: stages.config_hash(stages.deciding_config(cfg, stages.hash_ignore_of(stage)))
-    assert key(base, "hand_net") == key(more, "hand_net")
-    assert key(base, "regressor") != key(more, "regressor")
-    assert key(base, "hand_net") != key(_cfg(**{"scale.clips": 47, "scale.egohands_frames_per_video": 9}), "hand_net")
+def key(*args, **kw):
+    return pipeline.store_key(_cfg(*args), **kw)["key"]
 
 
-def test_stage_trains_once_under_the_lock_and_is_reused(tmp_path, monkeypatch):
-    import ego_lightning.train as train_mod
+def test_key_ignores_paths_workers_and_logging_but_not_what_decides_the_result():
+    base = key("hand_net")
+    for over in ["data.num_workers=2", "model.log_images=0", "trainer.accelerator=gpu", "paths.data_dir=/else"]:
+        assert key("hand_net", over) == base, over
+    assert pipeline.store_key(_cfg("hand_net", root="/other"))["key"] == base
+    for over in ["seed=1", "data_seed=1", "model.optimizer.lr=0.01", "scale.batch_size=4", "scale.hand_net.epochs=3",
+                 "scale.egohands.frames_per_video=9", "data.root=/real/egohands"]:
+        assert key("hand_net", over) != base, over
 
-    calls = []
 
+def test_each_stage_hashes_its_own_scale_subtree_and_the_data_it_reads():
+    hn, reg = key("hand_net"), key("k10")
+    # more interaction clips, other splits or schedules of later stages: the same hand network
+    for over in ["scale.videos.clips=120", "scale.regressor.val_clips=10", "scale.regressor.epochs=9",
+                 "scale.robot_logs.logs=9", "scale.manipulation.epochs=1", "scale.rollout.episodes=1"]:
+        assert key("hand_net", over) == hn, over
+    for over in ["scale.videos.clips=120", "scale.regressor.val_clips=10", "scale.regressor.train_stride=3"]:
+        assert key("k10", over) != reg, over
+    assert key("k10", "scale.hand_net.epochs=5") == reg  # reaches r only through the upstream's key
+    assert pipeline.store_key(_cfg("k10"), upstream_keys={"hand_net": "a"})["key"] != \
+        pipeline.store_key(_cfg("k10"), upstream_keys={"hand_net": "b"})["key"]
+    assert pipeline.store_key(_cfg("hand_net"))["versions"] == {"egohands": pipeline.kind_version("egohands")}
+    assert pipeline.store_key(_cfg("k10"))["versions"] == {"videos": pipeline.kind_version("videos")}
+
+
+def test_a_new_world_version_retrains_only_what_reads_that_kind(monkeypatch):
+    from ego_lightning.data import synthetic
+
+    hn, reg = key("hand_net"), key("k10")
+    real = synthetic.kind_version
+    monkeypatch.setattr(pipeline, "kind_version", lambda kind: real(kind) + ("-new" if kind == "videos" else ""))
+    assert key("hand_net") == hn and key("k10") != reg
+    monkeypatch.setattr(pipeline, "kind_version", lambda kind: real(kind) + ("-new" if kind == "egohands" else ""))
+    assert key("hand_net") != hn and key("k10") == reg
+
+
+def _fake_train(calls):
     def fake_train(cfg):
         calls.append(cfg.paths.output_dir)
         time.sleep(0.5)  # long enough for the other job to be waiting on the lock
@@ -67,10 +73,19 @@ def test_stage_trains_once_under_the_lock_and_is_reused(tmp_path, monkeypatch):
         ck.write_bytes(b"x")
         return {"metrics": {"f_measure": {"mean": 1.0}}}, {"checkpoint": str(ck)}
 
-    monkeypatch.setattr(train_mod, "train", fake_train)
+    return fake_train
+
+
+def test_stage_trains_once_under_the_lock_and_is_reused(tmp_path, monkeypatch):
+    """Two sweep jobs needing the same hand network: one trains it, the other waits and reuses it (training itself
+    is replaced: it is slow and not what this test is about)."""
+    import ego_lightning.train as train_mod
+
+    calls = []
+    monkeypatch.setattr(train_mod, "train", _fake_train(calls))
+    up = lambda *o: _cfg("hand_net", *o, root=str(tmp_path))  # noqa: E731
     recs = []
-    jobs = [threading.Thread(target=lambda: recs.append(stages.ensure_stage(_cfg(), tmp_path, "hand_net")))
-            for _ in range(2)]
+    jobs = [threading.Thread(target=lambda: recs.append(pipeline.ensure_stage(up()))) for _ in range(2)]
     for j in jobs:
         j.start()
     for j in jobs:
@@ -78,57 +93,63 @@ def test_stage_trains_once_under_the_lock_and_is_reused(tmp_path, monkeypatch):
     assert len(calls) == 1
     assert sorted(r["reused"] for r in recs) == [False, True]
     assert recs[0]["ckpt"] == recs[1]["ckpt"] and Path(recs[0]["ckpt"]).is_file()
-    assert stages.ensure_stage(_cfg(), tmp_path, "hand_net")["reused"] and len(calls) == 1
-    # another seed is another hand network
-    stages.ensure_stage(_cfg(seed=1), tmp_path, "hand_net")
+    assert recs[0]["versions"] == {"egohands": pipeline.kind_version("egohands")}
+    assert pipeline.ensure_stage(up())["reused"] and len(calls) == 1
+    pipeline.ensure_stage(up("seed=1"))  # another seed is another hand network
     assert len(calls) == 2
-    # a record whose checkpoint vanished is retrained
-    Path(recs[0]["ckpt"]).unlink()
-    assert not stages.ensure_stage(_cfg(), tmp_path, "hand_net")["reused"] and len(calls) == 3
+    Path(recs[0]["ckpt"]).unlink()  # a record whose checkpoint vanished is retrained
+    assert not pipeline.ensure_stage(up())["reused"] and len(calls) == 3
 
 
-def test_bad_hand_net_checkpoints_are_clear_errors(tmp_path):
-    with pytest.raises(UserError, match="hand_net_ckpt=.*missing.ckpt: the file does not exist"):
-        stages.load_hand_net_checked(tmp_path / "missing.ckpt")
-    junk = tmp_path / "notes.txt"
-    junk.write_text("not a checkpoint")
-    with pytest.raises(UserError, match="notes.txt: not a PyTorch checkpoint"):
-        stages.load_hand_net_checked(junk)
-    other = make_hand_net_ckpt(tmp_path / "reg.ckpt", stage="regressor")
-    with pytest.raises(UserError, match="reg.ckpt: a 'regressor' checkpoint; expected a 'hand_net'"):
-        stages.load_hand_net_checked(other)
-    wrong = make_hand_net_ckpt(tmp_path / "wrong.ckpt")
-    ck = torch.load(wrong, weights_only=False)
-    ck["hyper_parameters"]["autoencoder"]["width"] = 0.25  # another architecture than its weights
-    torch.save(ck, wrong)
-    with pytest.raises(UserError, match="wrong.ckpt: its weights do not fit"):
-        stages.load_hand_net_checked(wrong)
-    plain = tmp_path / "plain.pt"
-    torch.save({"weights": torch.zeros(2)}, plain)
-    with pytest.raises(UserError, match="plain.pt: not a Lightning checkpoint"):
-        stages.load_hand_net_checked(plain)
-
-
-def test_cli_names_a_bad_hand_net_ckpt(tmp_path):
-    r = subprocess.run([sys.executable, "-m", "ego_lightning.train", "+experiment=k10", "scale=tiny",
-                        f"hand_net_ckpt={tmp_path / 'nope.ckpt'}", f"hydra.run.dir={tmp_path / 'run'}",
-                        f"paths.data_dir={tmp_path / 'data'}"], check=False, cwd=ROOT, capture_output=True, text=True, timeout=180,
-                       env=dict(os.environ, OMP_WAIT_POLICY="PASSIVE"))
-    assert r.returncode == 2
-    assert "nope.ckpt: the file does not exist" in r.stderr and "Traceback" not in r.stderr
-
-
-def test_a_plain_finished_run_can_be_registered_and_is_then_reused(tmp_path, monkeypatch):
+def test_a_plain_finished_run_is_registered_and_then_reused(tmp_path, monkeypatch):
     import ego_lightning.train as train_mod
 
     monkeypatch.setattr(train_mod, "train", lambda cfg: pytest.fail("must not train: a finished run is registered"))
+    cfg = _cfg("hand_net", "scale.regressor.epochs=7", root=str(tmp_path))
+    pipeline.prepare(cfg)  # what `train` runs first: it writes the run's store key into its config
     run = tmp_path / "runs" / "hand_net"
     (run / "checkpoints").mkdir(parents=True)
     ck = run / "checkpoints" / "epoch_001.ckpt"
     ck.write_bytes(b"x")
-    cfg = _cfg(**{"paths.stage_store": str(tmp_path / "store"), "scale.regressor_epochs": 7})
-    rec = stages.register_run(cfg, "hand_net", ck, run)
-    assert rec["run_dir"] == str(run)
-    again = stages.ensure_stage(_cfg(), tmp_path / "store", "hand_net")  # other regressor epochs: same hand network
+    rec = train_mod.register_run(cfg, ck, run)
+    assert rec["run_dir"] == str(run) and rec["key"] == cfg.store.key
+    again = pipeline.ensure_stage(_cfg("hand_net", root=str(tmp_path)))  # other regressor epochs: same hand network
     assert again["reused"] and again["ckpt"] == str(ck)
-    assert stages.register_run(cfg, "hand_net", None, run) is None
+    assert train_mod.register_run(cfg, None, run) is None
+
+
+def _entry(root, stage, key, ckpt, **extra):
+    rec = store.record(root, stage, key, store.stage_dir(root, stage, key), ckpt, {}, **extra)
+    return rec
+
+
+def test_stages_list_and_prune(tmp_path):
+    root = tmp_path / "stages"
+    good = tmp_path / "good.ckpt"
+    good.write_bytes(b"x")
+    v = pipeline.kind_version("egohands")
+    _entry(root, "hand_net", "aaaa", good, versions={"egohands": v})
+    _entry(root, "hand_net", "bbbb", tmp_path / "gone.ckpt", versions={"egohands": v})
+    _entry(root, "hand_net", "cccc", good, versions={"egohands": "world-0-f1"})
+    _entry(root, "regressor", "dddd", good, versions={"videos": "root:/real/videos"})
+    old = store.stage_dir(root, "hand_net", "eeee") / store.STAGE_FILE  # a record from before the store format
+    old.parent.mkdir(parents=True)
+    old.write_text(json.dumps({"stage": "hand_net", "key": "eeee", "ckpt": str(good), "run_dir": str(old.parent)}))
+    r = run_cli("stages", ["list", "--store", str(root)], tmp_path)
+    lines = {ln.split()[1]: ln for ln in r.stdout.splitlines()[1:-1]}
+    assert set(lines) == {"aaaa", "bbbb", "cccc", "dddd", "eeee"}
+    assert lines["aaaa"].endswith(" ok") and lines["dddd"].endswith(" ok")
+    assert "is gone" in lines["bbbb"] and "world-0-f1" in lines["cccc"] and "older ego_lightning" in lines["eeee"]
+    assert store.lookup(root, "hand_net", "eeee") is None  # an old entry is never handed out
+    r = run_cli("stages", ["prune", "--store", str(root)], tmp_path)
+    assert "3 entries removed" in r.stdout
+    assert {e["key"] for e in store.entries(root)} == {"aaaa", "dddd"}
+    assert not (root / "hand_net" / "cccc").exists()
+    r = run_cli("stages", ["list", "--store", str(tmp_path / "nothing")], tmp_path, expect_rc=2)
+    assert "no stage store there" in r.stderr
+
+
+def test_cli_names_a_bad_hand_net_ckpt(tmp_path):
+    r = run_cli("train", ["+experiment=k10", "scale=tiny", f"hand_net_ckpt={tmp_path / 'nope.ckpt'}",
+                          f"hydra.run.dir={tmp_path / 'run'}"], tmp_path, expect_rc=2)
+    assert "nope.ckpt: the checkpoint file does not exist" in r.stderr and "Traceback" not in r.stderr

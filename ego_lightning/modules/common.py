@@ -3,7 +3,7 @@ over every process (DDP), so each rank chooses the same threshold from the whole
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from typing import Any
 
 import lightning as L
@@ -34,30 +34,25 @@ def _key(r: FrameRecord) -> tuple:
     return (str(r.clip_id), int(r.frame), int(r.target_frame))
 
 
-def gather_records(module: L.LightningModule, records: Sequence[FrameRecord]) -> list[FrameRecord]:
-    """Every process's records, one per (clip, frame, target frame), in a fixed order.
+def gather_unique(module: L.LightningModule, items: Sequence[Any], key: Callable[[Any], tuple]) -> list[Any]:
+    """Every process's ``items``, one per ``key``, sorted by it.
 
     Under DDP each rank sees its share of the validation set (DistributedSampler pads the last share with
     repeats, which the key removes); all ranks get the same list, so the same threshold and metrics. On one
     process it only sorts."""
-    parts: list[Sequence[FrameRecord]] = [records]
+    parts: list[Sequence[Any]] = [items]
     trainer = module._trainer
     if trainer is not None and trainer.world_size > 1 and torch.distributed.is_available() \
             and torch.distributed.is_initialized():
         parts = [None] * trainer.world_size  # type: ignore[list-item]
-        torch.distributed.all_gather_object(parts, list(records))
-    merged: dict[tuple, FrameRecord] = {}
+        torch.distributed.all_gather_object(parts, list(items))
+    merged: dict[tuple, Any] = {}
     for part in parts:
-        for r in part:
-            merged.setdefault(_key(r), r)
+        for it in part:
+            merged.setdefault(key(it), it)
     return [merged[k] for k in sorted(merged)]
 
 
-def gather_sum(module: L.LightningModule, value: float) -> float:
-    """``value`` summed over every process (itself on one process)."""
-    trainer = module._trainer
-    if trainer is None or trainer.world_size <= 1 or not torch.distributed.is_initialized():
-        return float(value)
-    t = torch.tensor([float(value)], dtype=torch.float64)
-    torch.distributed.all_reduce(t)
-    return float(t.item())
+def gather_records(module: L.LightningModule, records: Sequence[FrameRecord]) -> list[FrameRecord]:
+    """:func:`gather_unique` of frame records, one per (clip, frame, target frame)."""
+    return gather_unique(module, records, _key)

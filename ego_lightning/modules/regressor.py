@@ -44,7 +44,7 @@ from ego_lightning.evaluation.predictions import write_predictions
 from ego_lightning.models.future import FutureHandPredictor
 from ego_lightning.models.hand_net import HandNet
 from ego_lightning.models.regressor import FutureRegressor, build_regressor, squared_l2
-from ego_lightning.modules.common import configure_adamw, gather_records, gather_sum
+from ego_lightning.modules.common import configure_adamw, gather_records, gather_unique
 
 log = logging.getLogger(__name__)
 
@@ -169,11 +169,14 @@ class FutureRegressorModule(L.LightningModule):
         pred = self(x)
         b = len(target)
         loss, nm_loss = squared_l2(pred, target), squared_l2(x[:, -1], target)
-        self.log(f"{split}/loss", loss, on_epoch=True, batch_size=b, prog_bar=split == "val", sync_dist=True)
-        self.log(f"{split}/loss_no_motion", nm_loss, on_epoch=True, batch_size=b, sync_dist=True)
+        if split == "test":  # validation losses are computed over the gathered windows at the epoch's end
+            self.log(f"{split}/loss", loss, on_epoch=True, batch_size=b)
+            self.log(f"{split}/loss_no_motion", nm_loss, on_epoch=True, batch_size=b)
         rec = self._records[split]
-        rec["sums"] = rec.get("sums", 0.0) + float(loss) * b
-        rec["sums_nm"] = rec.get("sums_nm", 0.0) + float(nm_loss) * b
+        per = ((pred - target) ** 2).flatten(1).sum(1).tolist()
+        per_nm = ((x[:, -1] - target) ** 2).flatten(1).sum(1).tolist()
+        rec["losses"] = rec.get("losses", []) + [(str(c), int(f), a, n) for c, f, a, n in
+                                                 zip(batch["clip_id"], batch["frame"], per, per_nm)]
         if "gt" not in batch:
             return
         rec[METHOD] += self._frame_records(batch, pred)
@@ -197,6 +200,13 @@ class FutureRegressorModule(L.LightningModule):
 
     def on_validation_epoch_end(self) -> None:
         rec = self._records.get("val") or {}
+        losses = gather_unique(self, rec.get("losses", []), key=lambda t: t[:2])  # one per window, every process
+        sums, sums_nm = math.fsum(t[2] for t in losses), math.fsum(t[3] for t in losses)
+        if losses:
+            self.log("val/loss", sums / len(losses), prog_bar=True)
+            self.log("val/loss_no_motion", sums_nm / len(losses))
+        if sums_nm > 0:
+            self.log("val/loss_ratio", sums / sums_nm)
         method = gather_records(self, rec.get(METHOD, []))
         if not method:
             return
@@ -210,9 +220,6 @@ class FutureRegressorModule(L.LightningModule):
         self._log_metrics("val", m)
         self.log("val/score_threshold", float(self.score_threshold))
         self.log("val/no_motion_score_threshold", float(self.no_motion_threshold))
-        sums, sums_nm = gather_sum(self, rec.get("sums", 0.0)), gather_sum(self, rec.get("sums_nm", 0.0))
-        if sums_nm > 0:
-            self.log("val/loss_ratio", sums / sums_nm)
 
     def _log_metrics(self, prefix: str, metrics: Mapping[str, Mapping]) -> None:
         for key in ("precision", "recall", "f_measure", "dist_all", "dist_right"):
