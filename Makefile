@@ -6,7 +6,7 @@ TORCH_PAIR ?= torch==2.14.1 torchvision==0.29.1
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.ego_lightning-installed
 
-.PHONY: install train test bench tables clean
+.PHONY: install train test lint bench tables clean
 
 install: $(STAMP)
 
@@ -22,6 +22,9 @@ train: install
 
 test: install
 	$(PY) -m pytest -q
+
+lint: install
+	$(VENV)/bin/ruff check ego_lightning tests benchmarks
 
 bench: install
 	@for b in benchmarks/bench_*.py; do echo "== $$b"; $(PY) $$b || exit 1; done

@@ -13,8 +13,8 @@ Package map (where a change goes):
 
 import os as _os
 
-# OpenMP threads that busy-wait between parallel regions starve the other process on a shared 2-core machine
-# (measured: tiny hand network 85 s -> 12.6 s). Must be set before torch is imported; a user's value wins.
+# OpenMP threads that busy-wait between parallel regions starve the other process on a shared 2-core machine.
+# Must be set before torch is imported; a user's value wins.
 _os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 __version__ = "0.1.0"

@@ -1,8 +1,9 @@
 """``python -m ego_lightning.tables [--outputs outputs] [--json out.json]`` — the paper's Tables I–III from runs.
 
 Reads every ``results.json`` under ``outputs/`` (runs and sweeps), groups the future-prediction runs by
-experiment (the latest run of each experiment and seed), and prints one row per method of the paper (Table I: precision / recall / F-measure; Tables II–III:
-mean pixel distance, all hands / my right hand), with the no-motion reference. Each cell is the mean over that
+experiment (the latest run of each experiment and seed), and prints one row per method of the paper (Table I:
+precision / recall / F-measure; Tables II–III: mean pixel distance, all hands / my right hand), with the no-motion
+reference. Each cell is the mean over that
 experiment's runs (seeds) of the per-run "mean ± std over test clips". A method without runs says "not yet":
 no number is made up. A second table gives each method's gain over the no-motion reference of the same runs (each
 run's reference is judged on that run's test frames), with the worst run and how many runs gain.
@@ -69,7 +70,8 @@ def build_tables(results: list[dict]) -> dict:
     rows = {}
     for label, exps in PAPER_ROWS:
         runs = [r for e in exps for r in by_exp.get(e, [])]
-        rows[label] = ({k: _avg([r["metrics"][k] for r in runs]) for k in KEYS} | {"seeds": sorted({r.get("seed") for r in runs})}
+        rows[label] = ({k: _avg([r["metrics"][k] for r in runs]) for k in KEYS}
+                       | {"seeds": sorted({r.get("seed") for r in runs})}
                        if runs else None)
     refs = [r["references"]["no_motion"]["metrics"] for rs in by_exp.values() for r in rs]
     rows["No-motion reference"] = {k: _avg([m[k] for m in refs]) for k in KEYS} | {"seeds": []} if refs else None
@@ -110,7 +112,8 @@ def format_tables(tables: dict) -> str:
     gains = {label: g for label, g in (tables.get("gain_over_no_motion") or {}).items() if g}
     if gains:
         lines += ["", "Gain over the no-motion reference on each run's own test frames (F: method − no motion; "
-                  "distances: no motion − method; positive is better): mean over runs [worst run; runs that gain / runs]",
+                  "distances: no motion − method; positive is better): mean over runs "
+                  "[worst run; runs that gain / runs]",
                   f"{'method':32s} | " + " | ".join(f"{k:>28s}" for k in GAIN_KEYS)]
         for label, g in gains.items():
             cells = [f"{g[k]['mean']:+.2f} [{g[k]['min']:+.2f}; {g[k]['wins']}/{g[k]['runs']}]" if k in g else "n/a"

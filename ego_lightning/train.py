@@ -74,7 +74,8 @@ def train(cfg: DictConfig) -> tuple[dict, dict]:
 
     ckpt = None
     if trainer.checkpoint_callback is not None:
-        ckpt = trainer.checkpoint_callback.best_model_path or getattr(trainer.checkpoint_callback, "last_model_path", None)
+        ckpt = (trainer.checkpoint_callback.best_model_path
+                or getattr(trainer.checkpoint_callback, "last_model_path", None))
     test_report: dict = {}
     if cfg.get("test", True) and not trainer.fast_dev_run:
         with timer("test"):

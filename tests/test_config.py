@@ -50,7 +50,8 @@ def test_scale_sets_image_size_and_schedule():
     assert list(tiny.data.image_size) == [128, 72] and list(paper.data.image_size) == [1280, 720]
     assert list(tiny.model.image_size) == [128, 72]
     assert tiny.trainer.max_epochs == tiny.scale.hand_net.epochs != paper.trainer.max_epochs
-    assert paper.scale.egohands.frames_per_video == 100 and paper.scale.videos.clips == 47 and paper.scale.robot_logs.logs == 50
+    assert (paper.scale.egohands.frames_per_video == 100 and paper.scale.videos.clips == 47
+            and paper.scale.robot_logs.logs == 50)
 
 
 @pytest.mark.parametrize("trainer", ["cpu", "gpu", "ddp"])

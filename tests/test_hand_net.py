@@ -273,7 +273,7 @@ def test_loss_falls_and_tiny_preset_overfits_8_images():
     net = tiny_net(negatives_per_empty_image=16)
     opt = torch.optim.AdamW(net.parameters(), lr=3e-3)
     first = None
-    for it in range(120):
+    for _ in range(120):
         net.train()
         losses = net.loss(x, targets)
         loss = losses["bbox_regression"] + losses["classification"]
@@ -295,11 +295,11 @@ def test_loss_falls_and_tiny_preset_overfits_8_images():
 def test_warm_start_phases_train_the_parts_they_say():
     """bypass epochs leave the auto-encoder out; recon epochs train only the auto-encoder; then all train."""
     import torch
-
-    from ego_lightning.config import CONF_DIR
     from hydra import compose, initialize_config_dir
     from hydra.core.global_hydra import GlobalHydra
     from omegaconf import OmegaConf
+
+    from ego_lightning.config import CONF_DIR
 
     GlobalHydra.instance().clear()
     with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):

@@ -72,7 +72,8 @@ def test_checkpoint_has_stage_and_loads_as_g_and_h(tiny_run, tmp_path):
     ckpt = checkpoints.read(best, expect_stage="hand_net")
     meta = checkpoints.meta_of(ckpt)
     # Lightning's save order (callbacks, then the module) keeps both the run config and the stage
-    assert meta["stage"] == "hand_net" and meta["image_size"] == [128, 72] and meta["run_config"]["experiment"] == "hand_net"
+    assert (meta["stage"] == "hand_net" and meta["image_size"] == [128, 72]
+            and meta["run_config"]["experiment"] == "hand_net")
     net = checkpoints.hand_net_from(ckpt)
     x = torch.rand(1, 3, 72, 128)
     with torch.no_grad():

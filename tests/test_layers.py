@@ -39,9 +39,10 @@ def module_name(path: Path) -> str:
     return ".".join(parts)
 
 
-def imports_of(path: Path) -> set[str]:
-    """Every ``ego_lightning`` module a file imports (relative imports resolved), at any depth of the file."""
-    name = module_name(path)
+def imports_of(path: Path, name: str | None = None) -> set[str]:
+    """Every ``ego_lightning`` module a file imports (relative imports resolved), at any depth of the file;
+    ``name``: the file's module name (default: from its place in the package)."""
+    name = name or module_name(path)
     is_pkg = path.name == "__init__.py"
     out: set[str] = set()
     for node in ast.walk(ast.parse(path.read_text(), str(path))):
@@ -131,12 +132,9 @@ def broken_rules(graph: dict[str, set[str]]) -> list[str]:
 def test_the_checker_sees_function_level_imports_and_cycles(tmp_path):
     """The checker itself: a deferred import inside a function is an edge, and a two-module loop is a cycle."""
     code = "def f():\n    from ego_lightning.data import videos\n    import ego_lightning.models.regressor\n"
-    p = ROOT / "utils" / "_layers_probe_tmp.py"
+    p = tmp_path / "probe.py"
     p.write_text(code)
-    try:
-        deps = imports_of(p)
-    finally:
-        p.unlink()
+    deps = imports_of(p, "ego_lightning.utils.probe")
     assert {"ego_lightning.data.videos", "ego_lightning.models.regressor"} <= deps
     assert broken_rules({"ego_lightning.utils.x": deps}) != []
     assert cycles({"a": {"b"}, "b": {"a"}, "c": {"a"}}) == [["a", "b"]]

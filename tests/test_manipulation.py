@@ -162,7 +162,8 @@ def test_checkpoint_keeps_the_run_config_and_refuses_other_stages(log_root, tmp_
     L.seed_everything(0)
     trainer = L.Trainer(max_epochs=1, accelerator="cpu", logger=False, enable_progress_bar=False,
                         enable_model_summary=False, enable_checkpointing=False, default_root_dir=tmp_path,
-                        callbacks=[RunConfigInCheckpoint(OmegaConf.create({"experiment": "manipulation"}), "manipulation")])
+                        callbacks=[RunConfigInCheckpoint(OmegaConf.create({"experiment": "manipulation"}),
+                                                         "manipulation")])
     trainer.fit(ManipulationModule(), datamodule=_dm(log_root))
     trainer.save_checkpoint(tmp_path / "m.ckpt")
     meta = read(tmp_path / "m.ckpt")["ego_lightning"]
@@ -171,7 +172,8 @@ def test_checkpoint_keeps_the_run_config_and_refuses_other_stages(log_root, tmp_
     assert meta["camera"]["width"] == 256
     with pytest.raises(ValueError, match="stage 'hand_net'"):
         ManipulationPolicy.from_checkpoint({"state_dict": {}, "ego_lightning": {"stage": "hand_net"}})
-    torch.save({"state_dict": {}, "ego_lightning": {"stage": "hand_net", "format": meta["format"]}}, tmp_path / "h.ckpt")
+    torch.save({"state_dict": {}, "ego_lightning": {"stage": "hand_net", "format": meta["format"]}},
+               tmp_path / "h.ckpt")
     with pytest.raises(CheckpointError, match="stage 'hand_net'"):
         manipulation_from(read(tmp_path / "h.ckpt"))
 

@@ -262,7 +262,8 @@ def test_threshold_curve_equals_evaluate_on_random_frames():
         for f in range(8):
             gt = [G(h, [x := rng.uniform(0, 300), y := rng.uniform(0, 200), x + 40, y + 40])
                   for h in HAND_CLASSES if rng.uniform() < 0.7]
-            pred = [P(HAND_CLASSES[rng.integers(4)], [x := rng.uniform(0, 300), y := rng.uniform(0, 200), x + 40, y + 40],
+            pred = [P(HAND_CLASSES[rng.integers(4)],
+                      [x := rng.uniform(0, 300), y := rng.uniform(0, 200), x + 40, y + 40],
                       float(rng.uniform())) for _ in range(rng.integers(0, 4))]
             pred += [P(g["hand"], np.add(g["box"], rng.normal(0, 8, 4)).tolist(), float(rng.uniform())) for g in gt]
             raw.append(rec(pred, gt, clip=f"c{c}", frame=f))

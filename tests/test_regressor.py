@@ -1,7 +1,6 @@
 """The future regression network r, its K-windows of cached features, the feature cache, and the module."""
 
 import json
-from pathlib import Path
 
 import numpy as np
 import pytest

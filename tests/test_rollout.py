@@ -127,7 +127,8 @@ def test_not_yet_and_wrong_checkpoints(tmp_path):
         make_perception("ours")
     torch.save({"state_dict": {}, "ego_lightning": {"stage": "manipulation", "format": FORMAT}}, tmp_path / "m.ckpt")
     cfg = _rollout_cfg(tmp_path / "run", ["perception=ours", f"perception_ckpt={tmp_path / 'm.ckpt'}", "control=ik"])
-    with pytest.raises(CheckpointError, match="m.ckpt is a checkpoint of stage 'manipulation'; this needs stage 'regressor'"):
+    with pytest.raises(CheckpointError,
+                       match="m.ckpt is a checkpoint of stage 'manipulation'; this needs stage 'regressor'"):
         rollout(cfg)
     (tmp_path / "junk.ckpt").write_text("not a checkpoint")
     cfg = _rollout_cfg(tmp_path / "run", ["control=ours", f"control_ckpt={tmp_path / 'junk.ckpt'}"])
@@ -195,7 +196,8 @@ def test_callback_logs_and_reports_and_the_cli_gives_the_same_numbers(tmp_path):
                                           "sim.image_size=[128,72]", "sim.frames.push_trivet=40",
                                           f"control_ckpt={tmp_path / 'm.ckpt'}"])
     dm = rl.RobotLogDataModule(root=str(tmp_path), arm="both")
-    cb = SimRollout(combinations=[{"name": "Oracle perception + Our control", "perception": "oracle", "control": "ours"},
+    cb = SimRollout(combinations=[{"name": "Oracle perception + Our control", "perception": "oracle",
+                                   "control": "ours"},
                                   {"name": "Base SSD + Our control", "perception": "ssd_future", "control": "ours"}],
                     episodes=2, tasks=["push_trivet"], seed=int(cfg.seed), settings=cfg.sim, videos=1,
                     out_dir=str(tmp_path / "run"))

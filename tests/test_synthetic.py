@@ -82,7 +82,8 @@ def test_robot_logs_round_trip(tiny_data):
     assert len(cols["t"]) == TINY.robot_logs.log_frames
     np.testing.assert_allclose(np.diff(cols["t"]), 1 / 30, atol=1e-5)
     s = ins.stats_robot_logs(root)
-    assert s["logs"] == TINY.robot_logs.logs and s["camera"] == {"width": TINY.image_size[0], "height": TINY.image_size[1]}
+    assert (s["logs"] == TINY.robot_logs.logs
+            and s["camera"] == {"width": TINY.image_size[0], "height": TINY.image_size[1]})
     dm = rl.RobotLogDataModule(root=str(root))
     dm.setup()
     assert len(dm.datasets["train"]) > 0
@@ -164,11 +165,13 @@ def test_each_kind_has_its_own_generator_version(monkeypatch):
         m.setattr(world, "CLIPS_VERSION", "world-2")
         assert synthetic.kind_version("videos") == "world-2-f1"
         k1 = keys_of("tiny")
-        assert k1["videos"] != k0["videos"] and k1["egohands"] == k0["egohands"] and k1["robot_logs"] == k0["robot_logs"]
+        assert (k1["videos"] != k0["videos"] and k1["egohands"] == k0["egohands"]
+                and k1["robot_logs"] == k0["robot_logs"])
     with monkeypatch.context() as m:  # and vice versa
         m.setattr(world, "EGOHANDS_VERSION", "world-2")
         k2 = keys_of("tiny")
-        assert k2["egohands"] != k0["egohands"] and k2["videos"] == k0["videos"] and k2["robot_logs"] == k0["robot_logs"]
+        assert (k2["egohands"] != k0["egohands"] and k2["videos"] == k0["videos"]
+                and k2["robot_logs"] == k0["robot_logs"])
     with monkeypatch.context() as m:  # a kind's writer has its own format version too
         m.setitem(synthetic.FORMAT_VERSIONS, "robot_logs", "2")
         k3 = keys_of("tiny")

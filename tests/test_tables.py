@@ -38,7 +38,8 @@ def test_gain_table_signs_distances_and_counts_the_runs_that_gain(tmp_path):
     g = built["gain_over_no_motion"]
     assert g["Deep regressor K=1"]["f_measure"] == {"mean": 0.0, "min": -10.0, "wins": 1, "runs": 2}
     assert g["Deep regressor K=1"]["dist_all"] == {"mean": 0.0, "min": -10.0, "wins": 1, "runs": 2}
-    assert g["Deep regressor K=5"]["f_measure"]["mean"] == -40.0 and g["Deep regressor K=5"]["dist_right"]["mean"] == 40.0
+    assert (g["Deep regressor K=5"]["f_measure"]["mean"] == -40.0
+            and g["Deep regressor K=5"]["dist_right"]["mean"] == 40.0)
     assert g["Deep regressor K=10"] is None
     text = tables.format_tables(built)
     assert "+40.00 [+40.00; 1/1]" in text and "Deep regressor K=10" not in text.split("Gain over")[1]

@@ -120,7 +120,8 @@ def test_polygon_is_exactly_the_drawn_hand():
         ep = make_interaction_clip(seed, TASKS[seed], 60, size)
         for t in (10, 45):
             st = ep.state(t)
-            hands = {k: (None if h is None else dataclasses.replace(h, skin=green, sleeve=(0, 0, 255), bare_forearm=0.0))
+            hands = {k: (None if h is None
+                         else dataclasses.replace(h, skin=green, sleeve=(0, 0, 255), bare_forearm=0.0))
                      for k, h in st.hands.items()}
             fr = render_state(dataclasses.replace(st, hands=hands, noise=0.0, blur=0.0, light_gain=1.0,
                                                   light_tint=(1.0, 1.0, 1.0)), size)

@@ -108,7 +108,8 @@ class SimRollout(Callback):
         return self._predictor
 
     def _root(self, trainer) -> Path:
-        return Path(self.out_dir or (trainer.log_dir if trainer is not None and trainer.log_dir else ".")) / "sim_rollout"
+        return Path(self.out_dir
+                    or (trainer.log_dir if trainer is not None and trainer.log_dir else ".")) / "sim_rollout"
 
     def rollout(self, trainer: L.Trainer | None, pl_module: L.LightningModule, final: bool = True) -> dict:
         """Run every combination; log and (final) report. Returns ``{key: result or {"status": "not yet: ..."}}``."""
@@ -202,7 +203,8 @@ class SimRollout(Callback):
 
 def table4_text(results: dict, tasks: Sequence[str]) -> str:
     """A plain-text Table IV: success rate per task (mean over episodes) and the task measures, or "not yet"."""
-    head = f"{'combination':<36}" + "".join(f"{t + ' success':>22}" for t in tasks) + f"{'trivet cm':>16}{'cleared':>14}"
+    head = (f"{'combination':<36}" + "".join(f"{t + ' success':>22}" for t in tasks)
+            + f"{'trivet cm':>16}{'cleared':>14}")
     lines = [head]
     for r in results.values():
         name = str(r.get("name") or "")

@@ -22,7 +22,8 @@ def main(argv: list[str] | None = None) -> int:
     g.add_argument("--scale", default="default", help="tiny | default | paper")
     g.add_argument("--seed", type=int, default=0, help="the data seed")
     g.add_argument("--out", type=Path, required=True)
-    g.add_argument("--clip-format", choices=("mp4", "frames"), default="mp4", help="interaction clips as mp4 or frame folders")
+    g.add_argument("--clip-format", choices=("mp4", "frames"), default="mp4",
+                   help="interaction clips as mp4 or frame folders")
     s = sub.add_parser("stats", help="JSON summary of a folder in one of the formats")
     s.add_argument("--kind", choices=KIND_CHOICES, required=True)
     s.add_argument("--root", type=Path, required=True)
@@ -45,7 +46,8 @@ def main(argv: list[str] | None = None) -> int:
             kwargs = {"clip_format": a.clip_format} if a.kind in ("videos",) else {}
             if a.kind == "all":
                 for k in KIND_CHOICES:
-                    synthetic.generate(k, a.scale, a.seed, a.out, **({"clip_format": a.clip_format} if k == "videos" else {}))
+                    synthetic.generate(k, a.scale, a.seed, a.out,
+                                       **({"clip_format": a.clip_format} if k == "videos" else {}))
             else:
                 synthetic.generate(a.kind, a.scale, a.seed, a.out, **kwargs)
             print(f"wrote {a.kind} (scale {a.scale}, seed {a.seed}) to {a.out} in {time.perf_counter() - t0:.1f} s")

@@ -220,7 +220,8 @@ class FeatureWindows(Dataset):
             log.warning("%s: skipped %d of %d clips too short for K=%d + Δ=%d frames: %s", split or "windows",
                         len(self.skipped), len(clip_ids), self.k, self.delta, ", ".join(self.skipped))
         if not self.windows:
-            raise UserError(f"data.k={self.k}: no {split + ' ' if split else ''}clip is long enough for K={self.k} + Δ={self.delta} "
+            raise UserError(f"data.k={self.k}: no {split + ' ' if split else ''}clip is long enough for "
+                            f"K={self.k} + Δ={self.delta} "
                             f"frames (clips: {', '.join(clip_ids)}; the longest has "
                             f"{max((cache.clips[c] for c in clip_ids), default=0)} frames)")
 

@@ -114,7 +114,7 @@ def write_egohands(out: Path, scale: dict, seed: int) -> None:
     rng = np.random.default_rng([seed, 1])
     videos = []
     combos = [(a, loc, pair) for a in ACTIVITIES for loc in LOCATIONS for pair in VIEWER_PAIRS]
-    for vi, (act, loc, (viewer, partner)) in enumerate(tqdm(combos, desc="egohands videos", leave=False)):
+    for act, loc, (viewer, partner) in tqdm(combos, desc="egohands videos", leave=False):
         vid = f"{act}_{loc}_{viewer}_{partner}"
         ep = make_egohands_video(int(rng.integers(2**31)), act, loc, EGOHANDS_VIDEO_FRAMES, size)
         nums = np.sort(rng.choice(np.arange(FUTURE_OFFSET + 1, EGOHANDS_VIDEO_FRAMES + 1), n_lab, replace=False))

@@ -8,7 +8,6 @@ from ego_lightning.evaluation.metrics import (
     choose_score_threshold,
     evaluate,
     format_table,
-    json_safe,
     map50,
     no_motion_records,
     one_box_per_class,
@@ -24,6 +23,7 @@ from ego_lightning.evaluation.predictions import (
     records_from_lines,
     write_predictions,
 )
+from ego_lightning.utils.io import json_safe
 
 __all__ = [
     "DEFAULT_THRESHOLD_CANDIDATES",

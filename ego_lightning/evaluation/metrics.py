@@ -39,7 +39,6 @@ import torch
 from torchvision.ops import box_iou
 
 from ego_lightning.classes import HAND_CLASSES, REFERENCE_SIZE
-from ego_lightning.utils.io import json_safe
 
 STD_DDOF = 0
 """Degrees of freedom of every reported std (population std)."""

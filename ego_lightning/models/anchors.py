@@ -11,7 +11,7 @@ in pixels), then clips its width / height to the image's. ``square_pixels=False`
 from __future__ import annotations
 
 import math
-from typing import Sequence
+from collections.abc import Sequence
 
 import torch
 from torch import Tensor

@@ -12,8 +12,7 @@ Every layer is followed by ReLU (and BatchNorm before it when ``batch_norm``), t
 ``residual=True`` (the CPU preset; not in the paper) adds a shortcut around each stride-1 layer (identity, or a
 1×1 conv where the channel count changes): ``y = ReLU(BN(conv(x)) + shortcut(x))``. The two stride-2 layers that
 cross the bottleneck stay plain, so F is still the only path from g to h. Without shortcuts the ten extra plain
-layers train far too slowly from scratch for a CPU schedule (measured: val F 5 % vs 75 % without the auto-encoder
-after 150 steps).
+layers train far too slowly from scratch for a CPU schedule (figures in the README's hand-network deviations).
 
 Shapes: ``encode``: ``[B, in_channels, H_t, W_t] → F [B, C_F, ceil(H_t/2), ceil(W_t/2)]`` with
 ``C_F = round(256 · width)``; ``decode``: ``F → [B, in_channels, H_t, W_t]`` (``H_t, W_t`` given, since a stride-2
@@ -22,7 +21,7 @@ layer cannot tell an even size from the odd one below it).
 
 from __future__ import annotations
 
-from typing import Sequence
+from collections.abc import Sequence
 
 import torch
 from torch import nn

@@ -22,8 +22,8 @@ from __future__ import annotations
 import logging
 import os
 from collections import OrderedDict
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Sequence
 
 import torch
 import torch.nn.functional as F
@@ -95,7 +95,7 @@ class SourceLayers(nn.Module):
         self.extras = extras
         self.source_channels = list(source_channels)
 
-    def forward(self, x: torch.Tensor) -> "OrderedDict[str, torch.Tensor]":
+    def forward(self, x: torch.Tensor) -> OrderedDict[str, torch.Tensor]:
         out = [self.first(x)]
         for block in self.extras:
             x = block(x)

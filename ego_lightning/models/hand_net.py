@@ -22,7 +22,8 @@ from __future__ import annotations
 
 import logging
 from collections import OrderedDict
-from typing import Any, Mapping, Sequence
+from collections.abc import Mapping, Sequence
+from typing import Any
 
 import torch
 import torch.nn.functional as F
@@ -59,7 +60,7 @@ class HandFeatureBody(nn.Module):
         # Warm start only (HandNetModule.warm_start): trunk → sources directly, the auto-encoder left out.
         self.bypass_autoencoder = False
 
-    def forward(self, x: Tensor) -> "OrderedDict[str, Tensor]":
+    def forward(self, x: Tensor) -> OrderedDict[str, Tensor]:
         t = self.backbone.trunk(x)
         if self.bypass_autoencoder:
             return self.backbone.sources(t)
@@ -105,11 +106,13 @@ def sanitize_targets(targets: Sequence[Mapping[str, Any]], image_size: Sequence[
         if boxes.numel() == 0:
             boxes = boxes.reshape(0, 4)
         if boxes.dim() != 2 or boxes.shape[1] != 4 or boxes.shape[0] != labels.shape[0]:
-            raise ValueError(f"{where}: boxes must be [N, 4] with N labels, got {tuple(boxes.shape)} and {labels.shape[0]}")
+            raise ValueError(f"{where}: boxes must be [N, 4] with N labels, "
+                             f"got {tuple(boxes.shape)} and {labels.shape[0]}")
         if not torch.isfinite(boxes).all():
             raise ValueError(f"{where}: boxes hold NaN or inf: {boxes.tolist()}")
         if labels.numel() and (labels.min() < 1 or labels.max() > len(HAND_CLASSES)):
-            raise ValueError(f"{where}: labels must be 1..{len(HAND_CLASSES)} (HAND_CLASSES order), got {labels.tolist()}")
+            raise ValueError(f"{where}: labels must be 1..{len(HAND_CLASSES)} (HAND_CLASSES order), "
+                             f"got {labels.tolist()}")
         clipped = clip_boxes_to_image(boxes, (h, w))
         ok = ((clipped[:, 2] - clipped[:, 0]) >= MIN_BOX_SIDE) & ((clipped[:, 3] - clipped[:, 1]) >= MIN_BOX_SIDE)
         if not bool(ok.all()):
@@ -158,7 +161,8 @@ class HandNet(nn.Module):
         super().__init__()
         if len(anchors.aspect_ratios) != len(backbone.source_channels):
             raise ValueError(
-                f"model.backbone.default_boxes.aspect_ratios has {len(anchors.aspect_ratios)} entries but the backbone gives "
+                f"model.backbone.default_boxes.aspect_ratios has {len(anchors.aspect_ratios)} entries "
+                "but the backbone gives "
                 f"{len(backbone.source_channels)} source maps; give one list per map"
             )
         self._size = (int(image_size[0]), int(image_size[1]))
@@ -189,7 +193,7 @@ class HandNet(nn.Module):
         autoencoder: Mapping[str, Any],
         detector: Mapping[str, Any] | None,
         image_size: Sequence[int],
-    ) -> "HandNet":
+    ) -> HandNet:
         """Build from the ``model/backbone`` and ``model/autoencoder`` config nodes and ``model.detector``.
 
         ``backbone``: ``name`` (``vgg16`` | ``narrow_vgg``), that builder's keys, and ``default_boxes``

@@ -19,13 +19,14 @@ from __future__ import annotations
 
 import logging
 import math
-from pathlib import Path
-from typing import Any, Mapping, Sequence
+from collections.abc import Mapping, Sequence
+from typing import Any
 
 import lightning as L
 import torch
 from torch import Tensor
 
+from ego_lightning.checkpoints import stamp
 from ego_lightning.classes import HAND_CLASSES, HAND_COLORS_RGB
 from ego_lightning.evaluation.metrics import (
     FrameRecord,
@@ -35,7 +36,6 @@ from ego_lightning.evaluation.metrics import (
     map50,
     one_box_per_class,
 )
-from ego_lightning.checkpoints import stamp
 from ego_lightning.models.hand_net import HandNet
 from ego_lightning.modules.common import configure_adamw, gather_records
 
@@ -69,8 +69,8 @@ class HandNetModule(L.LightningModule):
         threshold_candidates: thresholds tried on validation (default 0.05 … 0.95).
         log_images: how many validation images to draw to TensorBoard per validation.
         warm_start: ``{"bypass_epochs", "recon_epochs", "recon_weight"}``. Trained from scratch, the ten extra layers
-            of the auto-encoder keep SSD from learning on a CPU schedule (measured: val F 2–11 % after 150 steps
-            against 75 % without it). So the first ``bypass_epochs`` train trunk and heads with the auto-encoder
+            of the auto-encoder keep SSD from learning on a CPU schedule (the README's hand-network deviations give
+            the figures). So the first ``bypass_epochs`` train trunk and heads with the auto-encoder
             left out (trunk → source layers), the next ``recon_epochs`` train the auto-encoder alone to
             reconstruct the trunk map, and the rest train everything on the detection loss plus
             ``recon_weight`` × the reconstruction loss. Validation and test always run the full f = h∘g, so the
@@ -108,7 +108,8 @@ class HandNetModule(L.LightningModule):
         self.threshold_candidates = list(threshold_candidates) if threshold_candidates else None
         self.log_images = int(log_images)
         # Chosen on validation; a buffer so that it is saved with (and restored from) the checkpoint.
-        self.register_buffer("score_threshold", torch.tensor(float(score_threshold if score_threshold is not None else 0.5)))
+        self.register_buffer("score_threshold",
+                             torch.tensor(float(score_threshold if score_threshold is not None else 0.5)))
         self.test_report: dict = {}
         self._records: dict[str, list[FrameRecord]] = {"val": [], "test": []}
         self._shown: list[tuple[Tensor, dict, list[dict]]] = []

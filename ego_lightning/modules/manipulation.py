@@ -9,8 +9,7 @@ statistics from the raw training split (buffers, so a checkpoint carries them) a
 calibration and Δ into it. The experiments (``+experiment=manipulation|table4``) turn on the datamodule's
 joint-noise augmentation (``data.joint_noise_copies``): trained on the logs alone, ``ours`` drifts off the
 operator's postures in closed loop (its input Z_t is the robot's own pose; 7 joints for a 2-D target leave a 5-D
-null space) and pushed the trivet in 55 % of the oracle episodes; with perturbed-pose samples it learns to come
-back (90-95 %).
+null space); with perturbed-pose samples it learns to come back.
 
 Logged: ``train/loss``, ``val/loss``, ``val/joint_rmse`` (rad, the first variant; the checkpoint monitor). Test
 (``test_report`` for results.json): ``metrics.joint_rmse`` and ``metrics.reach_error_px`` of the first variant
@@ -39,8 +38,9 @@ import torch
 from torch import Tensor, nn
 
 from ego_lightning.checkpoints import stamp
-from ego_lightning.classes import ARMS
+from ego_lightning.classes import ARMS, REFERENCE_SIZE
 from ego_lightning.models.manipulation import PAPER_HIDDEN, TARGETS, VARIANTS, ManipulationPolicy
+from ego_lightning.modules.common import configure_adamw
 
 log = logging.getLogger(__name__)
 
@@ -119,7 +119,9 @@ class ManipulationModule(L.LightningModule):
         self.log("val/joint_rmse", torch.cat(sq).mean().sqrt(), on_epoch=True, prog_bar=True)
 
     def configure_optimizers(self):
-        return torch.optim.AdamW(self.parameters(), lr=self.hparams.lr, weight_decay=self.hparams.weight_decay)
+        opt = {"lr": self.hparams.lr, "weight_decay": self.hparams.weight_decay}
+        return configure_adamw(self, self.parameters(), opt, {"name": "none"}, default_lr=1e-3,
+                               default_weight_decay=0.0, default_pct_start=0.0)
 
     # ------------------------------------------------------------------ test
     def on_test_epoch_start(self) -> None:
@@ -176,8 +178,8 @@ def evaluate_offline(policy: ManipulationPolicy, x: np.ndarray, y: np.ndarray, *
     from ego_lightning.sim.camera import CameraCalibration, baxter_head_camera
 
     cam = CameraCalibration.from_dict(policy.camera) if policy.camera else baxter_head_camera()
-    ref_cam = cam.resized(1280, 720)
-    to_ref = np.array([1280.0 / cam.width, 720.0 / cam.height])
+    ref_cam = cam.resized(*REFERENCE_SIZE)
+    to_ref = np.array([REFERENCE_SIZE[0] / cam.width, REFERENCE_SIZE[1] / cam.height])
     n_fk = min(len(x), int(reach_eval_samples))
     fk_idx = np.linspace(0, len(x) - 1, n_fk).round().astype(int) if n_fk else np.zeros(0, int)
     preds: dict[str, np.ndarray] = {"no_motion": x[:, :, :7].copy()}

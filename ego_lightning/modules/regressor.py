@@ -30,6 +30,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from ego_lightning.checkpoints import stamp
 from ego_lightning.evaluation.metrics import (
     FrameRecord,
     apply_threshold,
@@ -39,7 +40,6 @@ from ego_lightning.evaluation.metrics import (
     one_box_per_class,
     paired_distances,
 )
-from ego_lightning.checkpoints import stamp
 from ego_lightning.evaluation.predictions import write_predictions
 from ego_lightning.models.future import FutureHandPredictor
 from ego_lightning.models.hand_net import HandNet
@@ -279,7 +279,8 @@ class FutureRegressorModule(L.LightningModule):
         for it in pick_examples(items, n):
             frames = dm.clip_frames(it["clip_id"])
             t, tf = it["frame"], it["target_frame"]
-            shown = sorted({int(v) for v in np.linspace(t - self.k + 1, t, min(self.k, int(self.hparams.figure_inputs)))})
+            shown = sorted({int(v) for v in np.linspace(t - self.k + 1, t,
+                                                        min(self.k, int(self.hparams.figure_inputs)))})
             r = by_key[(it["clip_id"], t)]
             fh, fw = frames[t].shape[:2]
             scale = (fw / r.image_size[0], fh / r.image_size[1])

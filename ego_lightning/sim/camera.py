@@ -28,6 +28,7 @@ from typing import Any
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from ego_lightning.classes import REFERENCE_SIZE
 from ego_lightning.utils.io import atomic_write_json
 
 CAMERA_JSON_KEYS: tuple[str, ...] = ("width", "height", "fx", "fy", "cx", "cy", "world_to_camera")
@@ -312,8 +313,8 @@ def urdf_link_pose(
 
 
 def baxter_head_camera(
-    width: int = 1280,
-    height: int = 720,
+    width: int = REFERENCE_SIZE[0],
+    height: int = REFERENCE_SIZE[1],
     pitch_deg: float = HEAD_CAMERA_PITCH_DEG,
     hfov_deg: float = HEAD_CAMERA_HFOV_DEG,
     forward_offset_m: float = HEAD_CAMERA_FORWARD_OFFSET_M,

@@ -5,7 +5,8 @@ The command sent to the position controller is a low-pass filter of the predicte
 ``target <- (1 - alpha) * target + alpha * Ẑ_{t+Δ}`` (as Baxter's filtered ``move_to_joint_positions``),
 ``alpha = 0.1`` by default (time constant 1/3 s at 30 Hz): ``alpha = 1/Δ`` would reach Ẑ_{t+Δ} about when the
 plan does but rounds off the motion (oracle + IK pushes the trivet ~15 cm instead of ~21 cm); ``alpha=1``
-sends Ẑ_{t+Δ} at once (the bare ``set_joint_positions``) and leads the plan by up to Δ. Targets are clipped to the URDF limits by :class:`~ego_lightning.sim.baxter.Baxter`.
+sends Ẑ_{t+Δ} at once (the bare ``set_joint_positions``) and leads the plan by up to Δ. Targets are clipped to the
+URDF limits by :class:`~ego_lightning.sim.baxter.Baxter`.
 
 The push task drives the right arm (the left holds its start pose); clearing the table drives both.
 """

@@ -149,7 +149,7 @@ def generate_operator_log(
     ``<arm>_v`` (gripper tip projected by ``camera``, pixels of ``camera.width x camera.height``;
     may fall outside the image now and then) and ``<arm>_s0`` ... ``<arm>_w2`` (radians, within the
     URDF limits). ``camera`` defaults to :func:`baxter_head_camera` (1280x720). Pass ``baxter`` to
-    reuse one loaded robot across many logs (loading takes ~1.5 s); its joint positions are restored
+    reuse one loaded robot across many logs (loading it is the slow part); its joint positions are restored
     afterwards. Same ``seed`` -> identical arrays.
     """
     if num_frames < 1:

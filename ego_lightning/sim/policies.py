@@ -11,8 +11,8 @@ pixels of the 1280x720 plane), ``{arm: (2,) array or None}`` (None: nothing pred
 
 Control: ``act(arm, z_t (7,), y_t (2,), y_future (2,)) -> (7,)`` joint targets (radians, before clipping), or
 None to keep the previous target. :class:`NetworkControl` (``ours`` / ``base`` of a
-:class:`~ego_lightning.models.manipulation.ManipulationPolicy`), :class:`IKControl` (PyBullet IK towards the 2-D target back-projected onto a plane above the
-table) and :class:`HoldControl` (never moves: the score can fail).
+:class:`~ego_lightning.models.manipulation.ManipulationPolicy`), :class:`IKControl` (PyBullet IK towards the 2-D target
+back-projected onto a plane above the table) and :class:`HoldControl` (never moves: the score can fail).
 """
 
 from __future__ import annotations
@@ -24,10 +24,10 @@ from typing import Any, Protocol
 import numpy as np
 import torch
 
-from ego_lightning.classes import ARMS
+from ego_lightning.classes import ARMS, REFERENCE_SIZE
 from ego_lightning.utils.run import UserError
 
-REF_W, REF_H = 1280.0, 720.0
+REF_W, REF_H = float(REFERENCE_SIZE[0]), float(REFERENCE_SIZE[1])
 PERCEPTIONS = ("oracle", "ours", "ssd_future")
 CONTROLS = ("ours", "base", "ik", "hold")
 
@@ -139,7 +139,8 @@ class NetworkControl:
     def __init__(self, policy, variant: str, servo_gain: float = 0.0, servo_limit: float = 150.0, delta: int = 30):
         if variant not in policy.variants:
             raise UserError(f"control={variant}: the manipulation checkpoint holds {list(policy.variants)}; train "
-                            f"it with model.variants=[{variant}] (+experiment={'base_control' if variant == 'base' else 'manipulation'})")
+                            f"it with model.variants=[{variant}] "
+                            f"(+experiment={'base_control' if variant == 'base' else 'manipulation'})")
         self.policy, self.variant, self.name = policy, variant, variant
         cam = policy.camera or {"width": REF_W, "height": REF_H}
         self.scale = np.array([cam["width"] / REF_W, cam["height"] / REF_H])

@@ -6,9 +6,10 @@ import logging
 import subprocess
 import sys
 import time
+from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Any, Iterator
+from typing import Any
 
 import hydra
 from lightning.pytorch.callbacks import Callback
@@ -56,7 +57,7 @@ def instantiate_dict(cfg: DictConfig | None, what: str) -> list[Any]:
     out = []
     if not cfg:
         return out
-    for name, conf in cfg.items():
+    for _name, conf in cfg.items():
         if isinstance(conf, DictConfig) and "_target_" in conf:
             log.info("instantiating %s <%s>", what, conf._target_)
             out.append(hydra.utils.instantiate(conf))

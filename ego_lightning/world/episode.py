@@ -82,7 +82,8 @@ class Person:
         self.bare = float(rng.uniform(0.25, 1.1))
         self.length = length
         # per hand: dx, dy (normalised), angle (rad), spread
-        self.wobble = {side: Wobble(rng, [0.012, 0.010, 0.10, 0.15], fps, freq=(0.2, 1.0)) for side in ("left", "right")}
+        self.wobble = {side: Wobble(rng, [0.012, 0.010, 0.10, 0.15], fps, freq=(0.2, 1.0))
+                       for side in ("left", "right")}
 
     def pose(self, side: str, x: float, y: float, angle: float, spread: float, t: float, scale: float,
              wobble: float = 1.0) -> HandPose:

@@ -199,7 +199,8 @@ def partner_layout(partner: PartnerState, size: tuple[int, int]) -> PartnerLayou
         iw, ih = 0.44 * s, 0.30 * s
         item = (partner.x + partner.item_dx, sh_y + 0.30 * s * fy + partner.item_dy)
         dx = (iw / 2 - 0.01 * s) * fx
-        grips = {"your_right": (item[0] - dx, item[1] + 0.06 * s * fy), "your_left": (item[0] + dx, item[1] + 0.06 * s * fy)}
+        grips = {"your_right": (item[0] - dx, item[1] + 0.06 * s * fy),
+                 "your_left": (item[0] + dx, item[1] + 0.06 * s * fy)}
     hands = {}
     for name, (hx, hy) in grips.items():
         sx, sy = partner_shoulder(partner, sh_y, tw, name, size)

@@ -161,7 +161,8 @@ def _draw_object(img: np.ndarray, o: SceneObject, state: SceneState, cam: np.nda
             _line(img, apply(cam, bar), _shade(col, 1.25), max(1.0, 0.06 * s))
     elif k == "pan":
         fill([_ellipse(c + [0.05 * s, 0.1 * s * fs], 0.55 * s, 0.5 * s * fs)], shadow)
-        handle = np.array([[-0.45 * s, -0.05 * s], [-1.0 * s, -0.07 * s], [-1.0 * s, 0.05 * s], [-0.45 * s, 0.06 * s]]) + c
+        handle = np.array([[-0.45 * s, -0.05 * s], [-1.0 * s, -0.07 * s], [-1.0 * s, 0.05 * s],
+                           [-0.45 * s, 0.06 * s]]) + c
         fill([handle], (40, 35, 30))
         fill([_ellipse(c, 0.5 * s, 0.5 * s * fs)], (55, 55, 60))
         fill([_ellipse(c + [0, 0.02 * s], 0.42 * s, 0.42 * s * fs)], col)
@@ -173,7 +174,8 @@ def _draw_object(img: np.ndarray, o: SceneObject, state: SceneState, cam: np.nda
         if k == "card":
             fill([_ellipse(c, 0.12 * s, 0.12 * s * fs)], col)
         else:
-            fill([_rect(c + [0.02 * s * (n - 1), -0.03 * s * (n - 1) * fs], 0.55 * s, 0.85 * s, o.angle + 0.24, fs)], col)
+            fill([_rect(c + [0.02 * s * (n - 1), -0.03 * s * (n - 1) * fs], 0.55 * s, 0.85 * s, o.angle + 0.24, fs)],
+                 col)
     elif k in ("chess_board", "puzzle_board"):
         board = _rect(c, s, s, o.angle, fs)
         fill([board], (225, 210, 180) if k == "chess_board" else col)
@@ -192,11 +194,13 @@ def _draw_object(img: np.ndarray, o: SceneObject, state: SceneState, cam: np.nda
             _line(img, apply(cam, np.vstack([board, board[:1]])), _shade(col, 0.6), max(1.0, 0.02 * s))
     elif k == "chess_piece":
         fill([_ellipse(c + [0, 0.15 * s], 0.45 * s, 0.45 * s * fs)], _shade(col, 0.7))
-        fill([np.array([[-0.3 * s, 0.15 * s], [-0.18 * s, -0.7 * s], [0.18 * s, -0.7 * s], [0.3 * s, 0.15 * s]]) + c], col)
+        fill([np.array([[-0.3 * s, 0.15 * s], [-0.18 * s, -0.7 * s], [0.18 * s, -0.7 * s], [0.3 * s, 0.15 * s]]) + c],
+             col)
         fill([_ellipse(c + [0, -0.8 * s], 0.25 * s, 0.25 * s)], _shade(col, 1.15))
     elif k == "puzzle_piece":
         fill([_rect(c, s, s, o.angle, fs)], col)
-        fill([_ellipse(c + [0.5 * s * math.cos(o.angle), 0.5 * s * math.sin(o.angle) * fs], 0.2 * s, 0.2 * s * fs)], col)
+        fill([_ellipse(c + [0.5 * s * math.cos(o.angle), 0.5 * s * math.sin(o.angle) * fs], 0.2 * s, 0.2 * s * fs)],
+             col)
 
 
 # --------------------------------------------------------------------------------------------- partner
@@ -207,7 +211,8 @@ def _draw_partner(img: np.ndarray, state: SceneState, cam: np.ndarray, size) -> 
     lay = partner_layout(pr, size)
     hx, hy, hr = lay.head
     head_c = np.array([hx * w, hy * h])
-    _fill(img, [apply(cam, np.array([[-0.05, 0.02], [0.05, 0.02], [0.05, 0.14], [-0.05, 0.14]]) * lay.scale * u + head_c)],
+    _fill(img, [apply(cam, np.array([[-0.05, 0.02], [0.05, 0.02], [0.05, 0.14], [-0.05, 0.14]])
+                      * lay.scale * u + head_c)],
           _shade(pr.skin, 0.85))
     _fill(img, [apply(cam, _ellipse(head_c, hr * u, 1.15 * hr * u))], pr.skin)
     _fill(img, [apply(cam, _ellipse(head_c - [0, 0.35 * hr * u], 1.05 * hr * u, 0.9 * hr * u))], pr.hair)
@@ -231,7 +236,8 @@ def _draw_partner(img: np.ndarray, state: SceneState, cam: np.ndarray, size) -> 
         else:
             s = iw * u
             fs = ih / iw
-            handle = np.array([[-0.45 * s, -0.05 * s], [-1.0 * s, -0.07 * s], [-1.0 * s, 0.05 * s], [-0.45 * s, 0.06 * s]]) + c
+            handle = np.array([[-0.45 * s, -0.05 * s], [-1.0 * s, -0.07 * s], [-1.0 * s, 0.05 * s],
+                               [-0.45 * s, 0.06 * s]]) + c
             _fill(img, [apply(cam, handle)], (40, 35, 30))
             _fill(img, [apply(cam, _ellipse(c + [0, 0.12 * s * fs], 0.5 * s, 0.5 * s * fs))], (35, 35, 38))
             _fill(img, [apply(cam, _ellipse(c, 0.5 * s, 0.5 * s * fs))], (60, 60, 66))

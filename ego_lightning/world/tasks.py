@@ -192,7 +192,8 @@ class _InteractionClip:
         if side_only:
             pts = []
             for _ in range(count):
-                region = (0.08, 0.2, depth(0.2), depth(0.75)) if rng.random() < 0.5 else (0.8, 0.92, depth(0.2), depth(0.75))
+                region = ((0.08, 0.2, depth(0.2), depth(0.75)) if rng.random() < 0.5
+                          else (0.8, 0.92, depth(0.2), depth(0.75)))
                 pts += place_objects(rng, 1, region, 0.08, taken + pts, self.size)
         else:
             pts = place_objects(rng, count, (0.12, 0.88, depth(0.15), depth(0.8)), 0.12, taken, self.size)

@@ -220,7 +220,8 @@ def split_videos(num_videos: int, seed: int) -> dict[str, list[int]]:
         n_test = max(1, round(num_videos * 8 / 48)) if num_videos >= 3 else 0
         n_val = max(1, round(num_videos * 4 / 48)) if num_videos >= 3 else 0
         test, val = sorted(perm[:n_test]), sorted(perm[n_test : n_test + n_val])
-        log.info("%d EgoHands videos (not 48): seeded split (seed %d), %d test / %d val", num_videos, seed, n_test, n_val)
+        log.info("%d EgoHands videos (not 48): seeded split (seed %d), %d test / %d val",
+                 num_videos, seed, n_test, n_val)
     rest = [i for i in range(num_videos) if i not in set(test) | set(val)]
     return {"train": rest, "val": val, "test": test}
 
@@ -332,7 +333,8 @@ class EgoHandsIndex:
                         continue
                     path = self.all_frames_dir / v.video_id / FRAME_NAME.format(src)
                     if not path.is_file():
-                        raise DataFormatError(path, f"all-frames image for frame {fr.frame_num} - {future_offset} is missing")
+                        raise DataFormatError(path, f"all-frames image for frame {fr.frame_num} - {future_offset} "
+                                                    "is missing")
                 else:
                     path = frame_path(self.root, v.video_id, fr.frame_num)
                 out.append(FrameItem(v.video_id, fr.frame_num, path, fr.boxes, fr.labels))

@@ -122,18 +122,20 @@ def clip_source(root: Path, clip_id: str) -> Path:
         p = root / "clips" / f"{clip_id}{ext}"
         if p.is_file():
             return p
-    raise DataFormatError(root / "clips" / f"{clip_id}.mp4", "clip listed in index.csv has no video file or frame folder")
+    raise DataFormatError(root / "clips" / f"{clip_id}.mp4",
+                          "clip listed in index.csv has no video file or frame folder")
 
 
 class ClipFrames:
     """Random access to one clip's frames as (H, W, 3) uint8 RGB at ``size`` (W, H).
 
     A frame folder is read frame by frame on demand. A video file is decoded once, sequentially, frame by frame, into a
-    raw uint8 cache under ``cache_dir`` (written atomically, completed by a JSON sidecar) and then memory-mapped, so a dataset over many long
-    clips never holds every frame in memory; the OS pages in what a window needs.
+    raw uint8 cache under ``cache_dir`` (written atomically, completed by a JSON sidecar) and then memory-mapped, so a
+    dataset over many long clips never holds every frame in memory; the OS pages in what a window needs.
     """
 
-    def __init__(self, source: Path, size: tuple[int, int] | None, cache_dir: Path | None, num_frames: int | None = None):
+    def __init__(self, source: Path, size: tuple[int, int] | None, cache_dir: Path | None,
+                 num_frames: int | None = None):
         self.source = Path(source)
         self.size = tuple(size) if size is not None else None
         self.cache_dir = Path(cache_dir) if cache_dir else None
@@ -217,7 +219,8 @@ class ClipFrames:
                 self._frames = np.memmap(path, dtype=np.uint8, mode="r", shape=shape)
             if len(self._frames) < self.num_frames:
                 raise DataFormatError(
-                    self.source, f"decodes to {len(self._frames)} frames but index.csv says {self.num_frames}", "num_frames"
+                    self.source, f"decodes to {len(self._frames)} frames but index.csv says {self.num_frames}",
+                    "num_frames"
                 )
         return self._frames
 
