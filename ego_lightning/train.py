@@ -93,6 +93,8 @@ def train(cfg: DictConfig) -> tuple[dict, dict]:
         if isinstance(report, dict) and report:
             test_report.setdefault("metrics", {}).update(report.get("metrics") or {})
             test_report.setdefault("extra", {}).update(report.get("extra") or {})
+            tables = [v.get("table") for v in (report.get("extra") or {}).values() if isinstance(v, dict)]
+            test_report["table"] = "\n\n".join(t for t in [test_report.get("table"), *tables] if t)
 
     for k, v in (getattr(model, "timing", None) or {}).items():
         timer.add(k, v)
