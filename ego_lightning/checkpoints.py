@@ -126,6 +126,9 @@ def regressor_from(ckpt: dict):
 
     meta = _expect(ckpt, "regressor")
     hp = ckpt.get("hyper_parameters") or {}
+    missing = [k for k in ("hand_net_config", "k", "delta") if k not in hp]
+    if missing:
+        raise CheckpointError(f"{meta.get('path')}: hyper_parameters lack {missing}")
     hc = hp["hand_net_config"]
     hand_net = HandNet.from_config(hc["backbone"], hc["autoencoder"], hc["detector"], hc["image_size"])
     regressor = build_regressor(hand_net.feature_shape()[0], int(hp["k"]), hp.get("regressor"))

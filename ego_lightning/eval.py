@@ -20,8 +20,14 @@ from hydra.utils import get_class
 from omegaconf import DictConfig, OmegaConf, open_dict
 
 from ego_lightning import checkpoints, pipeline
-from ego_lightning.data.features import META_NAME
-from ego_lightning.utils.run import Timer, UserError, exit_on_user_error, instantiate_dict, write_results
+from ego_lightning.utils.run import (
+    Timer,
+    UserError,
+    exit_on_user_error,
+    instantiate_dict,
+    instantiate_target,
+    write_results,
+)
 
 log = logging.getLogger("ego_lightning.eval")
 
@@ -39,7 +45,11 @@ def module_from(ckpt: dict, **overrides) -> L.LightningModule:
     hp.update({k: v for k, v in overrides.items() if k in hp})
     model = module_cls(**hp)
     model.on_load_checkpoint(ckpt)
-    model.load_state_dict(ckpt["state_dict"])
+    try:
+        model.load_state_dict(ckpt["state_dict"])
+    except RuntimeError as e:
+        raise checkpoints.CheckpointError(f"{meta.get('path')}: its weights do not fit the {module_cls.__name__} it "
+                                          f"records ({str(e)[:300]})") from None
     return model.eval()
 
 
@@ -52,19 +62,19 @@ def evaluate(cfg: DictConfig) -> dict:
     data_cfg = OmegaConf.merge(run.data, cfg.get("data_overrides") or {})
     upstream: dict = {"evaluated": {"ckpt": meta["path"]}}
     if "features_dir" in data_cfg:
-        folder = data_cfg.get("features_dir")
-        if cfg.get("data_overrides") or not folder or not (Path(str(folder)) / META_NAME).is_file():
-            with timer("feature_cache"):  # the checkpoint holds g: rebuild (or find) the cache from it
-                step = pipeline.feature_step(data_cfg, model.hand_net)
-            with open_dict(data_cfg):
-                data_cfg.features_dir = str(step["cache"].folder)
-            upstream["feature_cache"] = {"dir": data_cfg.features_dir, "reused": step["reused"]}
-    datamodule = hydra.utils.instantiate(data_cfg)
+        with timer("feature_cache"):  # the checkpoint holds g: find the cache of g and these videos, or rebuild it
+            step = pipeline.feature_step(data_cfg, model.hand_net)
+        with open_dict(data_cfg):
+            data_cfg.features_dir = str(step["cache"].folder)
+        upstream["feature_cache"] = {"dir": data_cfg.features_dir, "reused": step["reused"]}
+    datamodule = instantiate_target(data_cfg, "datamodule")
     loggers = instantiate_dict(cfg.get("logger"), "logger")
-    trainer = hydra.utils.instantiate(cfg.trainer, logger=loggers or False, callbacks=[])
     split = str(cfg.get("split", "test"))
     if split not in ("test", "val"):
         raise UserError(f"split must be test or val, got {split!r}")
+    # the validation loop gathers over processes; a test counts every frame once, on one process
+    trainer_kw = {} if split == "val" else {"devices": 1, "strategy": "auto"}
+    trainer = hydra.utils.instantiate(cfg.trainer, logger=loggers or False, callbacks=[], **trainer_kw)
     report: dict = {}
     with timer(split):
         if split == "test":

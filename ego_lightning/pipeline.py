@@ -47,7 +47,10 @@ IGNORED_KEYS = frozenset({"cache_dir", "data_dir", "num_workers", "persistent_wo
 (the data a stage reads counts through its version and scale subtree, the upstream through its key)."""
 COMMON_SCALE_KEYS = ("name", "image_size", "batch_size", "limit_batches")
 TRAINER_SCHEDULE_KEYS = ("max_epochs", "min_epochs", "max_steps", "precision", "limit_train_batches",
-                         "accumulate_grad_batches", "gradient_clip_val", "gradient_clip_algorithm", "deterministic")
+                         "accumulate_grad_batches", "gradient_clip_val", "gradient_clip_algorithm", "deterministic",
+                         "devices", "num_nodes", "limit_val_batches", "check_val_every_n_epoch", "val_check_interval")
+"""The trainer keys that change what is trained: the schedule, the number of processes (global batch, steps) and
+when validation picks the best checkpoint."""
 UPSTREAM_STAGES = ("hand_net",)
 
 
@@ -88,6 +91,7 @@ def store_key(cfg: DictConfig, upstream_keys: Mapping[str, str] | None = None) -
         "seed": cfg.get("seed"),
         "data_seed": cfg.get("data_seed"),
         "trainer": {k: trainer.get(k) for k in TRAINER_SCHEDULE_KEYS if k in trainer},
+        "optimized": [cfg.get("optimized_metric"), cfg.get("optimized_mode")],  # which checkpoint is the best
         "versions": versions,
         "upstream": dict(upstream_keys or {}),
     }, IGNORED_KEYS)
@@ -225,6 +229,20 @@ def attach_features(cfg: DictConfig, hand_net) -> dict:
     return step
 
 
+def _check_resume(cfg: DictConfig, hand_net) -> None:
+    """A run resumed with ``ckpt_path=`` must continue on the hand network its checkpoint holds (else r would train
+    on one g's features while h and the test use another's)."""
+    if not cfg.get("ckpt_path"):
+        return
+    resumed = checkpoints.read(cfg.ckpt_path, expect_stage=stage_of(cfg))
+    prefix = "predictor.hand_net."
+    state = {k[len(prefix):]: v for k, v in resumed["state_dict"].items() if k.startswith(prefix)}
+    if state and state_digest(state) != state_digest(hand_net.state_dict()):
+        raise UserError(f"ckpt_path={cfg.ckpt_path} was trained on another hand network than this run resolves "
+                        f"({cfg.get('hand_net_ckpt') or 'the stage store'}); resume with the hand_net_ckpt= it "
+                        "was started with")
+
+
 def prepare(cfg: DictConfig, upstream: Mapping[str, Mapping] | None = None) -> dict:
     """``cfg.pipeline``'s target: the upstream stages, the feature cache and the store key of a run (module
     docstring). Returns ``{"upstream": info for results.json, "model_kwargs", "timing": seconds per step}``."""
@@ -238,6 +256,7 @@ def prepare(cfg: DictConfig, upstream: Mapping[str, Mapping] | None = None) -> d
         spec = dict(spec or {})
         got = resolve_hand_net(cfg, spec.get("experiment", "hand_net"), list(spec.get("overrides") or []))
         hand_net = checkpoints.hand_net_from(got["ckpt"])
+        _check_resume(cfg, hand_net)
         infos["hand_net"], up_keys["hand_net"], timing["hand_net"] = got["info"], got["key"], got["seconds"]
         model_kwargs.update(hand_net=hand_net, hand_net_ckpt=got["info"]["ckpt"])
         with open_dict(cfg):

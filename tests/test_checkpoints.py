@@ -100,3 +100,22 @@ def test_validation_under_ddp_is_gathered(tiny_pipeline, tmp_path, which):
     assert {k: two[k] for k in exact} == {k: one[k] for k in exact}
     for k in set(one) - set(exact):
         assert two[k] == pytest.approx(one[k], rel=1e-3), k
+
+
+def test_resuming_on_another_hand_network_is_refused(tiny_pipeline):
+    """``ckpt_path=`` of a regressor run with a hand network other than the one the run resolves: r would train on
+    one g's features while its h is another's, so the pipeline refuses it with a clear error."""
+    from omegaconf import OmegaConf
+
+    from ego_lightning import pipeline
+    from ego_lightning.models.hand_net import HandNet
+    from ego_lightning.utils.errors import UserError
+
+    meta = checkpoints.meta_of(checkpoints.read(tiny_pipeline.regressor_ckpt))
+    cfg = OmegaConf.create(meta["run_config"])
+    cfg.ckpt_path = tiny_pipeline.regressor_ckpt
+    same = checkpoints.hand_net_from(checkpoints.read(tiny_pipeline.hand_net_ckpt))
+    pipeline._check_resume(cfg, same)  # the hand network it was trained on: fine
+    other = HandNet.from_config(**same.config)  # random weights
+    with pytest.raises(UserError, match="trained on another hand network"):
+        pipeline._check_resume(cfg, other)

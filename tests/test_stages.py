@@ -34,7 +34,8 @@ def test_key_ignores_paths_workers_and_logging_but_not_what_decides_the_result()
         assert key("hand_net", over) == base, over
     assert pipeline.store_key(_cfg("hand_net", root="/other"))["key"] == base
     for over in ["seed=1", "data_seed=1", "model.optimizer.lr=0.01", "scale.batch_size=4", "scale.hand_net.epochs=3",
-                 "scale.egohands.frames_per_video=9", "data.root=/real/egohands"]:
+                 "scale.egohands.frames_per_video=9", "data.root=/real/egohands", "trainer=ddp",
+                 "+trainer.limit_val_batches=0.5", "optimized_metric=val/loss"]:
         assert key("hand_net", over) != base, over
 
 

@@ -22,7 +22,7 @@ class SyntheticOrRoot:
 
     def data_root(self) -> Path:
         if self.root is not None:
-            return Path(self.root)
+            return Path(self.root).expanduser()
         from ego_lightning.data.synthetic import ensure_synthetic
 
         out, secs = ensure_synthetic(self.synthetic_kind, return_seconds=True, **self.synthetic)

@@ -160,7 +160,7 @@ def ensure_feature_cache(
     building, reused)``.
     """
     if dtype not in DTYPES:
-        raise ValueError(f"data.feature_dtype must be one of {sorted(DTYPES)}, got {dtype!r}")
+        raise UserError(f"data.feature_dtype must be one of {sorted(DTYPES)}, got {dtype!r}")
     data_sha1 = data_fingerprint(videos)
     key = feature_cache_key(g_digest, data_sha1, image_size, dtype)
     folder = Path(cache_dir) / key

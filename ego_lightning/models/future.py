@@ -100,13 +100,14 @@ class FutureHandPredictor(nn.Module):
         """Push one frame (the newest) through g into the ring buffer; the future boxes of frame t+Δ in this
         frame's pixels once K frames have been seen, ``None`` before. One g pass per call, no window rebuilt."""
         x = torch.from_numpy(np.ascontiguousarray(frame)).permute(2, 0, 1) if isinstance(frame, np.ndarray) else frame
+        x = x.to(next(self.parameters()).device)
         if x.dim() != 3 or x.shape[0] != 3:
             raise ValueError(f"step takes one RGB frame (H, W, 3) or [3, H, W], got shape {tuple(x.shape)}")
         h, w = x.shape[-2:]
         f = self.features(x[None])  # [1, C_F, H_F, W_F]
         shape = (1, self.k, *f.shape[1:])
         if not self._bufs or tuple(self._bufs[0].shape) != shape:
-            self._bufs = [torch.zeros(shape, dtype=f.dtype), torch.zeros(shape, dtype=f.dtype)]
+            self._bufs = [torch.zeros(shape, dtype=f.dtype, device=f.device) for _ in range(2)]
             self.frames_seen = 0
         src, dst = self._bufs
         dst[:, :-1].copy_(src[:, 1:])

@@ -200,6 +200,8 @@ class FutureRegressorModule(L.LightningModule):
 
     def on_validation_epoch_end(self) -> None:
         rec = self._records.get("val") or {}
+        if self._trainer is not None and self.trainer.sanity_checking:
+            return  # a few sanity batches must not choose thresholds or the no-motion reference
         losses = gather_unique(self, rec.get("losses", []), key=lambda t: t[:2])  # one per window, every process
         sums, sums_nm = math.fsum(t[2] for t in losses), math.fsum(t[3] for t in losses)
         if losses:
