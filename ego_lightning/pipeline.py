@@ -177,7 +177,8 @@ def ensure_stage(up: DictConfig) -> dict:
 def resolve_hand_net(cfg: DictConfig, experiment: str = "hand_net", overrides: Sequence[str] = ()) -> dict:
     """The hand network of a run: ``cfg.hand_net_ckpt`` if given, else the store's (trained first if missing).
 
-    Returns ``{"ckpt": loaded checkpoint dict, "info": for results.json, "key": the upstream key, "seconds"}``."""
+    Returns ``{"hand_net": the network, "info": for results.json, "key": the upstream key, "seconds"}``; the
+    checkpoint is read once."""
     given = cfg.get("hand_net_ckpt")
     t0 = time.perf_counter()
     if given:
@@ -185,14 +186,16 @@ def resolve_hand_net(cfg: DictConfig, experiment: str = "hand_net", overrides: S
         ckpt = checkpoints.read(path, expect_stage="hand_net")
         run_dir = path.parent.parent if path.parent.name == "checkpoints" else path.parent
         info = {"source": "hand_net_ckpt", "ckpt": str(path), "run_dir": str(run_dir)}
-        key = "weights:" + state_digest(checkpoints.hand_net_from(ckpt).state_dict())[:16]
-        return {"ckpt": ckpt, "info": info, "key": key, "seconds": time.perf_counter() - t0}
+        hand_net = checkpoints.hand_net_from(ckpt)
+        key = "weights:" + state_digest(hand_net.state_dict())[:16]
+        return {"hand_net": hand_net, "info": info, "key": key, "seconds": time.perf_counter() - t0}
     rec = ensure_stage(compose_upstream(cfg, experiment, overrides))
     ckpt = checkpoints.read(rec["ckpt"], expect_stage="hand_net")
     info = {"source": "stage_store" if rec["reused"] else "trained", "ckpt": rec["ckpt"], "run_dir": rec["run_dir"],
             "key": rec["key"], "results": rec.get("results"), "test_metrics": rec.get("test_metrics"),
             "overrides": list(overrides)}
-    return {"ckpt": ckpt, "info": info, "key": rec["key"], "seconds": 0.0 if rec["reused"] else rec["seconds"]}
+    return {"hand_net": checkpoints.hand_net_from(ckpt), "info": info, "key": rec["key"],
+            "seconds": 0.0 if rec["reused"] else rec["seconds"]}
 
 
 def videos_root(data: DictConfig) -> tuple[Path, float]:
@@ -255,7 +258,7 @@ def prepare(cfg: DictConfig, upstream: Mapping[str, Mapping] | None = None) -> d
             raise UserError(f"pipeline.upstream.{name}: unknown upstream stage (known: {', '.join(UPSTREAM_STAGES)})")
         spec = dict(spec or {})
         got = resolve_hand_net(cfg, spec.get("experiment", "hand_net"), list(spec.get("overrides") or []))
-        hand_net = checkpoints.hand_net_from(got["ckpt"])
+        hand_net = got["hand_net"]
         _check_resume(cfg, hand_net)
         infos["hand_net"], up_keys["hand_net"], timing["hand_net"] = got["info"], got["key"], got["seconds"]
         model_kwargs.update(hand_net=hand_net, hand_net_ckpt=got["info"]["ckpt"])

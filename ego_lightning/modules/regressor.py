@@ -175,8 +175,8 @@ class FutureRegressorModule(L.LightningModule):
         rec = self._records[split]
         per = ((pred - target) ** 2).flatten(1).sum(1).tolist()
         per_nm = ((x[:, -1] - target) ** 2).flatten(1).sum(1).tolist()
-        rec["losses"] = rec.get("losses", []) + [(str(c), int(f), a, n) for c, f, a, n in
-                                                 zip(batch["clip_id"], batch["frame"], per, per_nm)]
+        rec.setdefault("losses", []).extend((str(c), int(f), a, n) for c, f, a, n in
+                                            zip(batch["clip_id"], batch["frame"], per, per_nm))
         if "gt" not in batch:
             return
         rec[METHOD] += self._frame_records(batch, pred)

@@ -45,16 +45,22 @@ class ClipInfo:
 
 
 # ----------------------------------------------------------------------------------------------------- index / boxes
+def _checked_reader(f, path: Path, columns: Sequence[str]) -> csv.DictReader:
+    """A ``csv.DictReader`` over ``f`` whose header holds every one of ``columns`` (else a DataFormatError)."""
+    reader = csv.DictReader(f)
+    cols = reader.fieldnames or []
+    missing = [c for c in columns if c not in cols]
+    if missing:
+        raise DataFormatError(path, f"missing columns {missing} (has {cols})", ",".join(missing))
+    return reader
+
+
 def read_index(root: str | Path) -> list[ClipInfo]:
     path = Path(root) / "index.csv"
     if not path.is_file():
         raise DataFormatError(path, "missing: an interaction-video folder must hold index.csv (SPEC §2.2)")
     with open(path, newline="") as f:
-        reader = csv.DictReader(f)
-        cols = reader.fieldnames or []
-        missing = [c for c in INDEX_COLUMNS if c not in cols]
-        if missing:
-            raise DataFormatError(path, f"missing columns {missing} (has {cols})", ",".join(missing))
+        reader = _checked_reader(f, path, INDEX_COLUMNS)
         clips = []
         for row_no, row in enumerate(reader, start=2):
             try:
@@ -84,11 +90,7 @@ def read_boxes(path: str | Path) -> dict[int, list[dict]]:
     path = Path(path)
     out: dict[int, list[dict]] = {}
     with open(path, newline="") as f:
-        reader = csv.DictReader(f)
-        cols = reader.fieldnames or []
-        missing = [c for c in BOX_COLUMNS if c not in cols]
-        if missing:
-            raise DataFormatError(path, f"missing columns {missing} (has {cols})", ",".join(missing))
+        reader = _checked_reader(f, path, BOX_COLUMNS)
         for row_no, row in enumerate(reader, start=2):
             if row["hand"] not in HAND_CLASSES:
                 raise DataFormatError(path, f"hand {row['hand']!r} is not one of {HAND_CLASSES}", f"row {row_no}")
