@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 from omegaconf import DictConfig, OmegaConf
@@ -16,3 +17,9 @@ def load_scale(name: str) -> DictConfig:
     if not path.is_file():
         raise ValueError(f"unknown scale {name!r}: expected one of {', '.join(SCALES)} (no {path})")
     return OmegaConf.load(path)
+
+
+def set_project_root() -> None:
+    """Set ``PROJECT_ROOT`` (read by ``conf/paths``) to the working directory unless the user set it: a multirun's
+    sweep dir is resolved before Hydra's runtime config exists, so ``${hydra:runtime.cwd}`` cannot be its root."""
+    os.environ.setdefault("PROJECT_ROOT", os.getcwd())

@@ -20,6 +20,7 @@ from hydra.utils import get_class
 from omegaconf import DictConfig, OmegaConf, open_dict
 
 from ego_lightning import checkpoints, pipeline
+from ego_lightning.config import set_project_root
 from ego_lightning.utils.run import (
     Timer,
     UserError,
@@ -106,4 +107,5 @@ def main(cfg: DictConfig) -> None:
 
 
 if __name__ == "__main__":
+    set_project_root()
     main()

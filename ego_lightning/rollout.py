@@ -21,6 +21,7 @@ import hydra
 from omegaconf import DictConfig
 
 from ego_lightning.classes import TASKS
+from ego_lightning.config import set_project_root
 from ego_lightning.utils.run import Timer, UserError, exit_on_user_error, write_results
 
 log = logging.getLogger("ego_lightning.rollout")
@@ -86,4 +87,5 @@ def main(cfg: DictConfig) -> None:
 
 
 if __name__ == "__main__":
+    set_project_root()
     main()

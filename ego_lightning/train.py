@@ -17,6 +17,7 @@ import hydra
 import lightning as L
 from omegaconf import DictConfig, OmegaConf
 
+from ego_lightning.config import set_project_root
 from ego_lightning.utils import stages as store
 from ego_lightning.utils.run import (
     RunConfigInCheckpoint,
@@ -155,4 +156,5 @@ def main(cfg: DictConfig) -> float | None:
 
 
 if __name__ == "__main__":
+    set_project_root()
     main()

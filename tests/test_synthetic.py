@@ -16,6 +16,7 @@ from ego_lightning.config import load_scale
 from ego_lightning.data import inspect as ins
 from ego_lightning.data import robot_logs as rl
 from ego_lightning.data import synthetic
+from ego_lightning.data.errors import DataFormatError
 from ego_lightning.data.formats import egohands as eh
 from ego_lightning.data.formats import videos as vd
 
@@ -157,18 +158,18 @@ def test_each_kind_has_its_own_generator_version(monkeypatch):
     from ego_lightning.sim import operator
 
     versions = {kind: synthetic.kind_version(kind) for kind in synthetic.KINDS}
-    assert versions == {"egohands": f"{world.EGOHANDS_VERSION}-f1", "videos": f"{world.CLIPS_VERSION}-f1",
+    assert versions == {"egohands": f"{world.EGOHANDS_VERSION}-f1", "videos": f"{world.CLIPS_VERSION}-f2",
                         "robot_logs": f"operator-{operator.GENERATOR_VERSION}-f1"}
     k0 = keys_of("tiny")
     assert all(versions[kind] in k0[kind] for kind in synthetic.KINDS)
     with monkeypatch.context() as m:  # a new clip generator: new interaction videos, the same EgoHands set
-        m.setattr(world, "CLIPS_VERSION", "world-2")
-        assert synthetic.kind_version("videos") == "world-2-f1"
+        m.setattr(world, "CLIPS_VERSION", "world-3")
+        assert synthetic.kind_version("videos") == "world-3-f2"
         k1 = keys_of("tiny")
         assert (k1["videos"] != k0["videos"] and k1["egohands"] == k0["egohands"]
                 and k1["robot_logs"] == k0["robot_logs"])
     with monkeypatch.context() as m:  # and vice versa
-        m.setattr(world, "EGOHANDS_VERSION", "world-2")
+        m.setattr(world, "EGOHANDS_VERSION", "world-3")
         k2 = keys_of("tiny")
         assert (k2["egohands"] != k0["egohands"] and k2["videos"] == k0["videos"]
                 and k2["robot_logs"] == k0["robot_logs"])
@@ -233,3 +234,43 @@ def test_show_draws_the_paper_colours(tiny_data, tmp_path):
     img = np.zeros((40, 60, 3), np.uint8)
     out = ins.draw_boxes(img, [{"hand": "my_right", "box": [5, 5, 30, 30]}], thickness=1)
     assert tuple(out[5, 10]) == HAND_COLORS_RGB["my_right"] == (0, 0, 255)
+
+
+def test_videos_hold_the_objects_boxes_the_probe_reads(tmp_path):
+    """``objects/<clip_id>.csv`` (SPEC §3) gives each table object's box per frame, as the world draws it; the
+    probe's in-memory labels (:func:`ego_lightning.world.probe.world_labels`) are the same rows."""
+    from ego_lightning.world import make_interaction_clip
+    from ego_lightning.world.probe import labels_from_rows, world_labels
+
+    root = synthetic.generate("videos", "tiny", 3, tmp_path)
+    sc = synthetic._scale_dict("tiny", "videos")
+    clip_id, task, n, clip_seed = synthetic.clip_specs(sc, 3)[1]
+    objects = vd.read_objects(root / "objects" / f"{clip_id}.csv")
+    assert sorted(objects) == list(range(n))
+    ann = make_interaction_clip(clip_seed, task, n, tuple(sc["image_size"])).annotation(n - 1)
+    kinds = {o["object_id"]: o["kind"] for o in objects[n - 1]}
+    assert kinds == {i: o["kind"] for i, o in enumerate(ann.context["objects"]) if o["box"] is not None}
+    for o in objects[n - 1]:  # each box holds the object's centre and lies in the image
+        x1, y1, x2, y2 = o["box"]
+        cx, cy = ann.context["objects"][o["object_id"]]["x"], ann.context["objects"][o["object_id"]]["y"]
+        assert 0 <= x1 < x2 <= sc["image_size"][0] and 0 <= y1 < y2 <= sc["image_size"][1]
+        assert x1 - 1 <= cx <= x2 + 1 and y1 - 1 <= cy <= y2 + 1
+    from_files = labels_from_rows(clip_id, task, n, vd.read_boxes(root / "boxes" / f"{clip_id}.csv"), objects,
+                                  tuple(sc["image_size"]))
+    in_memory = world_labels(sc, 3, clips=2)[1]
+    np.testing.assert_allclose(from_files.hands, in_memory.hands, atol=0.2)  # the CSV keeps 2 decimals
+    assert from_files.objects[n - 1].keys() == in_memory.objects[n - 1].keys()
+
+
+def test_a_bad_objects_csv_names_the_file_and_the_field(tmp_path):
+    path = tmp_path / "objects" / "a.csv"
+    path.parent.mkdir()
+    path.write_text("frame,object_id,kind,x1,y1,x2\n")
+    with pytest.raises(DataFormatError, match=r"a.csv \[y2\]: missing columns"):
+        vd.read_objects(path)
+    path.write_text("frame,object_id,kind,x1,y1,x2,y2\n0,1,cup,1,2,nan,4\n")
+    with pytest.raises(DataFormatError, match=r"a.csv \[row 2\]: NaN"):
+        vd.read_objects(path)
+    path.write_text("frame,object_id,kind,x1,y1,x2,y2\n0,one,cup,1,2,3,4\n")
+    with pytest.raises(DataFormatError, match=r"row 2"):
+        vd.read_objects(path)

@@ -181,32 +181,89 @@ def test_my_hands_from_bottom_your_hands_from_top():
 def test_partner_grows_and_cue_inside_clip():
     for seed in range(6):
         task = TASKS[seed % 2]
-        n = 60 + 30 * seed
-        ep = make_interaction_clip(seed, task, n, SIZE)
+        n = 90 + 30 * seed
+        ep = make_interaction_clip(seed, task, n, SIZE, arrives=True)
         info = ep.info
-        assert 0 < info["cue_frame"] < info["reach_frame"] + 1 < n - 0.3 * n
+        assert info["approach"] != "pass_by"
+        assert 0 < info["cue_frame"] <= info["reach_frame"] < info["action_end_frame"]
+        assert info["reach_frame"] < 0.75 * n  # my action starts inside the clip, short ones included
         assert ep.annotation(0).context["partner"] is None
         scales = [ep.annotation(t).context["partner"] for t in range(n)]
         seen = [t for t, p in enumerate(scales) if p is not None]
         assert seen and seen[0] < info["cue_frame"]
-        assert scales[info["cue_frame"]]["scale"] > 1.3 * scales[seen[0]]["scale"]
+        assert max(p["scale"] for p in scales if p) > 1.2 * scales[seen[0]]["scale"]
+        assert scales[info["cue_frame"]]["scale"] >= scales[seen[0]]["scale"]
         assert scales[info["cue_frame"]]["carry"] == ("box" if task == "clear_table" else "pan")
         assert 2 <= len(ep.annotation(0).context["objects"]) <= 6
-        # Before the cue my right hand idles near its rest position.
-        c = [ep.annotation(t).polygons["my_right"].mean(0) for t in range(info["cue_frame"])]
-        assert np.ptp(np.array(c), axis=0).max() < 0.12 * SIZE[0]
+        # Before the partner comes into view my right hand idles near its rest position.
+        c = [ep.annotation(t).polygons["my_right"].mean(0) for t in range(seen[0])]
+        if c:
+            assert np.ptp(np.array(c), axis=0).max() < 0.12 * SIZE[0]
+
+
+def _partner_centre(ann) -> np.ndarray | None:
+    """Mean centre of the partner's visible hands' boxes (what the boxes CSV shows of the partner)."""
+    boxes = [b for k, b in ann.boxes(SIZE).items() if k.startswith("your")]
+    return None if not boxes else np.mean([(b[:2] + b[2:]) / 2 for b in boxes], axis=0)
+
+
+def test_approaches_vary_and_one_frame_does_not_tell_whether_the_partner_comes_or_goes():
+    """World version 2 (SPEC §3): four kinds of approach; a partner who passes by or turns back shows, at some frame,
+    the same hand boxes as on their way in, while my right hand's future 30 frames later differs."""
+    from ego_lightning.world.partner import APPROACHES
+
+    kinds = {make_interaction_clip(s, TASKS[s % 2], 180, SIZE).info["approach"] for s in range(40)}
+    assert kinds == set(APPROACHES)
+    assert "pass_by" not in {make_interaction_clip(s, TASKS[s % 2], 180, SIZE, arrives=True).info["approach"]
+                             for s in range(40)}
+    found = 0
+    for s in range(60):
+        ep = make_interaction_clip(s, TASKS[s % 2], 200, SIZE)
+        if ep.info["approach"] not in ("return", "pass_by"):
+            continue
+        anns = [ep.annotation(t) for t in range(200)]
+        centre = [_partner_centre(a) for a in anns]
+        mine = [a.polygons["my_right"].mean(0) if "my_right" in a.polygons else None for a in anns]
+        for t1, t2 in itertools.combinations(range(10, 170), 2):
+            if t2 - t1 < 15 or any(v is None for v in (centre[t1], centre[t2], centre[t1 + 3], centre[t2 + 3],
+                                                            mine[t1], mine[t2], mine[t1 + 30], mine[t2 + 30])):
+                continue
+            same_now = np.linalg.norm(centre[t1] - centre[t2]) < 3 and np.linalg.norm(mine[t1] - mine[t2]) < 8
+            coming, going = centre[t1 + 3][1] - centre[t1][1], centre[t2 + 3][1] - centre[t2][1]
+            if same_now and coming * going < 0 and np.linalg.norm(mine[t1 + 30] - mine[t2 + 30]) > 0.06 * SIZE[0]:
+                found += 1
+                break
+    assert found >= 2
+
+
+def test_my_hand_gives_up_when_the_partner_turns_away():
+    """A partner who comes past the go point and then passes by: my right hand goes out, then back to rest."""
+    for s in range(80):
+        ep = make_interaction_clip(s, "push_trivet", 220, SIZE)
+        clip = ep._state_fn.__self__
+        if ep.info["approach"] != "pass_by" or not clip.given_up:
+            continue
+        xs = np.array([ep.annotation(t).polygons["my_right"].mean(0) for t in range(220)])
+        rest = xs[0]
+        far = np.linalg.norm(xs - rest, axis=1)
+        assert far.max() > 0.1 * SIZE[0]
+        assert far[-1] < 0.05 * SIZE[0]
+        assert ep.info["cue_frame"] is None and ep.info["action_end_frame"] is None
+        return
+    pytest.fail("no pass-by clip with a given-up reach in 80 seeds")
 
 
 def test_push_trivet_moves_trivet_to_partner_and_clear_table_clears_centre():
     for seed in range(3):
-        ep = make_interaction_clip(seed, "push_trivet", 150, SIZE)
+        ep = make_interaction_clip(seed, "push_trivet", 150, SIZE, arrives=True)
         first, last = ep.annotation(0).context, ep.annotation(149).context
         tri0 = next(o for o in first["objects"] if o["kind"] == "trivet")
         tri1 = next(o for o in last["objects"] if o["kind"] == "trivet")
         partner = last["partner"]
         assert tri1["y"] < tri0["y"] - 0.08 * SIZE[1]
         assert abs(tri1["x"] - partner["x"]) < abs(tri0["x"] - partner["x"]) + 0.05 * SIZE[0]
-        ep = make_interaction_clip(seed, "clear_table", 150, SIZE)
+        assert abs(tri1["x"] / SIZE[0] - ep.info["partner_x"]) < 0.08  # where the partner walks to and stays
+        ep = make_interaction_clip(seed, "clear_table", 150, SIZE, arrives=True)
         xs0 = [o["x"] for o in ep.annotation(0).context["objects"]]
         xs1 = [o["x"] for o in ep.annotation(149).context["objects"]]
         centre = lambda xs: sum(0.3 * SIZE[0] < x < 0.7 * SIZE[0] for x in xs)

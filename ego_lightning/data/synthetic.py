@@ -36,7 +36,7 @@ from ego_lightning.utils.io import atomic_dir, atomic_write_json
 log = logging.getLogger(__name__)
 
 KINDS = ("egohands", "videos", "robot_logs")
-FORMAT_VERSIONS = {"egohands": "1", "videos": "1", "robot_logs": "1"}
+FORMAT_VERSIONS = {"egohands": "1", "videos": "2", "robot_logs": "1"}
 """Bump a kind's entry when its writer here (or the format module it writes with) changes the bytes it writes."""
 EGOHANDS_VIDEO_FRAMES = 2700  # frames per EgoHands video (90 s at 30 fps), as the real dataset
 FUTURE_OFFSET = 30  # Δ of the future annotations: the all-frames folder holds f - Δ of each labelled frame f
@@ -138,20 +138,34 @@ def write_egohands(out: Path, scale: dict, seed: int) -> None:
     eh.write_metadata(out / "metadata.mat", videos)
 
 
+def clip_specs(scale: dict, seed: int) -> list[tuple[str, str, int, int]]:
+    """``(clip_id, task, num_frames, clip_seed)`` of each interaction clip :func:`write_videos` writes for
+    ``scale`` and ``seed``: the probe (:mod:`ego_lightning.world.probe`) labels the same clips without drawing."""
+    lo, hi = scale["videos"]["clip_frames"]
+    rng = np.random.default_rng([seed, 2])
+    specs = []
+    for i in range(int(scale["videos"]["clips"])):
+        n = int(rng.integers(lo, hi + 1))
+        specs.append((f"clip_{i:03d}", TASKS[i % len(TASKS)], n, int(rng.integers(2**31))))
+    return specs
+
+
+def objects_of(context: dict) -> list[dict]:
+    """The rows of ``objects/<clip_id>.csv`` for one frame's annotation context: the table objects in view."""
+    return [{"object_id": i, "kind": o["kind"], "box": o["box"]}
+            for i, o in enumerate(context["objects"]) if o.get("box") is not None]
+
+
 def write_videos(out: Path, scale: dict, seed: int, clip_format: str = "mp4") -> None:
-    """``scale.videos.clips`` interaction clips of both tasks as mp4 (or frame folders), with evaluation boxes."""
+    """``scale.videos.clips`` interaction clips of both tasks as mp4 (or frame folders), with the evaluation
+    boxes of the hands (``boxes/``) and of the table objects (``objects/``)."""
     from ego_lightning.world import make_interaction_clip
 
     size = tuple(scale["image_size"])
-    lo, hi = scale["videos"]["clip_frames"]
-    rng = np.random.default_rng([seed, 2])
     clips = []
-    for i in tqdm(range(int(scale["videos"]["clips"])), desc="interaction clips", leave=False):
-        clip_id = f"clip_{i:03d}"
-        task = TASKS[i % len(TASKS)]
-        n = int(rng.integers(lo, hi + 1))
-        ep = make_interaction_clip(int(rng.integers(2**31)), task, n, size)
-        boxes = {}
+    for clip_id, task, n, clip_seed in tqdm(clip_specs(scale, seed), desc="interaction clips", leave=False):
+        ep = make_interaction_clip(clip_seed, task, n, size)
+        boxes, objects = {}, {}
         if clip_format == "mp4":
             path = out / "clips" / f"{clip_id}.mp4"
             path.parent.mkdir(parents=True, exist_ok=True)
@@ -165,9 +179,11 @@ def write_videos(out: Path, scale: dict, seed: int, clip_format: str = "mp4") ->
             else:
                 _imwrite(out / "clips" / clip_id / vd.CLIP_FRAME_NAME.format(t), fr.image)
             boxes[t] = _boxes_of(fr.polygons, size)
+            objects[t] = objects_of(fr.context)
         if clip_format == "mp4":
             writer.release()
         vd.write_boxes(out / "boxes" / f"{clip_id}.csv", boxes)
+        vd.write_objects(out / "objects" / f"{clip_id}.csv", objects)
         clips.append(vd.ClipInfo(clip_id, task, 30.0, n))
     vd.write_index(out, clips)
 

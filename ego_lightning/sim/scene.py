@@ -170,7 +170,7 @@ def sample_layout(task: str, seed: int, num_frames: int, camera: CameraCalibrati
     if task not in TASKS:
         raise ValueError(f"task must be one of {TASKS}, got {task!r}")
     rng = np.random.default_rng([int(seed), 7, TASKS.index(task)])
-    clip = make_interaction_clip(int(seed), task, int(num_frames), image_size)
+    clip = make_interaction_clip(int(seed), task, int(num_frames), image_size, arrives=True)
     start = int(clip.info["reach_frame"])
     budget = max(30.0, num_frames - 15 - start)
     rest = {arm: _at(REST_XY[arm], REST_HEIGHT) for arm in ARMS}
@@ -186,7 +186,7 @@ def sample_layout(task: str, seed: int, num_frames: int, camera: CameraCalibrati
         objects.append(TaskObject("trivet", txy, float(rng.uniform(0, np.pi)), rgb, radius=r, mass=0.4))
         # The partner's spot: under the partner's horizontal position, at the robot's far reach.
         v_far = camera.project(_at((DEST_X, 0.0), 0.0)[None])[0, 1]
-        dxy = table_point(camera, np.array([clip.state(0).partner.x * camera.width, v_far]))[:2]
+        dxy = table_point(camera, np.array([clip.info["partner_x"] * camera.width, v_far]))[:2]
         dest = np.array([DEST_X, float(np.clip(dxy[1], -0.25, 0.0))])
         t = np.array(txy)
         d = (dest - t) / np.linalg.norm(dest - t)
@@ -240,7 +240,7 @@ def sample_layout(task: str, seed: int, num_frames: int, camera: CameraCalibrati
                 demo_keys[arm] = _fit(demo_keys[arm], t0, budget - (t0 - start))
         end = min(max(ends), start + budget)
     demo = {arm: DemoPath(k) for arm, k in demo_keys.items()}
-    partner_x = float(clip.state(0).partner.x)
+    partner_x = float(clip.info["partner_x"])
     if dest is not None:
         partner_x = float(camera.project(_at(dest, 0.0)[None])[0, 0] / camera.width)
     return Layout(task, int(seed), int(num_frames), objects, dest, demo, start, math.ceil(end), clip,

@@ -17,7 +17,8 @@ class Annotation:
     image, for the hands at least partly in view only (a polygon may extend past the border); the polygon
     is the visible hand including a bit of wrist. ``context``: JSON-able scene facts, pixels of the same
     image: ``{"phase": str, "partner": {"x", "y", "scale", "carry"} | None, "objects": [{"kind", "x", "y",
-    "size"}], "camera": {...}, ...}`` plus the episode's ``info`` (task, activity, cue frame, ...).
+    "size", "box": [x1, y1, x2, y2] | None}], "camera": {...}, ...}`` plus the episode's ``info`` (task,
+    activity, cue frame, ...).
     """
 
     polygons: dict[str, np.ndarray]

@@ -1,19 +1,29 @@
-"""Linear probes of the world's predictability: how far ahead can my right hand be told, and from what.
+"""Probes of the world's predictability: how well can my right hand be told 30 frames ahead, and from what.
 
-    python -m ego_lightning.world.probe [--train 64] [--test 32] [--history 1 5 10]
+    python -m ego_lightning.world.probe [--scale default] [--clips 200] [--history 1 5 10] [--root DIR]
 
-A ridge regression (numpy closed form) predicts my_right's box centre Δ = 30 frames ahead from a window of the
-last K annotations (labels only; nothing is rendered), on held-out clips (train seeds 0.., test seeds 1000..),
-with these inputs:
+The probes read only what a dataset's files hold: the hands' boxes of ``boxes/<clip_id>.csv`` and the table
+objects' boxes of ``objects/<clip_id>.csv`` (SPEC §2.2), never the world's hidden state. Without ``--root`` they
+label the clips ``make train`` writes for ``--scale`` (the same seeds and lengths, :func:`clip_specs`) through
+the same row builders as the writer, without drawing a pixel. Clips are split by clip: every clip whose index
+ends in 0, 1 or 2 is held out (both tasks alike).
 
-* ``no motion``: today's position as the future (no fit);
-* ``hands``: my hands' boxes in the last K frames;
-* ``hands + context``: also what the scene says (:func:`context_features`: which task the carried item shows;
-  the partner's size, approach speed and estimated time to arrival; offsets hand → target object → partner).
+For a window of the last K frames ending at t the target is the displacement of my_right's box centre from t to
+t + Δ (Δ = 30), in 1280×720 pixels. The inputs, relative to my right hand at t, are built the same way for every K:
 
-Errors are mean pixel distances in the 1280×720 plane (SPEC §5). ``tests/test_world_honesty.py`` asserts that
-the context matters (SPEC §3); the ``--history`` rows tell how much the K−1 older frames add on top of frame t,
-which bounds what a larger K can give the future regressor in this world.
+* ``hands``: my two hands' boxes (centre offset, size, present) in each of the K frames;
+* ``partner``: also the partner's hand boxes at t and a summary of them over the window (:func:`partner_summary`:
+  where their hands are and how fast they move, as radial bases and their products);
+* ``objects``: also the object my right hand goes for as the boxes show it (a trivet, else the nearest object on
+  the right; :func:`target_rows`) times that summary, and the three objects nearest my right hand;
+* ``partner_history``: ``partner`` with my hands seen at frame t only: does the partner's motion alone tell?
+
+Each input set is fitted by a ridge regression (closed form on standardised inputs, its penalty chosen on 15 % of
+the training clips) and by a two-layer MLP (torch; early-stopped on 15 % of the training clips). Errors are mean
+distances on the held-out windows: ``all`` windows, ``active`` windows (from the partner's first frame in view to
+the end of my action, or to the clip's end when my hands do not act) and ``idle`` windows (before the partner's
+hands come into view: my idle drift and the camera's shake, and a partner about to appear).
+``tests/test_world_honesty.py`` asserts SPEC §3's claims on these numbers.
 """
 
 from __future__ import annotations
@@ -21,138 +31,356 @@ from __future__ import annotations
 import argparse
 from collections.abc import Sequence
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
-from ego_lightning.classes import REFERENCE_SIZE, TASKS
-from ego_lightning.world.tasks import make_interaction_clip
+from ego_lightning.classes import HAND_CLASSES, REFERENCE_SIZE
 
-SIZE = (256, 144)
-NUM_FRAMES = 120          # 4 s at 30 fps, the short end of the paper's clips
 DELTA = 30
-SX, SY = REFERENCE_SIZE[0] / SIZE[0], REFERENCE_SIZE[1] / SIZE[1]
-ARRIVED_SCALE = 0.58 * REFERENCE_SIZE[1]  # the partner's torso width (1280x720 px) once at the table
-RIDGE = 10.0
-
-
-def _box(poly: np.ndarray) -> np.ndarray:
-    """(cx, cy, w, h) of a polygon's image-clipped box, in 1280x720 pixels."""
-    lo = np.clip(poly.min(0), 0, SIZE)
-    hi = np.clip(poly.max(0), 0, SIZE)
-    return np.array([(lo[0] + hi[0]) / 2 * SX, (lo[1] + hi[1]) / 2 * SY, (hi[0] - lo[0]) * SX, (hi[1] - lo[1]) * SY])
-
-
-def _rbf(v: float, centres: Sequence[float], width: float) -> np.ndarray:
-    return np.exp(-0.5 * ((v - np.asarray(centres)) / width) ** 2)
-
-
-def context_features(ctx: dict, ctx_old: dict, here: np.ndarray, k: int) -> np.ndarray:
-    """What the scene says, relative to my right hand at ``here``: which task the carried item shows, *when*
-    (the partner's size, its change over the ``k`` frames ``ctx_old`` → ``ctx`` and the seconds to arrival that
-    gives; with ``k == 1`` the size alone) times *where* (offsets hand → target object → partner)."""
-    pr, old = ctx["partner"], ctx_old["partner"]
-    task = np.array([pr is not None and pr["carry"] == "box", pr is not None and pr["carry"] == "pan"], float)
-    if pr is not None:
-        q = pr["scale"] * SX / ARRIVED_SCALE
-        arrived = float(q >= 0.985)
-        if k > 1:
-            v = (q - (old["scale"] * SX / ARRIVED_SCALE if old else 0.5)) / (k - 1)
-            to_arrival = 0.0 if arrived else min(2.0, (1 - q) / max(v, 1e-3) / 30.0)
-        else:
-            to_arrival = 0.0 if arrived else 2.0  # no history: no speed
-        partner = np.array([pr["x"] * SX, pr["y"] * SY])
-    else:
-        q, arrived, to_arrival, partner = 0.0, 0.0, 2.0, np.zeros(2)
-    objs = ctx["objects"]
-    if task[1]:  # a hot pan: the trivet
-        cand = [o for o in objs if o["kind"] == "trivet"]
-    else:  # a heavy box: the nearest object still in the middle of my right half
-        cand = [o for o in objs if 0.45 * SIZE[0] <= o["x"] <= 0.72 * SIZE[0] and o["kind"] != "trivet"]
-    pts = [np.array([o["x"] * SX, o["y"] * SY]) for o in cand]
-    if pts:
-        target = min(pts, key=lambda p: float(np.sum((p - here) ** 2)))
-        where = np.concatenate([[1.0, 1.0], (target - here) / 100, (partner - target) / 100])
-    else:
-        where = np.array([1.0, 0, 0, 0, 0, 0])
-    when = np.concatenate([_rbf(to_arrival, [0, 0.25, 0.5, 0.75, 1.0], 0.2), _rbf(q, [0.6, 0.7, 0.8, 0.9, 1.0], 0.06),
-                           [arrived, q]])
-    return np.outer(task, np.outer(where, when).ravel()).ravel()
+FIRST_T = 9                 # every K is judged on the same windows: the first ends at frame 9
+OBJECT_SLOTS = 3
+OBJECT_KINDS = ("cup", "book", "box", "trivet")
+FEATURE_SETS = ("hands", "partner", "objects", "partner_history")
+PROBES = ("ridge", "mlp")
+RIDGE = (1.0, 10.0, 100.0, 1e3, 1e4)
+MY, YOUR = ("my_left", "my_right"), ("your_left", "your_right")
 
 
 @dataclass
-class Samples:
-    """Per window ending at t of one clip: ``hands`` / ``context`` inputs and ``target`` (the displacement
-    of my_right's centre from t to t+Δ, 1280×720 px)."""
+class ClipLabels:
+    """One clip's observable labels, in 1280×720 px: ``hands`` ``(T, 4, 5)`` (per class of
+    ``HAND_CLASSES``: cx, cy, w, h, present); ``objects`` per frame ``{object_id: (kind, cx, cy, w, h)}``;
+    ``active`` ``(T,)`` bool: the frames between the partner's entry and the end of my action."""
 
+    clip_id: str
+    task: str
     hands: np.ndarray
-    context: np.ndarray
+    objects: list[dict[int, tuple]]
+    active: np.ndarray
+    idle: np.ndarray
+
+
+def _centre_size(box: Sequence[float], sx: float, sy: float) -> tuple[float, float, float, float]:
+    x1, y1, x2, y2 = box
+    return ((x1 + x2) / 2 * sx, (y1 + y2) / 2 * sy, (x2 - x1) * sx, (y2 - y1) * sy)
+
+
+def labels_from_rows(clip_id: str, task: str, num_frames: int, boxes: dict[int, list[dict]],
+                     objects: dict[int, list[dict]], size: tuple[int, int],
+                     action_end: int | None = None) -> ClipLabels:
+    """:class:`ClipLabels` from the rows of ``boxes/`` and ``objects/`` (:func:`ego_lightning.data.formats.videos.
+    read_boxes` / ``read_objects``) of a clip whose frames are ``size = (W, H)``. The active span runs from the
+    first frame a partner's hand is in view to ``action_end`` (default: the clip's end)."""
+    sx, sy = REFERENCE_SIZE[0] / size[0], REFERENCE_SIZE[1] / size[1]
+    hands = np.zeros((num_frames, len(HAND_CLASSES), 5))
+    per_frame_objects: list[dict[int, tuple]] = [{} for _ in range(num_frames)]
+    for t in range(num_frames):
+        for b in boxes.get(t, []):
+            hands[t, HAND_CLASSES.index(b["hand"]), :4] = _centre_size(b["box"], sx, sy)
+            hands[t, HAND_CLASSES.index(b["hand"]), 4] = 1.0
+        for o in objects.get(t, []):
+            per_frame_objects[t][int(o["object_id"])] = (o["kind"], *_centre_size(o["box"], sx, sy))
+    partner_seen = hands[:, [HAND_CLASSES.index(c) for c in YOUR], 4].max(1) > 0
+    entry = int(np.argmax(partner_seen)) if partner_seen.any() else num_frames
+    end = num_frames if action_end is None else min(num_frames, int(action_end) + 1)
+    frames = np.arange(num_frames)
+    return ClipLabels(clip_id, task, hands, per_frame_objects, (frames >= entry) & (frames < end), frames < entry)
+
+
+def world_labels(scale: str = "default", seed: int = 0, clips: int | None = None) -> list[ClipLabels]:
+    """The labels of the interaction clips ``make train`` writes for ``scale`` and data ``seed`` (the first
+    ``clips`` of them), built by the writer's own row builders from the world's annotations (nothing drawn)."""
+    from ego_lightning.data.formats.videos import BOX_COLUMNS  # noqa: F401 - the rows below are that format's
+    from ego_lightning.data.synthetic import _boxes_of, _scale_dict, clip_specs, objects_of
+    from ego_lightning.world.tasks import make_interaction_clip
+
+    sc = _scale_dict(scale, "videos")
+    size = tuple(sc["image_size"])
+    out = []
+    for clip_id, task, n, clip_seed in clip_specs(sc, seed)[:clips]:
+        ep = make_interaction_clip(clip_seed, task, n, size)
+        boxes, objects = {}, {}
+        for t in range(n):
+            ann = ep.annotation(t)
+            boxes[t], objects[t] = _boxes_of(ann.polygons, size), objects_of(ann.context)
+        end = ep.info["action_end_frame"]
+        out.append(labels_from_rows(clip_id, task, n, boxes, objects, size, action_end=end))
+    return out
+
+
+def folder_labels(root: str | Path, size: tuple[int, int]) -> list[ClipLabels]:
+    """The labels of an interaction-video folder (SPEC §2.2) whose clips have ``boxes/`` and ``objects/`` files;
+    ``size``: the clips' frame size (W, H)."""
+    from ego_lightning.data.formats import videos as vd
+
+    root = Path(root)
+    out = []
+    for info in vd.read_index(root):
+        boxes = vd.read_boxes(root / "boxes" / f"{info.clip_id}.csv")
+        obj_path = root / "objects" / f"{info.clip_id}.csv"
+        objects = vd.read_objects(obj_path) if obj_path.is_file() else {}
+        out.append(labels_from_rows(info.clip_id, info.task, info.num_frames, boxes, objects, size))
+    return out
+
+
+# ------------------------------------------------------------------------------------------------ features
+def _hand_rows(hands: np.ndarray, names: Sequence[str], here: np.ndarray) -> np.ndarray:
+    """``(F, len(names) * 5)``: per frame the named hands' boxes relative to ``here`` (1280×720 px / 100)."""
+    idx = [HAND_CLASSES.index(n) for n in names]
+    h = hands[:, idx].copy()
+    h[..., :2] = np.where(h[..., 4:5] > 0, h[..., :2] - here, 0.0)
+    h[..., :4] /= 100.0
+    return h.reshape(len(h), -1)
+
+
+def _object_rows(objects: list[dict[int, tuple]], t0: int, t: int, here: np.ndarray) -> np.ndarray:
+    """The :data:`OBJECT_SLOTS` objects in view at frame ``t``, trivets first, then by distance to ``here``: per
+    slot whether it is a trivet, its centre at ``t`` relative to ``here`` (/100), present, and its centre's move
+    since ``t0`` (tracked by object id; zero when ``t0 == t``)."""
+    now = objects[t]
+    trivet_last = lambda i: (now[i][0] != "trivet", float(np.hypot(now[i][1] - here[0], now[i][2] - here[1])))  # noqa: E731
+    rows = np.zeros((OBJECT_SLOTS, 6))
+    for s, oid in enumerate(sorted(now, key=trivet_last)[:OBJECT_SLOTS]):
+        kind, cx, cy = now[oid][:3]
+        rows[s, :4] = [kind == "trivet", (cx - here[0]) / 100.0, (cy - here[1]) / 100.0, 1.0]
+        old = objects[t0].get(oid)
+        if old is not None:
+            rows[s, 4:] = [(cx - old[1]) / 100.0, (cy - old[2]) / 100.0]
+    return rows.ravel()
+
+
+def _rbf(v: float, centres: np.ndarray, width: float) -> np.ndarray:
+    return np.exp(-0.5 * ((v - centres) / width) ** 2)
+
+
+PARTNER_Y = np.linspace(0.0, 450.0, 7)      # the partner's hands' mean centre height (1280x720 px): how far they are
+PARTNER_VY = np.array([-12.0, -6.0, -2.5, 0.0, 2.5, 6.0, 12.0])  # its change per frame: coming, standing, going
+
+
+def partner_summary(hands: np.ndarray, t0: int, t: int) -> np.ndarray:
+    """*When*, from the partner's hand boxes: in view or not, where their hands are at ``t`` (mean centre and box
+    height) and how they moved since ``t0`` (per frame; zero when ``t0 == t``), as radial bases of the height and its
+    speed and their products, so a linear probe can read "near and coming fast" apart from "near and leaving"."""
+    idx = [HAND_CLASSES.index(n) for n in YOUR]
+
+    def at(f: int) -> np.ndarray | None:
+        h = hands[f, idx]
+        seen = h[:, 4] > 0
+        return None if not seen.any() else h[seen, :4].mean(0)
+
+    now, old = at(t), at(t0)
+    if now is None:
+        return np.zeros(3 + 4 + len(PARTNER_Y) + len(PARTNER_VY) + len(PARTNER_Y) * len(PARTNER_VY))
+    vel = (now - old) / (t - t0) if (old is not None and t > t0) else np.zeros(4)
+    ry, rv = _rbf(now[1], PARTNER_Y, 60.0), _rbf(vel[1], PARTNER_VY, 2.5)
+    return np.concatenate([[1.0, now[0] / 100, now[1] / 100], vel / 10, ry, rv, np.outer(ry, rv).ravel()])
+
+
+def target_rows(objects: list[dict[int, tuple]], t0: int, t: int, here: np.ndarray, when: np.ndarray) -> np.ndarray:
+    """*Where*: the object my right hand will go for as the boxes show it (a trivet, else the nearest object in the
+    right half of the image), its offset from ``here`` and its move since ``t0``, and the offset times ``when``
+    (:func:`partner_summary`)."""
+    now = objects[t]
+    right = [i for i in now if now[i][0] == "trivet"] or [i for i in now if now[i][1] > 0.45 * REFERENCE_SIZE[0]]
+    if not right:
+        return np.zeros(5 + 2 * len(when))
+    oid = min(right, key=lambda i: float(np.hypot(now[i][1] - here[0], now[i][2] - here[1])))
+    off = (np.array(now[oid][1:3]) - here) / 100.0
+    old = objects[t0].get(oid)
+    moved = (np.array(now[oid][1:3]) - np.array(old[1:3])) / 100.0 if old is not None else np.zeros(2)
+    return np.concatenate([[1.0], off, moved, np.outer(off, when).ravel()])
+
+
+@dataclass
+class Windows:
+    """Per window of one set of clips: the inputs of every feature set, ``target`` ``(N, 2)`` px, ``active`` and
+    ``idle`` masks, ``clip`` index."""
+
+    features: dict[str, np.ndarray]
     target: np.ndarray
+    active: np.ndarray
+    idle: np.ndarray
+    clip: np.ndarray
 
 
-def clip_samples(seed: int, task: str, k: int, num_frames: int = NUM_FRAMES, delta: int = DELTA) -> Samples:
-    """Windows of the last ``k`` frames of one clip, where my_right is present at t and t+Δ. The first window
-    ends at frame 9 whatever ``k`` is, so every ``k`` is judged on the same targets."""
-    ep = make_interaction_clip(seed, task, num_frames, SIZE)
-    anns = [ep.annotation(t) for t in range(num_frames)]
-    hands = np.zeros((num_frames, 2, 5))  # my_left, my_right: cx, cy, w, h, present
-    for t, a in enumerate(anns):
-        for j, name in enumerate(("my_left", "my_right")):
-            if name in a.polygons:
-                hands[t, j, :4], hands[t, j, 4] = _box(a.polygons[name]), 1.0
-    xh, xc, y = [], [], []
-    for t in range(max(k, 10) - 1, num_frames - delta):
-        if not (hands[t, 1, 4] and hands[t + delta, 1, 4]):
-            continue
-        here = hands[t, 1, :2]
-        window = hands[t - k + 1:t + 1].copy()
-        window[..., :2] -= here
-        own = np.concatenate([window.ravel(), here])
-        xh.append(own)
-        xc.append(np.concatenate([own, context_features(anns[t].context, anns[t - k + 1].context, here, k)]))
-        y.append(hands[t + delta, 1, :2] - here)
-    return Samples(np.array(xh), np.array(xc), np.array(y))
+def windows(clips: Sequence[ClipLabels], k: int, delta: int = DELTA) -> Windows:
+    """The windows of the last ``k`` frames of every clip where my_right is in view at t and at t + Δ."""
+    r = HAND_CLASSES.index("my_right")
+    feats: dict[str, list] = {name: [] for name in FEATURE_SETS}
+    target, active, idle, clip_of = [], [], [], []
+    for ci, c in enumerate(clips):
+        for t in range(max(k, FIRST_T + 1) - 1, len(c.hands) - delta):
+            if not (c.hands[t, r, 4] and c.hands[t + delta, r, 4]):
+                continue
+            here = c.hands[t, r, :2]
+            win = c.hands[t - k + 1:t + 1]
+            mine = _hand_rows(win, MY, here).ravel()
+            mine_now = _hand_rows(win[-1:], MY, here).ravel()
+            partner_now = _hand_rows(win[-1:], YOUR, here).ravel()
+            when = partner_summary(c.hands, t - k + 1, t)
+            partner = np.concatenate([partner_now, when])
+            place = here / 100.0
+            feats["hands"].append(np.concatenate([place, mine]))
+            feats["partner"].append(np.concatenate([place, mine, partner]))
+            feats["objects"].append(np.concatenate([place, mine, partner, target_rows(c.objects, t - k + 1, t, here,
+                                                                                      when),
+                                                    _object_rows(c.objects, t - k + 1, t, here)]))
+            feats["partner_history"].append(np.concatenate([place, mine_now, partner]))
+            target.append(c.hands[t + delta, r, :2] - here)
+            active.append(bool(c.active[t]))
+            idle.append(bool(c.idle[t]))
+            clip_of.append(ci)
+    return Windows({n: np.array(v) for n, v in feats.items()}, np.array(target), np.array(active),
+                   np.array(idle), np.array(clip_of))
 
 
-def fit_ridge(x: np.ndarray, y: np.ndarray, lam: float = RIDGE):
-    """Ridge regression on standardised ``x``; returns the predictor."""
+# ------------------------------------------------------------------------------------------------ probes
+def _held_clips(groups: np.ndarray, seed: int = 0) -> np.ndarray:
+    """Mask of the windows of 15 % of the clips in ``groups``: the probes' own validation split."""
+    rng = np.random.default_rng(seed)
+    uniq = np.unique(groups)
+    return np.isin(groups, rng.choice(uniq, max(1, int(0.15 * len(uniq))), replace=False))
+
+
+def _ridge(z: np.ndarray, y: np.ndarray, lam: float) -> tuple[np.ndarray, np.ndarray]:
+    ym = y.mean(0)
+    return np.linalg.solve(z.T @ z + lam * np.eye(z.shape[1]), z.T @ (y - ym)), ym
+
+
+def fit_ridge(x: np.ndarray, y: np.ndarray, groups: np.ndarray | None = None, lams: Sequence[float] = RIDGE):
+    """Ridge regression on standardised ``x``; the penalty is the one of ``lams`` with the lowest error on the
+    windows of 15 % of the clips in ``groups`` (then refitted on all). Returns the predictor."""
     mu, sd = x.mean(0), x.std(0) + 1e-6
     z = (x - mu) / sd
-    ym = y.mean(0)
-    w = np.linalg.solve(z.T @ z + lam * np.eye(z.shape[1]), z.T @ (y - ym))
+    lams = list(np.atleast_1d(lams))
+    if len(lams) > 1 and groups is not None:
+        val = _held_clips(groups)
+        errs = []
+        for lam in lams:
+            w, ym = _ridge(z[~val], y[~val], lam)
+            errs.append(float(np.linalg.norm(z[val] @ w + ym - y[val], axis=1).mean()))
+        lams = [lams[int(np.argmin(errs))]]
+    w, ym = _ridge(z, y, lams[0])
     return lambda x2: ((x2 - mu) / sd) @ w + ym
 
 
-def probe(k: int, n_train: int = 64, n_test: int = 32) -> dict[str, float]:
-    """Mean my_right error (1280×720 px) on the test clips of: no motion, hands, hands + context, and the ratio
-    context / hands, for windows of ``k`` frames."""
-    train = [clip_samples(s, TASKS[s % 2], k) for s in range(n_train)]
-    test = [clip_samples(1000 + s, TASKS[s % 2], k) for s in range(n_test)]
+def fit_mlp(x: np.ndarray, y: np.ndarray, groups: np.ndarray, hidden: int = 128, epochs: int = 40,
+            seed: int = 0):
+    """A two-layer MLP (``hidden`` ReLU units) on standardised ``x``, Adam with weight decay, early-stopped on
+    the windows of 15 % of the clips in ``groups``; returns the predictor."""
+    import torch
 
-    def cat(clips, field):
-        return np.concatenate([getattr(c, field) for c in clips])
+    g = torch.Generator().manual_seed(seed)
+    val = _held_clips(groups, seed)
+    mu, sd = x.mean(0), x.std(0) + 1e-6
+    ys = float(np.abs(y).mean()) + 1e-6
+    xt = torch.as_tensor((x - mu) / sd, dtype=torch.float32)
+    yt = torch.as_tensor(y / ys, dtype=torch.float32)
+    torch.manual_seed(seed)
+    net = torch.nn.Sequential(torch.nn.Linear(x.shape[1], hidden), torch.nn.ReLU(), torch.nn.Linear(hidden, 2))
+    opt = torch.optim.AdamW(net.parameters(), lr=1e-3, weight_decay=1e-2)
+    tr = torch.as_tensor(np.flatnonzero(~val))
+    va = torch.as_tensor(np.flatnonzero(val))
+    best, best_state = float("inf"), None
+    for _ in range(epochs):
+        net.train()
+        for idx in tr[torch.randperm(len(tr), generator=g)].split(128):
+            loss = torch.linalg.vector_norm(net(xt[idx]) - yt[idx], dim=1).mean()
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+        net.eval()
+        with torch.no_grad():
+            v = float(torch.linalg.vector_norm(net(xt[va]) - yt[va], dim=1).mean())
+        if v < best:
+            best, best_state = v, {k: t.clone() for k, t in net.state_dict().items()}
+    net.load_state_dict(best_state)
 
-    y_tr, y_te = cat(train, "target"), cat(test, "target")
-    err = {"no_motion": float(np.linalg.norm(y_te, axis=1).mean()), "windows": len(y_te)}
-    for field in ("hands", "context"):
-        pred = fit_ridge(cat(train, field), y_tr)(cat(test, field))
-        err[field] = float(np.linalg.norm(pred - y_te, axis=1).mean())
-    err["ratio"] = err["context"] / err["hands"]
-    return err
+    def predict(x2: np.ndarray) -> np.ndarray:
+        with torch.no_grad():
+            return net(torch.as_tensor((x2 - mu) / sd, dtype=torch.float32)).numpy() * ys
+
+    return predict
+
+
+def split(clips: Sequence[ClipLabels]) -> tuple[list[ClipLabels], list[ClipLabels]]:
+    """(train, test): a clip is held out when its index ends in 0, 1 or 2."""
+    test = [c for i, c in enumerate(clips) if i % 10 < 3]
+    train = [c for i, c in enumerate(clips) if i % 10 >= 3]
+    return train, test
+
+
+def probe(clips: Sequence[ClipLabels], k: int, probes: Sequence[str] = PROBES,
+          feature_sets: Sequence[str] = FEATURE_SETS) -> dict:
+    """Held-out errors (1280×720 px) for windows of ``k`` frames: ``{"no_motion": {span: e}, "windows": {span:
+    n}, probe: {feature set: {span: e}}}`` with spans ``all``, ``active``, ``idle``."""
+    train, test = split(clips)
+    tr, te = windows(train, k), windows(test, k)
+    spans = {"all": np.ones(len(te.target), bool), "active": te.active, "idle": te.idle}
+    dist = lambda p: np.linalg.norm(p - te.target, axis=1)  # noqa: E731
+    out: dict = {"k": k, "windows": {s: int(m.sum()) for s, m in spans.items()},
+                 "no_motion": {s: float(dist(np.zeros_like(te.target))[m].mean()) for s, m in spans.items()}}
+    for name in probes:
+        out[name] = {}
+        for fs in feature_sets:
+            if name == "ridge":
+                pred = fit_ridge(tr.features[fs], tr.target, tr.clip)(te.features[fs])
+            else:
+                pred = fit_mlp(tr.features[fs], tr.target, tr.clip)(te.features[fs])
+            d = dist(pred)
+            out[name][fs] = {s: float(d[m].mean()) for s, m in spans.items()}
+    return out
+
+
+def report(results: Sequence[dict]) -> str:
+    """The probe table: per probe, span and feature set, the error at each K, and K_max / K_min."""
+    ks = [r["k"] for r in results]
+    lines = []
+    for span in ("all", "active", "idle"):
+        n = results[0]["windows"][span]
+        lines.append(f"\n{span} windows ({n} held out); no motion {results[0]['no_motion'][span]:.1f} px")
+        lines.append(f"  {'probe':<6} {'inputs':<16}" + "".join(f"{'K=' + str(k):>9}" for k in ks)
+                     + f"{'K' + str(ks[-1]) + '/K' + str(ks[0]):>10}")
+        for name in PROBES:
+            if name not in results[0]:
+                continue
+            for fs in (f for f in FEATURE_SETS if f in results[0][name]):
+                e = [r[name][fs][span] for r in results]
+                lines.append(f"  {name:<6} {fs:<16}" + "".join(f"{v:9.1f}" for v in e) + f"{e[-1] / e[0]:10.3f}")
+    return "\n".join(lines)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m ego_lightning.world.probe", description=__doc__.split("\n\n")[0])
-    ap.add_argument("--train", type=int, default=64, help="training clips (half of each task)")
-    ap.add_argument("--test", type=int, default=32, help="held-out clips")
+    ap.add_argument("--scale", default="default", help="the scale whose interaction clips are probed")
+    ap.add_argument("--seed", type=int, default=0, help="the data seed of those clips")
+    ap.add_argument("--clips", type=int, default=None, help="probe only the first N clips (default: all)")
+    ap.add_argument("--root", default=None, help="an interaction-video folder with boxes/ (and objects/) instead")
+    ap.add_argument("--image-size", type=int, nargs=2, default=None, metavar=("W", "H"),
+                    help="frame size of --root's clips (default: the scale's image size)")
     ap.add_argument("--history", type=int, nargs="+", default=[1, 5, 10], help="window lengths K to probe")
+    ap.add_argument("--probes", nargs="+", default=list(PROBES), choices=PROBES)
+    ap.add_argument("--json", default=None, help="also write the numbers to this JSON file")
     args = ap.parse_args(argv)
-    print(f"my_right centre {DELTA} frames ahead, ridge on {args.train} clips, error on {args.test} held-out clips "
-          f"({NUM_FRAMES} frames each; px in 1280x720)")
-    print(f"{'K':>3} | {'windows':>7} | {'no motion':>9} | {'hands':>7} | {'hands + context':>15} | ratio")
-    for k in args.history:
-        e = probe(k, args.train, args.test)
-        print(f"{k:>3} | {e['windows']:>7} | {e['no_motion']:9.1f} | {e['hands']:7.1f} | {e['context']:15.1f} | "
-              f"{e['ratio']:.3f}")
+    if args.root:
+        from ego_lightning.data.synthetic import _scale_dict
+
+        size = tuple(args.image_size or _scale_dict(args.scale, "videos")["image_size"])
+        clips = folder_labels(args.root, size)[:args.clips]
+        source = args.root
+    else:
+        clips = world_labels(args.scale, args.seed, args.clips)
+        source = f"scale={args.scale} data seed {args.seed}"
+    train, test = split(clips)
+    print(f"my_right centre {DELTA} frames ahead, {len(train)} training / {len(test)} held-out clips of {source} "
+          f"({min(len(c.hands) for c in clips)}-{max(len(c.hands) for c in clips)} frames); px in 1280x720")
+    results = [probe(clips, k, args.probes) for k in args.history]
+    print(report(results))
+    if args.json:
+        from ego_lightning.utils.io import atomic_write_json
+
+        atomic_write_json(Path(args.json), {"source": source, "results": results})
     return 0
 
 

@@ -203,6 +203,29 @@ def _draw_object(img: np.ndarray, o: SceneObject, state: SceneState, cam: np.nda
              col)
 
 
+def object_outline(o: SceneObject, state: SceneState, size) -> np.ndarray:
+    """Points ``(N, 2)`` (pre-camera pixels) bounding what :func:`_draw_object` draws of a table object: its top
+    and, for objects with a body (cup, box, book), the top shifted down by the body's height. Shadows and a cup's
+    handle are left out; an object that is not one of the task kinds gets its footprint ellipse."""
+    w, h = size
+    look = state.look
+    c = np.array([o.x * w, o.y * h])
+    fs = foreshortening(look, o.y)
+    s = o.size * unit_px(size) * depth_scale(look, o.y)
+    k = o.kind
+    if k == "cup":
+        top = _ellipse(c, 0.5 * s, 0.5 * s * fs)
+        return np.vstack([top, _ellipse(c + [0, 0.55 * s * (1.0 - fs)], 0.42 * s, 0.42 * s * fs)])
+    if k == "book":
+        top = _rect(c, s, 0.75 * s, o.angle, fs)
+        return np.vstack([top, top + [0, 0.09 * s * (1.0 - fs) + 0.02 * s]])
+    if k in ("box", "jenga", "heavy_box"):
+        top = _rect(c, s, 0.8 * s if k != "jenga" else s, o.angle, fs)
+        hgt = (o.height if o.height > 0 else 0.5 * o.size) * unit_px(size) * depth_scale(look, o.y) * (1.1 - fs)
+        return np.vstack([top, top + [0, hgt]])
+    return _ellipse(c, 0.5 * s, 0.5 * s * fs)
+
+
 # --------------------------------------------------------------------------------------------- partner
 def _draw_partner(img: np.ndarray, state: SceneState, cam: np.ndarray, size) -> None:
     pr = state.partner
@@ -281,8 +304,11 @@ def annotate_state(state: SceneState, size: tuple[int, int]) -> Annotation:
     objects = []
     for o in state.objects:
         x, y = apply(cam, np.array([o.x * w, o.y * h]))
+        pts = apply(cam, object_outline(o, state, size))
+        lo, hi = np.clip(pts.min(0), 0, size), np.clip(pts.max(0), 0, size)
+        box = [float(v) for v in (*lo, *hi)] if np.all(hi - lo > 0.5) else None
         objects.append({"kind": o.kind, "x": float(x), "y": float(y),
-                        "size": float(o.size * u * depth_scale(state.look, o.y))})
+                        "size": float(o.size * u * depth_scale(state.look, o.y)), "box": box})
     context = {
         "phase": state.phase,
         "partner": _partner_context(state, cam, size),

@@ -1,9 +1,12 @@
 """Scripted first-person interaction clips (SPEC §3): ``clear_table`` and ``push_trivet``.
 
-Timing is drawn per clip relative to ``num_frames``: the partner enters from the top, approaches at a
-random speed and arrives (the *cue*) between 28 % and 50 % of the clip; after a short random reaction my
-hands act (reach, carry / push, return). Before the cue my hands only idle, so what my right hand does
-one second later is told by the partner's approach and the objects, not by its own recent motion.
+World version 2. The partner enters from the top and walks to the table in one of the ways of
+:mod:`ego_lightning.world.partner` (direct at a drawn speed, hesitant, turning back once, or passing by), so one
+frame does not tell how soon, or whether, they arrive, nor where they will stand. When they arrive (the *cue*)
+and after a short random reaction my hands act (reach, carry / push, return; durations in seconds, so a long
+clip is not a slow one); when they pass by, my hands only idle. Reaching out and coming back follow the same
+line, so they look alike in one frame. What my right hand does one second later is told by the partner's
+recent motion and the objects, more than by my own hands.
 """
 
 from __future__ import annotations
@@ -20,6 +23,7 @@ from .episode import Episode, Person, arm_angle, check_clip_args, my_scale, plac
 from .geometry import arm_length_to, depth_scale, foreshortening, partner_layout, partner_shoulder
 from .looks import LOCATIONS, CameraAndLight, random_cloth, random_look, random_object_rgb, random_skin
 from .motion import Path
+from .partner import PartnerWalk
 from .state import PartnerState, SceneObject, SceneState, units_to_norm
 
 _ORIGIN = {"my_left": (0.2, 1.45), "my_right": (0.8, 1.45)}
@@ -42,6 +46,15 @@ class _HandScript:
         self.segments.append((t0, t0 + dur, phase))
         return t0 + dur
 
+    def cut(self, t: float) -> None:
+        """Stop the last segment at ``t`` (where it has got to by then): a move given up half way."""
+        if t >= self.keys[-1][0]:
+            return
+        where = self.path()(t)
+        self.keys = [k for k in self.keys if k[0] < t] + [(t, [float(v) for v in where])]
+        a, _, name = self.segments[-1]
+        self.segments[-1] = (a, t, name)
+
     def path(self) -> Path:
         return Path([k[0] for k in self.keys], [k[1] for k in self.keys])
 
@@ -56,7 +69,8 @@ class _HandScript:
 
 
 class _InteractionClip:
-    def __init__(self, seed: int, task: str, n: int, size: tuple[int, int], fps: int) -> None:
+    def __init__(self, seed: int, task: str, n: int, size: tuple[int, int], fps: int,
+                 arrives: bool | None = None) -> None:
         rng = rng_for(seed, "interact", task)
         self.task, self.n, self.size, self.fps = task, n, size, fps
         self.look = random_look(rng, LOCATIONS[int(rng.integers(len(LOCATIONS)))])
@@ -65,13 +79,10 @@ class _InteractionClip:
         look = self.look
         far = look.far_y
         depth = lambda f: far + f * (1.0 - far)
-        # --- the partner: enters at a, arrives (the cue) at c
-        a = float(rng.uniform(0.0, 0.12)) * n
-        c = float(rng.uniform(0.28, 0.50)) * n
-        c = max(c, a + 0.2 * n)
-        self.enter, self.cue = a, c
-        self.partner_x = float(rng.uniform(0.36, 0.64))
-        self.approach_power = float(rng.uniform(1.2, 1.7))  # how much the partner slows down at the end
+        # --- the partner's walk: enters at `enter`, arrives (the cue) at `arrival`, or passes by
+        self.walk = PartnerWalk(rng_for(seed, "walk", task), n, fps, arrives=arrives)
+        self.enter, self.cue = self.walk.enter, self.walk.arrival
+        self.partner_x = self.walk.stand_x
         carry = "box" if task == "clear_table" else "pan"
         item_rgb = tuple(int(v) for v in (rng.uniform([160, 115, 70], [195, 150, 100]) if carry == "box"
                                           else rng.uniform([70, 70, 75], [110, 100, 100])))
@@ -87,8 +98,14 @@ class _InteractionClip:
         self.objects: list[SceneObject] = []
         self.carried: list[list[tuple[float, float, str, np.ndarray]]] = []  # per object: (t0, t1, hand, offset)
         self.item_keys = [(0.0, [0.0, 0.0])]
-        react = float(rng.uniform(0.0, 0.04)) * n
-        self.reach = c + react
+        self.react = lambda: self.seconds(rng, 0.0, 0.1)  # noqa: E731
+        # My tries (SPEC §3): given up when the partner turns back; the last one, if the partner arrives, is done.
+        tries = self.walk.attempts()
+        self.acts = bool(tries) and tries[-1][1] is None
+        self.given_up = [tr for tr in tries if tr[1] is not None]
+        final = tries[-1] if self.acts else (10.0 * n, None, None)
+        self.cue, self.hold_until = final[0], final[2]
+        self.reach = self.cue + self.react()
         if task == "clear_table":
             self._script_clear(rng, depth)
         else:
@@ -96,18 +113,41 @@ class _InteractionClip:
         self.paths = {k: h.path() for k, h in self.hands.items()}
         self.item_path = Path([k[0] for k in self.item_keys], [k[1] for k in self.item_keys])
         self.wobble_path = Path([k[0] for k in self.wobble_keys], [[k[1]] for k in self.wobble_keys])
-        self.info = {"task": task, "cue_frame": round(c), "reach_frame": round(self.reach),
-                     "partner_enter_frame": round(a)}
+        end = max(h.segments[-1][1] for h in self.hands.values() if h.segments) if self.acts else None
+        self.info = {"task": task, "approach": self.walk.kind, "partner_enter_frame": round(self.enter),
+                     "cue_frame": round(self.cue) if self.acts else None,
+                     "reach_frame": round(self.reach) if self.acts else None,
+                     "action_end_frame": round(end) if end is not None else None,
+                     "partner_x": round(self.partner_x, 4)}
+
+    def seconds(self, rng: np.random.Generator, lo: float, hi: float) -> float:
+        """A duration of my hands, in frames: the middle of [lo, hi] seconds. My movements keep one pace in every
+        clip, so what varies between clips is where the objects are and how the partner comes (``rng`` is kept
+        for a drawn pace)."""
+        return 0.5 * (lo + hi) * self.fps
 
     # ------------------------------------------------------------------ scripts
+    def _give_up_tries(self, h: _HandScript, rng: np.random.Generator, target: tuple[float, float],
+                       spread: float) -> float:
+        """My hand ``h`` reaches for ``target`` at each try the partner turns back from and goes back to rest when
+        they do (the way back follows the way out). Returns when ``h`` is free for the next try."""
+        free = 0.0
+        for go, abort, _ in self.given_up:
+            t = max(free, go + self.react())
+            end = h.move(t, self.seconds(rng, 0.55, 0.75), target[0], target[1], spread, "reach")
+            back = max(t + 1.0, abort + self.react())
+            h.cut(back)
+            free = h.move(max(back, min(end, back)), self.seconds(rng, 0.45, 0.7), h.rest[0], h.rest[1],
+                          h.rest_spread, "return")
+        return free
+
     def _add_object(self, o: SceneObject) -> int:
         self.objects.append(o)
         self.carried.append([])
         return len(self.objects) - 1
 
     def _script_push(self, rng: np.random.Generator, depth) -> None:
-        n = self.n
-        tx, ty = float(rng.uniform(0.36, 0.68)), depth(float(rng.uniform(0.32, 0.58)))
+        tx, ty = float(rng.uniform(0.30, 0.66)), depth(float(rng.uniform(0.30, 0.58)))
         trivet_rgb = tuple(int(v) for v in (rng.uniform([140, 100, 60], [180, 135, 90]) if rng.random() < 0.6
                                             else rng.uniform([80, 80, 85], [130, 130, 135])))
         ti = self._add_object(random_table_object(rng, "trivet", tx, ty, trivet_rgb))
@@ -121,25 +161,29 @@ class _InteractionClip:
         rim_y = 0.5 * trivet.size * depth_scale(self.look, ty) * foreshortening(self.look, ty) * uy
         # Palm behind the trivet (camera side), fingers over its near rim.
         grip = np.array([0.0, rim_y + 0.3 * my_scale(self.look, self.me, ty) * uy])
+        sec = lambda lo, hi: self.seconds(rng, lo, hi)  # noqa: E731
+        free = self._give_up_tries(h, rng, (tx + grip[0], ty + grip[1]), 0.75)
+        self.reach = max(self.reach, free)
         t = self.reach
-        t = h.move(t, max(6.0, float(rng.uniform(0.10, 0.15)) * n), tx + grip[0], ty + grip[1], 0.75, "reach")
+        t = h.move(t, sec(0.55, 0.75), tx + grip[0], ty + grip[1], 0.75, "reach")
         self.wobble_keys += [(self.reach, 1.0), (self.reach + 6, 0.35)]
-        t += max(1.0, float(rng.uniform(0.01, 0.03)) * n)
+        t += sec(0.05, 0.15)
+        if self.hold_until is not None:  # the partner stood still: I wait with my hand on the trivet
+            t = max(t, self.hold_until + self.react())
         t0 = t
-        t = h.move(t, max(8.0, float(rng.uniform(0.13, 0.20)) * n), dest[0] + grip[0], dest[1] + grip[1], 0.8, "push")
+        t = h.move(t, sec(0.8, 1.0), dest[0] + grip[0], dest[1] + grip[1], 0.8, "push")
         self.carried[ti].append((t0, t, "my_right", -grip))
-        t += max(1.0, float(rng.uniform(0.03, 0.08)) * n)
-        back = max(6.0, float(rng.uniform(0.12, 0.2)) * n)
-        end = h.move(t, back, h.rest[0], h.rest[1], h.rest_spread, "return")
+        t += sec(0.1, 0.4)
+        end = h.move(t, sec(0.6, 1.0), h.rest[0], h.rest[1], h.rest_spread, "return")
         self.wobble_keys += [(t, 0.35), (end, 1.0)]
         # The partner then sets the pan down on the trivet.
         lay = partner_layout(replace(self.partner, progress=1.0), self.size)
-        t_put = t + float(rng.uniform(0.0, 0.05)) * n
+        t_put = t + sec(0.0, 0.3)
         self.item_keys += [(t_put, [0.0, 0.0]),
-                           (t_put + max(8.0, 0.12 * n), [dest[0] - lay.item[0], dest[1] - lay.item[1] - 0.03])]
+                           (t_put + sec(0.5, 0.7), [dest[0] - lay.item[0], dest[1] - lay.item[1] - 0.03])]
 
     def _script_clear(self, rng: np.random.Generator, depth) -> None:
-        n = self.n
+        sec = lambda lo, hi: self.seconds(rng, lo, hi)  # noqa: E731
         n_centre = int(rng.integers(2, 5))
         # Alternate sides so both hands have something to clear.
         centre: list[tuple[float, float]] = []
@@ -161,30 +205,35 @@ class _InteractionClip:
             h = self.hands[name]
             mine = [i for i in idx if (self.objects[i].x >= 0.5) == (sign > 0)]
             mine.sort(key=lambda i: math.hypot(self.objects[i].x - h.rest[0], self.objects[i].y - h.rest[1]))
-            t = self.reach if name == "my_right" else self.cue + float(rng.uniform(0.0, 0.08)) * n
+            t = self.reach if name == "my_right" else self.cue + sec(0.0, 0.4)
             if not mine:
                 ends.append(t)
                 continue
-            self.wobble_keys += [(t, 1.0), (t + 6, 0.35)] if name == "my_right" else []
-            for i in mine[:2]:
+            if name == "my_right":
+                first = self.objects[mine[0]]
+                self.reach = t = max(t, self._give_up_tries(h, rng, (first.x, first.y + 0.03), 0.25))
+                self.wobble_keys += [(t, 1.0), (t + 6, 0.35)]
+            for j, i in enumerate(mine[:2]):
                 o = self.objects[i]
                 grip = np.array([0.0, 0.03])
-                t = h.move(t, max(6.0, float(rng.uniform(0.08, 0.12)) * n), o.x + grip[0], o.y + grip[1], 0.25, "reach")
-                t += max(1.0, float(rng.uniform(0.01, 0.03)) * n)
+                t = h.move(t, sec(0.45, 0.6), o.x + grip[0], o.y + grip[1], 0.25, "reach")
+                t += sec(0.05, 0.15)
+                if j == 0 and self.hold_until is not None:  # the partner stood still: I wait, hand on the object
+                    t = max(t, self.hold_until + self.react())
                 t0 = t
                 gx = 0.5 + sign * float(rng.uniform(0.34, 0.41))
                 gy = float(np.clip(o.y + rng.uniform(-0.04, 0.12), depth(0.2), 0.85))
-                t = h.move(t, max(8.0, float(rng.uniform(0.08, 0.13)) * n), gx + grip[0], gy + grip[1], 0.25, "carry")
+                t = h.move(t, sec(0.5, 0.65), gx + grip[0], gy + grip[1], 0.25, "carry")
                 self.carried[i].append((t0, t, name, -grip))
-                t += max(1.0, float(rng.uniform(0.01, 0.02)) * n)
-            end = h.move(t, max(6.0, float(rng.uniform(0.08, 0.12)) * n), h.rest[0], h.rest[1], h.rest_spread, "return")
+                t += sec(0.05, 0.1)
+            end = h.move(t, sec(0.4, 0.65), h.rest[0], h.rest[1], h.rest_spread, "return")
             if name == "my_right":
                 self.wobble_keys += [(t, 0.35), (end, 1.0)]
             ends.append(end)
         # The partner then puts the heavy box down in the cleared centre.
         lay = partner_layout(replace(self.partner, progress=1.0), self.size)
-        t_put = max(ends) + float(rng.uniform(0.0, 0.04)) * n
-        self.item_keys += [(t_put, [0.0, 0.0]), (t_put + max(8.0, 0.12 * n), [0.0, depth(0.2) - lay.item[1]])]
+        t_put = max(ends) + sec(0.0, 0.25)
+        self.item_keys += [(t_put, [0.0, 0.0]), (t_put + sec(0.5, 0.7), [0.0, depth(0.2) - lay.item[1]])]
         self.wobble_keys.sort(key=lambda k: k[0])
 
     def _distractors(self, rng, depth, count: int, taken: list, side_only: bool = False) -> None:
@@ -203,10 +252,7 @@ class _InteractionClip:
 
     # ------------------------------------------------------------------ evaluation at time t
     def progress(self, t: float) -> float:
-        if t <= self.enter:
-            return 0.0
-        s = min(1.0, (t - self.enter) / (self.cue - self.enter))
-        return float(1.0 - (1.0 - s) ** self.approach_power)
+        return self.walk(t)[0]
 
     def hand_pose(self, name: str, t: float):
         x, y, spread = self.paths[name](t)
@@ -225,9 +271,9 @@ class _InteractionClip:
                     hp = hands[hname] if t < t1 else self.hand_pose(hname, t1)
                     pos = (hp.x + off[0], hp.y + off[1])
             objects.append(o if pos is None else replace(o, x=float(pos[0]), y=float(pos[1])))
-        p = self.progress(t)
+        p, px = self.walk(t)
         dx, dy = self.item_path(t)
-        partner = replace(self.partner, progress=p, item_dx=float(dx), item_dy=float(dy))
+        partner = replace(self.partner, progress=p, x=px, item_dx=float(dx), item_dy=float(dy))
         lay = partner_layout(partner, self.size)
         for name in ("your_left", "your_right"):
             hx, hy, ang, scale = lay.hands[name]
@@ -239,7 +285,7 @@ class _InteractionClip:
         if t < self.enter or p < 0.3:
             phase = "idle"
         elif t < self.cue:
-            phase = "approach"
+            phase = "approach" if self.acts else "pass_by"
         else:
             phase = self.hands["my_right"].phase(t) or ("cue" if t < self.reach else "done")
         gain, tint = self.env.lighting(t)
@@ -248,12 +294,14 @@ class _InteractionClip:
                           phase=phase, info=copy.copy(self.info))
 
 
-def make_interaction_clip(seed: int, task: str, num_frames: int, size: tuple[int, int], fps: int = 30) -> Episode:
+def make_interaction_clip(seed: int, task: str, num_frames: int, size: tuple[int, int], fps: int = 30,
+                          arrives: bool | None = None) -> Episode:
     """A scripted first-person interaction clip (``task`` in ``TASKS``) of ``num_frames`` frames of
-    ``size = (W, H)``; the same arguments give the same clip, frame for frame."""
+    ``size = (W, H)``; the same arguments give the same clip, frame for frame. ``arrives=True`` rules out a
+    partner who passes by (the robot's episodes need one who comes to the table)."""
     if task not in TASKS:
         raise ValueError(f"task {task!r} not in {TASKS}")
     check_clip_args(num_frames, fps)
     episode_size = (int(size[0]), int(size[1]))
-    clip = _InteractionClip(int(seed), task, int(num_frames), episode_size, int(fps))
+    clip = _InteractionClip(int(seed), task, int(num_frames), episode_size, int(fps), arrives=arrives)
     return Episode(clip.state, num_frames, episode_size, seed=int(seed), fps=fps, info=clip.info)

@@ -6,6 +6,7 @@ Layout::
     ROOT/clips/<clip_id>.mp4           any codec OpenCV decodes, or
     ROOT/clips/<clip_id>/frame_%06d.jpg  a frame folder counting from frame_000000.jpg
     ROOT/boxes/<clip_id>.csv           optional, evaluation only: frame,hand,x1,y1,x2,y2
+    ROOT/objects/<clip_id>.csv         optional, probes and evaluation only: frame,object_id,kind,x1,y1,x2,y2
 
 A window for frame t holds frames t-K+1 ... t (oldest first) and the target frame t+Δ (SPEC §1). The authors'
 later code counts Δ from the window's first frame: ``delta_from="window_start"`` selects that reading.
@@ -33,6 +34,7 @@ log = logging.getLogger(__name__)
 
 INDEX_COLUMNS = ("clip_id", "task", "fps", "num_frames")
 BOX_COLUMNS = ("frame", "hand", "x1", "y1", "x2", "y2")
+OBJECT_COLUMNS = ("frame", "object_id", "kind", "x1", "y1", "x2", "y2")
 CLIP_FRAME_NAME = "frame_{:06d}.jpg"
 
 
@@ -85,6 +87,18 @@ def write_index(root: Path, clips: Sequence[ClipInfo]) -> None:
             w.writerow([c.clip_id, c.task, f"{c.fps:g}", c.num_frames])
 
 
+def _box_row(row: dict, path: Path, row_no: int, ints: Sequence[str]) -> tuple[list[float], list[int]]:
+    """The ``x1, y1, x2, y2`` floats and the ``ints`` columns of one CSV row, or a DataFormatError naming the row."""
+    try:
+        box = [float(row[k]) for k in ("x1", "y1", "x2", "y2")]
+        whole = [int(row[k]) for k in ints]
+    except (TypeError, ValueError):
+        raise DataFormatError(path, f"non-numeric value: {row}", f"row {row_no}") from None
+    if not all(np.isfinite(box)):
+        raise DataFormatError(path, "NaN/inf coordinate", f"row {row_no}")
+    return box, whole
+
+
 def read_boxes(path: str | Path) -> dict[int, list[dict]]:
     """``boxes/<clip_id>.csv`` -> {frame: [{"hand", "box": [x1, y1, x2, y2]}]}."""
     path = Path(path)
@@ -94,24 +108,41 @@ def read_boxes(path: str | Path) -> dict[int, list[dict]]:
         for row_no, row in enumerate(reader, start=2):
             if row["hand"] not in HAND_CLASSES:
                 raise DataFormatError(path, f"hand {row['hand']!r} is not one of {HAND_CLASSES}", f"row {row_no}")
-            try:
-                box = [float(row[k]) for k in ("x1", "y1", "x2", "y2")]
-                frame = int(row["frame"])
-            except (TypeError, ValueError):
-                raise DataFormatError(path, f"non-numeric value: {row}", f"row {row_no}") from None
-            if not all(np.isfinite(box)):
-                raise DataFormatError(path, "NaN/inf coordinate", f"row {row_no}")
+            box, (frame,) = _box_row(row, path, row_no, ("frame",))
             out.setdefault(frame, []).append({"hand": row["hand"], "box": box})
     return out
 
 
-def write_boxes(path: Path, per_frame: dict[int, list[dict]]) -> None:
+def _write_box_rows(path: Path, columns: Sequence[str], per_frame: dict[int, list[dict]], fields: Sequence[str]):
+    """Write ``columns`` atomically: per frame and item, the frame, the item's ``fields`` and its box (2 decimals)."""
     with atomic_path(path) as tmp, open(tmp, "w", newline="") as f:
         w = csv.writer(f)
-        w.writerow(BOX_COLUMNS)
+        w.writerow(columns)
         for frame in sorted(per_frame):
-            for b in per_frame[frame]:
-                w.writerow([frame, b["hand"], *(f"{v:.2f}" for v in b["box"])])
+            for item in per_frame[frame]:
+                w.writerow([frame, *(item[k] for k in fields), *(f"{v:.2f}" for v in item["box"])])
+
+
+def write_boxes(path: Path, per_frame: dict[int, list[dict]]) -> None:
+    _write_box_rows(path, BOX_COLUMNS, per_frame, ("hand",))
+
+
+def read_objects(path: str | Path) -> dict[int, list[dict]]:
+    """``objects/<clip_id>.csv`` -> {frame: [{"object_id": int, "kind": str, "box": [x1, y1, x2, y2]}]}."""
+    path = Path(path)
+    out: dict[int, list[dict]] = {}
+    with open(path, newline="") as f:
+        reader = _checked_reader(f, path, OBJECT_COLUMNS)
+        for row_no, row in enumerate(reader, start=2):
+            box, (frame, oid) = _box_row(row, path, row_no, ("frame", "object_id"))
+            if not row["kind"]:
+                raise DataFormatError(path, "empty kind", f"row {row_no}")
+            out.setdefault(frame, []).append({"object_id": oid, "kind": row["kind"], "box": box})
+    return out
+
+
+def write_objects(path: Path, per_frame: dict[int, list[dict]]) -> None:
+    _write_box_rows(path, OBJECT_COLUMNS, per_frame, ("object_id", "kind"))
 
 
 # ----------------------------------------------------------------------------------------------------- decoding
