@@ -238,9 +238,9 @@ def test_show_draws_the_paper_colours(tiny_data, tmp_path):
 
 def test_videos_hold_the_objects_boxes_the_probe_reads(tmp_path):
     """``objects/<clip_id>.csv`` (SPEC §3) gives each table object's box per frame, as the world draws it; the
-    probe's in-memory labels (:func:`ego_lightning.world.probe.world_labels`) are the same rows."""
+    probe's in-memory labels (:func:`ego_lightning.data.probe.world_labels`) are the same rows."""
+    from ego_lightning.data.probe import labels_from_rows, world_labels
     from ego_lightning.world import make_interaction_clip
-    from ego_lightning.world.probe import labels_from_rows, world_labels
 
     root = synthetic.generate("videos", "tiny", 3, tmp_path)
     sc = synthetic._scale_dict("tiny", "videos")

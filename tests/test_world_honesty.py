@@ -1,7 +1,7 @@
 """The interaction clips are honest (SPEC §3): my right hand's future is told by the context and by the recent
 motion, not by one frame of my hands alone.
 
-:mod:`ego_lightning.world.probe` fits a ridge regression and a two-layer MLP that predict my_right's box centre
+:mod:`ego_lightning.data.probe` fits a ridge regression and a two-layer MLP that predict my_right's box centre
 30 frames ahead from the observable boxes only (``boxes/`` and ``objects/`` rows of SPEC §2.2, built by the same
 row builders as the dataset writer; nothing is rendered), on the first 100 default-scale clips of data seed 0
 (70 training, 30 held-out clips). Errors are mean pixel distances in the 1280x720 plane (SPEC §5).
@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import pytest
 
-from ego_lightning.world.probe import probe, report, world_labels
+from ego_lightning.data.probe import probe, report, world_labels
 
 CLIPS = 100
 

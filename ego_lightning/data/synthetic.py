@@ -140,7 +140,7 @@ def write_egohands(out: Path, scale: dict, seed: int) -> None:
 
 def clip_specs(scale: dict, seed: int) -> list[tuple[str, str, int, int]]:
     """``(clip_id, task, num_frames, clip_seed)`` of each interaction clip :func:`write_videos` writes for
-    ``scale`` and ``seed``: the probe (:mod:`ego_lightning.world.probe`) labels the same clips without drawing."""
+    ``scale`` and ``seed``: the probe (:mod:`ego_lightning.data.probe`) labels the same clips without drawing."""
     lo, hi = scale["videos"]["clip_frames"]
     rng = np.random.default_rng([seed, 2])
     specs = []

@@ -1,9 +1,10 @@
 """Probes of the world's predictability: how well can my right hand be told 30 frames ahead, and from what.
 
-    python -m ego_lightning.world.probe [--scale default] [--clips 200] [--history 1 5 10] [--root DIR]
+    python -m ego_lightning.data.probe [--scale default] [--clips 200] [--history 1 5 10] [--root DIR]
 
 The probes read only what a dataset's files hold: the hands' boxes of ``boxes/<clip_id>.csv`` and the table
-objects' boxes of ``objects/<clip_id>.csv`` (SPEC §2.2), never the world's hidden state. Without ``--root`` they
+objects' boxes of ``objects/<clip_id>.csv`` (SPEC §2.2, §3), never the world's hidden state; so the probe is a data
+tool (the world layer reads no dataset), and ``--root`` probes any folder in that format. Without ``--root`` they
 label the clips ``make train`` writes for ``--scale`` (the same seeds and lengths, :func:`clip_specs`) through
 the same row builders as the writer, without drawing a pixel. Clips are split by clip: every clip whose index
 ends in 0, 1 or 2 is held out (both tasks alike).
@@ -36,6 +37,8 @@ from pathlib import Path
 import numpy as np
 
 from ego_lightning.classes import HAND_CLASSES, REFERENCE_SIZE
+from ego_lightning.data.formats import videos as vd
+from ego_lightning.data.synthetic import _boxes_of, _scale_dict, clip_specs, objects_of
 
 DELTA = 30
 FIRST_T = 9                 # every K is judged on the same windows: the first ends at frame 9
@@ -91,8 +94,6 @@ def labels_from_rows(clip_id: str, task: str, num_frames: int, boxes: dict[int, 
 def world_labels(scale: str = "default", seed: int = 0, clips: int | None = None) -> list[ClipLabels]:
     """The labels of the interaction clips ``make train`` writes for ``scale`` and data ``seed`` (the first
     ``clips`` of them), built by the writer's own row builders from the world's annotations (nothing drawn)."""
-    from ego_lightning.data.formats.videos import BOX_COLUMNS  # noqa: F401 - the rows below are that format's
-    from ego_lightning.data.synthetic import _boxes_of, _scale_dict, clip_specs, objects_of
     from ego_lightning.world.tasks import make_interaction_clip
 
     sc = _scale_dict(scale, "videos")
@@ -112,8 +113,6 @@ def world_labels(scale: str = "default", seed: int = 0, clips: int | None = None
 def folder_labels(root: str | Path, size: tuple[int, int]) -> list[ClipLabels]:
     """The labels of an interaction-video folder (SPEC §2.2) whose clips have ``boxes/`` and ``objects/`` files;
     ``size``: the clips' frame size (W, H)."""
-    from ego_lightning.data.formats import videos as vd
-
     root = Path(root)
     out = []
     for info in vd.read_index(root):
@@ -352,7 +351,7 @@ def report(results: Sequence[dict]) -> str:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m ego_lightning.world.probe", description=__doc__.split("\n\n")[0])
+    ap = argparse.ArgumentParser(prog="python -m ego_lightning.data.probe", description=__doc__.split("\n\n")[0])
     ap.add_argument("--scale", default="default", help="the scale whose interaction clips are probed")
     ap.add_argument("--seed", type=int, default=0, help="the data seed of those clips")
     ap.add_argument("--clips", type=int, default=None, help="probe only the first N clips (default: all)")
@@ -364,8 +363,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--json", default=None, help="also write the numbers to this JSON file")
     args = ap.parse_args(argv)
     if args.root:
-        from ego_lightning.data.synthetic import _scale_dict
-
         size = tuple(args.image_size or _scale_dict(args.scale, "videos")["image_size"])
         clips = folder_labels(args.root, size)[:args.clips]
         source = args.root
