@@ -236,7 +236,7 @@ def test_show_draws_the_paper_colours(tiny_data, tmp_path):
     assert tuple(out[5, 10]) == HAND_COLORS_RGB["my_right"] == (0, 0, 255)
 
 
-def test_videos_hold_the_objects_boxes_the_probe_reads(tmp_path):
+def test_videos_hold_the_objects_boxes_the_probe_reads(tmp_path, capsys):
     """``objects/<clip_id>.csv`` (SPEC §3) gives each table object's box per frame, as the world draws it; the
     probe's in-memory labels (:func:`ego_lightning.data.probe.world_labels`) are the same rows."""
     from ego_lightning.data.probe import labels_from_rows, world_labels
@@ -260,6 +260,12 @@ def test_videos_hold_the_objects_boxes_the_probe_reads(tmp_path):
     in_memory = world_labels(sc, 3, clips=2)[1]
     np.testing.assert_allclose(from_files.hands, in_memory.hands, atol=0.2)  # the CSV keeps 2 decimals
     assert from_files.objects[n - 1].keys() == in_memory.objects[n - 1].keys()
+    # The probe CLI reads such a folder as a user's own would be read.
+    from ego_lightning.data.probe import main
+
+    assert main(["--root", str(root), "--scale", "tiny", "--history", "1", "3", "--probes", "ridge"]) == 0
+    out = capsys.readouterr().out
+    assert "7 training / 5 held-out clips" in out and "ridge  objects" in out
 
 
 def test_a_bad_objects_csv_names_the_file_and_the_field(tmp_path):
