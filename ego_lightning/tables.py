@@ -76,8 +76,31 @@ def build_tables(results: list[dict]) -> dict:
     refs = [r["references"]["no_motion"]["metrics"] for rs in by_exp.values() for r in rs]
     rows["No-motion reference"] = {k: _avg([m[k] for m in refs]) for k in KEYS} | {"seeds": []} if refs else None
     gains = {label: _gains([r for e in exps for r in by_exp.get(e, [])]) for label, exps in PAPER_ROWS}
-    return {"tables_i_iii": rows, "gain_over_no_motion": gains,
+    paired = {f"{a} vs {b}": p for a, b in PAIRED if (p := _paired(by_exp.get(a, []), by_exp.get(b, [])))}
+    return {"tables_i_iii": rows, "gain_over_no_motion": gains, "paired_by_seed": paired,
             "runs": {e: [r["_path"] for r in rs] for e, rs in by_exp.items()}}
+
+
+PAIRED = (("k10", "k1"), ("k5", "k1"), ("k10", "k5"))
+"""Experiments compared seed by seed: a seed's runs share the hand network, the data and the test clips."""
+
+
+def _paired(runs_a: list[dict], runs_b: list[dict]) -> dict | None:
+    """Per metric of :data:`GAIN_KEYS`, over the seeds both experiments ran: the signed difference a − b (positive:
+    a is better) per seed, its mean and standard deviation over seeds, and in how many seeds a is better."""
+    b_of = {r.get("seed"): r for r in runs_b}
+    pairs = sorted(((r.get("seed"), r, b_of[r.get("seed")]) for r in runs_a if r.get("seed") in b_of),
+                   key=lambda p: p[0])
+    if not pairs:
+        return None
+    out = {}
+    for key, sign in GAIN_KEYS.items():
+        d = {seed: sign * (ra["metrics"][key]["mean"] - rb["metrics"][key]["mean"]) for seed, ra, rb in pairs}
+        v = list(d.values())
+        mean = sum(v) / len(v)
+        std = math.sqrt(sum((x - mean) ** 2 for x in v) / (len(v) - 1)) if len(v) > 1 else None
+        out[key] = {"per_seed": d, "mean": mean, "std": std, "wins": sum(x > 0 for x in v), "seeds": len(v)}
+    return out
 
 
 def _gains(runs: list[dict]) -> dict | None:
@@ -119,6 +142,19 @@ def format_tables(tables: dict) -> str:
             cells = [f"{g[k]['mean']:+.2f} [{g[k]['min']:+.2f}; {g[k]['wins']}/{g[k]['runs']}]" if k in g else "n/a"
                      for k in GAIN_KEYS]
             lines.append(f"{label:32s} | " + " | ".join(f"{c:>28s}" for c in cells))
+    paired = tables.get("paired_by_seed") or {}
+    if paired:
+        lines += ["", "Paired by seed (the same hand network, data and test clips; positive: the first is better): "
+                  "mean ± std over seeds [seeds where the first is better / seeds]; per seed",
+                  f"{'experiments':32s} | " + " | ".join(f"{k:>40s}" for k in GAIN_KEYS)]
+        for label, pr in paired.items():
+            cells = []
+            for k in GAIN_KEYS:
+                c = pr[k]
+                spread = f" ± {c['std']:.2f}" if c["std"] is not None else ""
+                seeds = " ".join(f"{v:+.2f}" for v in c["per_seed"].values())
+                cells.append(f"{c['mean']:+.2f}{spread} [{c['wins']}/{c['seeds']}] ({seeds})")
+            lines.append(f"{label:32s} | " + " | ".join(f"{c:>40s}" for c in cells))
     return "\n".join(lines)
 
 

@@ -47,3 +47,20 @@ def test_gain_table_signs_distances_and_counts_the_runs_that_gain(tmp_path):
 
 def test_cli_refuses_a_missing_folder(tmp_path, capsys):
     assert tables.main(["--outputs", str(tmp_path / "nope")]) == 2
+
+
+def test_k_runs_are_compared_seed_by_seed(tmp_path):
+    """K=10 against K=1 only on the seeds both ran (the same hand network and test clips); distances signed so that
+    positive means K=10 is better."""
+    write(tmp_path / "a", "k10", 0, 50.0, 100)
+    write(tmp_path / "b", "k1", 0, 45.0, 100)
+    write(tmp_path / "c", "k10", 1, 40.0, 100)
+    write(tmp_path / "d", "k1", 1, 41.0, 100)
+    write(tmp_path / "e", "k10", 2, 99.0, 100)  # no K=1 of seed 2: not paired
+    built = tables.build_tables(tables.find_results(tmp_path))
+    p = built["paired_by_seed"]["k10 vs k1"]
+    assert p["f_measure"]["per_seed"] == {0: 5.0, 1: -1.0} and p["f_measure"]["wins"] == 1
+    assert p["dist_all"]["per_seed"] == {0: -5.0, 1: 1.0}
+    assert abs(p["f_measure"]["mean"] - 2.0) < 1e-9 and abs(p["f_measure"]["std"] - 4.242640687) < 1e-6
+    assert "k5 vs k1" not in built["paired_by_seed"]
+    assert "+2.00 ± 4.24 [1/2] (+5.00 -1.00)" in tables.format_tables(built)
