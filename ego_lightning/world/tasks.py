@@ -2,11 +2,11 @@
 
 World version 2. The partner enters from the top and walks to the table in one of the ways of
 :mod:`ego_lightning.world.partner` (direct at a drawn speed, hesitant, turning back once, or passing by), so one
-frame does not tell how soon, or whether, they arrive, nor where they will stand. When they arrive (the *cue*)
-and after a short random reaction my hands act (reach, carry / push, return; durations in seconds, so a long
-clip is not a slow one); when they pass by, my hands only idle. Reaching out and coming back follow the same
-line, so they look alike in one frame. What my right hand does one second later is told by the partner's
-recent motion and the objects, more than by my own hands.
+frame does not tell how soon, or whether, they arrive, nor where they will stand. When a coming partner is close
+(the *cue*), after a short reaction, my hands act (reach, carry / push, return; durations in seconds, so a long
+clip is not a slow one); they wait while the partner stands, and give up when the partner turns away.
+Reaching out and coming back follow the same line, so they look alike in one frame. What my right hand does one
+second later is told by the partner's recent motion and the objects, more than by my own hands.
 """
 
 from __future__ import annotations
@@ -81,7 +81,7 @@ class _InteractionClip:
         depth = lambda f: far + f * (1.0 - far)
         # --- the partner's walk: enters at `enter`, arrives (the cue) at `arrival`, or passes by
         self.walk = PartnerWalk(rng_for(seed, "walk", task), n, fps, arrives=arrives)
-        self.enter, self.cue = self.walk.enter, self.walk.arrival
+        self.enter = self.walk.enter
         self.partner_x = self.walk.stand_x
         carry = "box" if task == "clear_table" else "pan"
         item_rgb = tuple(int(v) for v in (rng.uniform([160, 115, 70], [195, 150, 100]) if carry == "box"
@@ -98,14 +98,14 @@ class _InteractionClip:
         self.objects: list[SceneObject] = []
         self.carried: list[list[tuple[float, float, str, np.ndarray]]] = []  # per object: (t0, t1, hand, offset)
         self.item_keys = [(0.0, [0.0, 0.0])]
-        self.react = lambda: self.seconds(rng, 0.0, 0.1)  # noqa: E731
+        self.react = self.seconds(0.0, 0.1)  # my reaction time, frames
         # My tries (SPEC §3): given up when the partner turns back; the last one, if the partner arrives, is done.
         tries = self.walk.attempts()
         self.acts = bool(tries) and tries[-1][1] is None
         self.given_up = [tr for tr in tries if tr[1] is not None]
         final = tries[-1] if self.acts else (10.0 * n, None, None)
         self.cue, self.hold_until = final[0], final[2]
-        self.reach = self.cue + self.react()
+        self.reach = self.cue + self.react
         if task == "clear_table":
             self._script_clear(rng, depth)
         else:
@@ -120,25 +120,22 @@ class _InteractionClip:
                      "action_end_frame": round(end) if end is not None else None,
                      "partner_x": round(self.partner_x, 4)}
 
-    def seconds(self, rng: np.random.Generator, lo: float, hi: float) -> float:
+    def seconds(self, lo: float, hi: float) -> float:
         """A duration of my hands, in frames: the middle of [lo, hi] seconds. My movements keep one pace in every
-        clip, so what varies between clips is where the objects are and how the partner comes (``rng`` is kept
-        for a drawn pace)."""
+        clip, so what varies between clips is where the objects are and how the partner comes."""
         return 0.5 * (lo + hi) * self.fps
 
     # ------------------------------------------------------------------ scripts
-    def _give_up_tries(self, h: _HandScript, rng: np.random.Generator, target: tuple[float, float],
-                       spread: float) -> float:
+    def _give_up_tries(self, h: _HandScript, target: tuple[float, float], spread: float) -> float:
         """My hand ``h`` reaches for ``target`` at each try the partner turns back from and goes back to rest when
         they do (the way back follows the way out). Returns when ``h`` is free for the next try."""
         free = 0.0
         for go, abort, _ in self.given_up:
-            t = max(free, go + self.react())
-            end = h.move(t, self.seconds(rng, 0.55, 0.75), target[0], target[1], spread, "reach")
-            back = max(t + 1.0, abort + self.react())
+            t = max(free, go + self.react)
+            h.move(t, self.seconds(0.55, 0.75), target[0], target[1], spread, "reach")
+            back = max(t + 1.0, abort + self.react)
             h.cut(back)
-            free = h.move(max(back, min(end, back)), self.seconds(rng, 0.45, 0.7), h.rest[0], h.rest[1],
-                          h.rest_spread, "return")
+            free = h.move(back, self.seconds(0.45, 0.7), h.rest[0], h.rest[1], h.rest_spread, "return")
         return free
 
     def _add_object(self, o: SceneObject) -> int:
@@ -161,15 +158,15 @@ class _InteractionClip:
         rim_y = 0.5 * trivet.size * depth_scale(self.look, ty) * foreshortening(self.look, ty) * uy
         # Palm behind the trivet (camera side), fingers over its near rim.
         grip = np.array([0.0, rim_y + 0.3 * my_scale(self.look, self.me, ty) * uy])
-        sec = lambda lo, hi: self.seconds(rng, lo, hi)  # noqa: E731
-        free = self._give_up_tries(h, rng, (tx + grip[0], ty + grip[1]), 0.75)
+        sec = self.seconds
+        free = self._give_up_tries(h, (tx + grip[0], ty + grip[1]), 0.75)
         self.reach = max(self.reach, free)
         t = self.reach
         t = h.move(t, sec(0.55, 0.75), tx + grip[0], ty + grip[1], 0.75, "reach")
         self.wobble_keys += [(self.reach, 1.0), (self.reach + 6, 0.35)]
         t += sec(0.05, 0.15)
         if self.hold_until is not None:  # the partner stood still: I wait with my hand on the trivet
-            t = max(t, self.hold_until + self.react())
+            t = max(t, self.hold_until + self.react)
         t0 = t
         t = h.move(t, sec(0.8, 1.0), dest[0] + grip[0], dest[1] + grip[1], 0.8, "push")
         self.carried[ti].append((t0, t, "my_right", -grip))
@@ -183,7 +180,7 @@ class _InteractionClip:
                            (t_put + sec(0.5, 0.7), [dest[0] - lay.item[0], dest[1] - lay.item[1] - 0.03])]
 
     def _script_clear(self, rng: np.random.Generator, depth) -> None:
-        sec = lambda lo, hi: self.seconds(rng, lo, hi)  # noqa: E731
+        sec = self.seconds
         n_centre = int(rng.integers(2, 5))
         # Alternate sides so both hands have something to clear.
         centre: list[tuple[float, float]] = []
@@ -211,7 +208,7 @@ class _InteractionClip:
                 continue
             if name == "my_right":
                 first = self.objects[mine[0]]
-                self.reach = t = max(t, self._give_up_tries(h, rng, (first.x, first.y + 0.03), 0.25))
+                self.reach = t = max(t, self._give_up_tries(h, (first.x, first.y + 0.03), 0.25))
                 self.wobble_keys += [(t, 1.0), (t + 6, 0.35)]
             for j, i in enumerate(mine[:2]):
                 o = self.objects[i]
@@ -219,7 +216,7 @@ class _InteractionClip:
                 t = h.move(t, sec(0.45, 0.6), o.x + grip[0], o.y + grip[1], 0.25, "reach")
                 t += sec(0.05, 0.15)
                 if j == 0 and self.hold_until is not None:  # the partner stood still: I wait, hand on the object
-                    t = max(t, self.hold_until + self.react())
+                    t = max(t, self.hold_until + self.react)
                 t0 = t
                 gx = 0.5 + sign * float(rng.uniform(0.34, 0.41))
                 gy = float(np.clip(o.y + rng.uniform(-0.04, 0.12), depth(0.2), 0.85))
