@@ -61,6 +61,54 @@ def test_output_depends_on_every_input_frame_oldest_first():
     assert torch.equal(res(x), x[:, -1])  # residual adds the newest map (the last of the window)
 
 
+def _moving_blobs(n: int, k: int, delta: int, seed: int):
+    """Feature windows of one blob per sample crossing the map at its own speed: ``(x [n, k, 1, H, W], y)``."""
+    g = torch.Generator().manual_seed(seed)
+    cols = torch.arange(W_F, dtype=torch.float32)
+    start = torch.rand(n, generator=g) * 2 + 1
+    speed = (torch.rand(n, generator=g) - 0.5) * 0.6
+    def at(t):  # [n, 1, H, W]: a blob of one row at column start + speed * t
+        c = (start + speed * t)[:, None]
+        row = torch.exp(-0.5 * ((cols[None] - c) / 0.7) ** 2)
+        return row[:, None, None, :].expand(n, 1, H_F, W_F).clone()
+    x = torch.stack([at(t) for t in range(k)], 1)
+    return x, at(k - 1 + delta)
+
+
+@pytest.mark.parametrize("options", [{}, {"motion": True, "frame_channels": 2}])
+def test_r_uses_the_older_frames_to_tell_the_speed(options):
+    """A blob's speed is seen only over the window: with K=3, r (residual) learns where it will be far better than
+    with K=1, with or without the motion input and the shared per-frame conv."""
+    losses = {}
+    for k in (1, 3):
+        torch.manual_seed(0)
+        r = FutureRegressor(1, k, hidden=32, num_convs=2, wide=32, width=1.0, residual=True, **options)
+        opt = torch.optim.Adam(r.parameters(), lr=3e-3)
+        for step in range(150):
+            x, y = _moving_blobs(32, k, 2, step)
+            loss = squared_l2(r(x), y)
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+        with torch.no_grad():
+            x, y = _moving_blobs(256, k, 2, 10_000)  # held-out blobs
+            losses[k] = float(squared_l2(r(x), y))
+    assert losses[3] < 0.7 * losses[1], losses  # an r blind to the older frames scores alike at both K
+
+
+def test_motion_input_is_the_change_to_the_newest_frame():
+    r = FutureRegressor(C_F, 3, width=0.0625, motion=True)
+    x = torch.rand(2, 3, C_F, H_F, W_F)
+    frames = r.frames_in(x.flatten(1, 2)).view(2, 3, C_F, H_F, W_F)
+    assert torch.allclose(frames[:, 0], x[:, 2] - x[:, 0]) and torch.equal(frames[:, 2], x[:, 2])
+    still = x[:, 2:].expand(2, 3, C_F, H_F, W_F)
+    assert float(r.frames_in(still.flatten(1, 2))[:, : 2 * C_F].abs().max()) == 0.0  # a still scene: zeros
+    shared = FutureRegressor(C_F, 3, width=0.0625, frame_channels=2)
+    assert shared.frames_in(x.flatten(1, 2)).shape == (2, 6, H_F, W_F) and shared.body[0].in_channels == 6
+    with pytest.raises(ValueError, match="frame_channels"):
+        FutureRegressor(C_F, 3, frame_channels=0)
+
+
 def test_bad_config_and_input_are_clear_errors():
     with pytest.raises(ValueError, match="wide_kernel"):
         FutureRegressor(C_F, 2, wide_kernel="13x13")

@@ -123,7 +123,8 @@ def test_polygon_is_exactly_the_drawn_hand():
             hands = {k: (None if h is None
                          else dataclasses.replace(h, skin=green, sleeve=(0, 0, 255), bare_forearm=0.0))
                      for k, h in st.hands.items()}
-            fr = render_state(dataclasses.replace(st, hands=hands, noise=0.0, blur=0.0, light_gain=1.0,
+            # no table objects: a green book would count as hand
+            fr = render_state(dataclasses.replace(st, hands=hands, objects=[], noise=0.0, blur=0.0, light_gain=1.0,
                                                   light_tint=(1.0, 1.0, 1.0)), size)
             img = fr.image.astype(int)
             drawn = (img[..., 1] > 150) & (img[..., 0] < 110) & (img[..., 2] < 110)
@@ -186,7 +187,7 @@ def test_partner_grows_and_cue_inside_clip():
         info = ep.info
         assert info["approach"] != "pass_by"
         assert 0 < info["cue_frame"] <= info["reach_frame"] < info["action_end_frame"]
-        assert info["reach_frame"] < 0.75 * n  # my action starts inside the clip, short ones included
+        assert info["reach_frame"] < 0.8 * n  # my action starts inside the clip, short ones included
         assert ep.annotation(0).context["partner"] is None
         scales = [ep.annotation(t).context["partner"] for t in range(n)]
         seen = [t for t, p in enumerate(scales) if p is not None]
@@ -236,20 +237,27 @@ def test_approaches_vary_and_one_frame_does_not_tell_whether_the_partner_comes_o
     assert found >= 2
 
 
-def test_my_hand_gives_up_when_the_partner_turns_away():
-    """A partner who comes past the go point and then passes by: my right hand goes out, then back to rest."""
-    seen = []
-    for s in range(80):
-        ep = make_interaction_clip(s, "push_trivet", 220, SIZE)
-        clip = ep._state_fn.__self__
-        if ep.info["approach"] != "pass_by" or not clip.given_up:
-            continue
-        assert ep.info["cue_frame"] is None and ep.info["action_end_frame"] is None
+def test_my_hands_wait_while_the_partner_stops_short_or_turns_away():
+    """Stops and turns come before the go point: my right hand stays at rest until a coming partner passes it, later
+    than the stop or the turn for a hesitant or returning partner, and for good when the partner passes by."""
+    from ego_lightning.world.partner import GO_PROGRESS
+
+    seen = set()
+    for s in range(40):
+        ep = make_interaction_clip(s, TASKS[s % 2], 220, SIZE)
+        walk = ep._state_fn.__self__.walk
+        kind, reach = ep.info["approach"], ep.info["reach_frame"]
+        assert (reach is None) == (kind == "pass_by")
         xs = np.array([ep.annotation(t).polygons["my_right"].mean(0) for t in range(220)])
-        far = np.linalg.norm(xs - xs[0], axis=1)
-        assert far[-1] < 0.05 * SIZE[0]  # back at rest
-        seen.append(far.max())
-    assert len(seen) >= 3 and max(seen) > 0.08 * SIZE[0], seen
+        still = np.linalg.norm(xs - xs[0], axis=1)[: 220 if reach is None else reach]
+        assert still.max() < 0.04 * SIZE[0], (s, kind)
+        prog = np.array([walk(t)[0] for t in range(220)])
+        assert prog.max() < GO_PROGRESS or kind != "pass_by"
+        if kind in ("hesitant", "return"):
+            stop = int(np.argmax((prog[1:] <= prog[:-1] + 1e-6) & (prog[1:] > 0.55)))
+            assert prog[stop] < GO_PROGRESS and stop < ep.info["cue_frame"], (s, kind)
+            seen.add(kind)
+    assert seen == {"hesitant", "return"}
 
 
 def test_push_trivet_moves_trivet_to_partner_and_clear_table_clears_centre():
@@ -261,7 +269,7 @@ def test_push_trivet_moves_trivet_to_partner_and_clear_table_clears_centre():
         partner = last["partner"]
         assert tri1["y"] < tri0["y"] - 0.08 * SIZE[1]
         assert abs(tri1["x"] - partner["x"]) < abs(tri0["x"] - partner["x"]) + 0.05 * SIZE[0]
-        assert abs(tri1["x"] / SIZE[0] - ep.info["partner_x"]) < 0.08  # where the partner walks to and stays
+        assert abs(tri1["x"] / SIZE[0] - ep.info["partner_x"]) < 0.05  # where the partner heads for and stays
         ep = make_interaction_clip(seed, "clear_table", 150, SIZE, arrives=True)
         xs0 = [o["x"] for o in ep.annotation(0).context["objects"]]
         xs1 = [o["x"] for o in ep.annotation(149).context["objects"]]

@@ -14,7 +14,8 @@ t + Δ (Δ = 30), in 1280×720 pixels. The inputs, relative to my right hand at 
 
 * ``hands``: my two hands' boxes (centre offset, size, present) in each of the K frames;
 * ``partner``: also the partner's hand boxes at t and a summary of them over the window (:func:`partner_summary`:
-  where their hands are and how fast they move, as radial bases and their products);
+  where their hands are and how fast they move, over the window and over its newer half, as radial bases and their
+  products);
 * ``objects``: also the object my right hand goes for as the boxes show it (a trivet, else the nearest object on
   the right; :func:`target_rows`) times that summary, and the three objects nearest my right hand;
 * ``partner_history``: ``partner`` with my hands seen at frame t only: does the partner's motion alone tell?
@@ -153,14 +154,15 @@ def _rbf(v: float, centres: np.ndarray, width: float) -> np.ndarray:
     return np.exp(-0.5 * ((v - centres) / width) ** 2)
 
 
-PARTNER_Y = np.linspace(0.0, 450.0, 7)      # the partner's hands' mean centre height (1280x720 px): how far they are
-PARTNER_VY = np.array([-12.0, -6.0, -2.5, 0.0, 2.5, 6.0, 12.0])  # its change per frame: coming, standing, going
+PARTNER_Y = np.linspace(0.0, 450.0, 10)     # the partner's hands' mean centre height (1280x720 px): how far they are
+PARTNER_VY = np.array([-12.0, -6.0, -3.0, -1.5, 0.0, 1.5, 3.0, 6.0, 12.0])  # per frame: coming, standing, going
 
 
 def partner_summary(hands: np.ndarray, t0: int, t: int) -> np.ndarray:
     """*When*, from the partner's hand boxes: in view or not, where their hands are at ``t`` (mean centre and box
-    height) and how they moved since ``t0`` (per frame; zero when ``t0 == t``), as radial bases of the height and its
-    speed and their products, so a linear probe can read "near and coming fast" apart from "near and leaving"."""
+    height), how they moved since ``t0`` and over the window's newer half (per frame; zero when ``t0 == t``: the two
+    tell a partner slowing to a stop from one walking on), as radial bases of the height and its speed and their
+    products, so a linear probe can read "near and coming fast" apart from "near and leaving"."""
     idx = [HAND_CLASSES.index(n) for n in YOUR]
 
     def at(f: int) -> np.ndarray | None:
@@ -168,12 +170,17 @@ def partner_summary(hands: np.ndarray, t0: int, t: int) -> np.ndarray:
         seen = h[:, 4] > 0
         return None if not seen.any() else h[seen, :4].mean(0)
 
-    now, old = at(t), at(t0)
+    now, old, mid = at(t), at(t0), at((t0 + t + 1) // 2)
     if now is None:
-        return np.zeros(3 + 4 + len(PARTNER_Y) + len(PARTNER_VY) + len(PARTNER_Y) * len(PARTNER_VY))
-    vel = (now - old) / (t - t0) if (old is not None and t > t0) else np.zeros(4)
-    ry, rv = _rbf(now[1], PARTNER_Y, 60.0), _rbf(vel[1], PARTNER_VY, 2.5)
-    return np.concatenate([[1.0, now[0] / 100, now[1] / 100], vel / 10, ry, rv, np.outer(ry, rv).ravel()])
+        return np.zeros(3 + 8 + 2 * len(PARTNER_VY) + len(PARTNER_Y) * (1 + 2 * len(PARTNER_VY)))
+
+    def speed(a: np.ndarray | None, ta: int) -> np.ndarray:
+        return (now - a) / (t - ta) if (a is not None and t > ta) else np.zeros(4)
+
+    vel, late = speed(old, t0), speed(mid, (t0 + t + 1) // 2)
+    ry, rv, rl = _rbf(now[1], PARTNER_Y, 40.0), _rbf(vel[1], PARTNER_VY, 1.5), _rbf(late[1], PARTNER_VY, 1.5)
+    return np.concatenate([[1.0, now[0] / 100, now[1] / 100], vel / 10, late / 10, ry, rv, rl,
+                           np.outer(ry, rv).ravel(), np.outer(ry, rl).ravel()])
 
 
 def target_rows(objects: list[dict[int, tuple]], t0: int, t: int, here: np.ndarray, when: np.ndarray) -> np.ndarray:
@@ -265,9 +272,10 @@ def fit_ridge(x: np.ndarray, y: np.ndarray, groups: np.ndarray | None = None, la
 
 
 def fit_mlp(x: np.ndarray, y: np.ndarray, groups: np.ndarray, hidden: int = 128, epochs: int = 40,
-            seed: int = 0):
+            seed: int = 0, batch: int = 256, patience: int = 6):
     """A two-layer MLP (``hidden`` ReLU units) on standardised ``x``, Adam with weight decay, early-stopped on
-    the windows of 15 % of the clips in ``groups``; returns the predictor."""
+    the windows of 15 % of the clips in ``groups`` (and stopped ``patience`` epochs after its best); returns the
+    predictor."""
     import torch
 
     g = torch.Generator().manual_seed(seed)
@@ -278,13 +286,15 @@ def fit_mlp(x: np.ndarray, y: np.ndarray, groups: np.ndarray, hidden: int = 128,
     yt = torch.as_tensor(y / ys, dtype=torch.float32)
     torch.manual_seed(seed)
     net = torch.nn.Sequential(torch.nn.Linear(x.shape[1], hidden), torch.nn.ReLU(), torch.nn.Linear(hidden, 2))
-    opt = torch.optim.AdamW(net.parameters(), lr=1e-3, weight_decay=1e-2)
+    opt = torch.optim.AdamW(net.parameters(), lr=2e-3, weight_decay=1e-2)
     tr = torch.as_tensor(np.flatnonzero(~val))
     va = torch.as_tensor(np.flatnonzero(val))
-    best, best_state = float("inf"), None
-    for _ in range(epochs):
+    best, best_state, best_epoch = float("inf"), None, 0
+    for epoch in range(epochs):
+        if epoch - best_epoch > patience:
+            break
         net.train()
-        for idx in tr[torch.randperm(len(tr), generator=g)].split(128):
+        for idx in tr[torch.randperm(len(tr), generator=g)].split(batch):
             loss = torch.linalg.vector_norm(net(xt[idx]) - yt[idx], dim=1).mean()
             opt.zero_grad()
             loss.backward()
@@ -293,7 +303,7 @@ def fit_mlp(x: np.ndarray, y: np.ndarray, groups: np.ndarray, hidden: int = 128,
         with torch.no_grad():
             v = float(torch.linalg.vector_norm(net(xt[va]) - yt[va], dim=1).mean())
         if v < best:
-            best, best_state = v, {k: t.clone() for k, t in net.state_dict().items()}
+            best, best_state, best_epoch = v, {k: t.clone() for k, t in net.state_dict().items()}, epoch
     net.load_state_dict(best_state)
 
     def predict(x2: np.ndarray) -> np.ndarray:

@@ -11,12 +11,19 @@ ReLU output, but the authors' last layer is linear). ``width`` multiplies ``hidd
 preset), never the output, which must equal the hand network's bottleneck ``C_F``.
 
 ``residual=True`` (off by default; not in the paper) predicts F_t + r(·) instead of r(·).
+
+Two options (off by default; not in the paper) give the first layer the K frames in a form it can use from few
+clips: ``motion=True`` feeds the changes F_t − F_{t−j} (j = K−1 … 1) beside F_t instead of the older maps, so a
+still scene is zeros and motion stands out; ``frame_channels=c`` first maps every frame's C_F channels to c by one
+1×1 conv shared by all frames, so the first 5×5 layer sees K·c channels, and K=10 costs little more to learn than
+K=1.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
 
+import torch
 from torch import Tensor, nn
 
 WIDE_KERNELS = ("dense", "dilated")
@@ -37,6 +44,8 @@ class FutureRegressor(nn.Module):
         width: multiplier on ``hidden`` and ``wide``.
         batch_norm: BatchNorm after each hidden conv (not in the paper).
         residual: predict the change from the newest input map.
+        motion: feed the older frames as their changes to the newest, F_t − F_{t−j}.
+        frame_channels: channels of a 1×1 conv shared by every frame before the first layer (None: no such conv).
     """
 
     def __init__(
@@ -51,6 +60,8 @@ class FutureRegressor(nn.Module):
         width: float = 1.0,
         batch_norm: bool = False,
         residual: bool = False,
+        motion: bool = False,
+        frame_channels: int | None = None,
     ):
         super().__init__()
         if int(k) < 1:
@@ -62,12 +73,15 @@ class FutureRegressor(nn.Module):
         if int(num_convs) < 1:
             raise ValueError(f"model.regressor.num_convs must be >= 1, got {num_convs}")
         self.feature_channels, self.k = int(feature_channels), int(k)
-        self.residual = bool(residual)
+        self.residual, self.motion = bool(residual), bool(motion)
+        if frame_channels is not None and int(frame_channels) < 1:
+            raise ValueError(f"model.regressor.frame_channels must be >= 1 or null, got {frame_channels}")
+        self.frame_proj = None if frame_channels is None else nn.Conv2d(self.feature_channels, int(frame_channels), 1)
         self.wide_kernel = wide_kernel
         hid, wid = _scaled(hidden, width), _scaled(wide, width)
         self.hidden_channels, self.wide_channels = hid, wid
         layers: list[nn.Module] = []
-        cin = self.k * self.feature_channels
+        cin = self.k * (self.feature_channels if frame_channels is None else int(frame_channels))
         for _ in range(int(num_convs)):
             layers += _block(nn.Conv2d(cin, hid, kernel_size, padding=kernel_size // 2, bias=not batch_norm), hid,
                              batch_norm)
@@ -89,10 +103,22 @@ class FutureRegressor(nn.Module):
                 f"r expects [B, K*C_F = {self.k}*{self.feature_channels}, H, W] (or [B, K, C_F, H, W]), "
                 f"got {tuple(x.shape)}"
             )
-        y = self.out(self.body(x))
+        newest = x[:, -self.feature_channels:]
+        y = self.out(self.body(self.frames_in(x)))
         if self.residual:
-            y = y + x[:, -self.feature_channels:]
+            y = y + newest
         return y
+
+    def frames_in(self, x: Tensor) -> Tensor:
+        """The first layer's input from ``x`` ``[B, K·C_F, H, W]``: the older maps as changes to the newest
+        (``motion``), then every frame through the shared 1×1 conv (``frame_channels``)."""
+        b, _, h, w = x.shape
+        frames = x.view(b, self.k, self.feature_channels, h, w)
+        if self.motion and self.k > 1:
+            frames = torch.cat([frames[:, -1:] - frames[:, :-1], frames[:, -1:]], dim=1)
+        if self.frame_proj is not None:
+            frames = self.frame_proj(frames.flatten(0, 1)).view(b, self.k, -1, h, w)
+        return frames.flatten(1, 2)
 
 
 def _block(layer: nn.Module, channels: int, batch_norm: bool) -> list[nn.Module]:

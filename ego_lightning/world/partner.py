@@ -8,14 +8,15 @@ eased by minimum jerk, so the partner slows to a stop at every keyframe. One of 
 * ``return``: part of the way, then a turn back towards the door, then a second approach to the table;
 * ``pass_by``: part of the way, then away out of view: the partner never arrives.
 
-My hands go for the task when a partner coming to the table passes :data:`GO_PROGRESS`, wait while the partner
-stands and give up, back to rest, when the partner turns away (:meth:`PartnerWalk.attempts`), so what my hands do
-next follows the partner's recent motion.
+Stops and turns come before :data:`GO_PROGRESS`, and my hands go for the task when a partner coming to the table
+passes it (:meth:`PartnerWalk.go_frame`): a partner slowing to a stop, or turning away, at the same place and size
+as one walking on, is told apart only by how they moved over the last frames, so what my hands do next follows the
+partner's recent motion.
 
-In one frame a partner at progress p looks the same whether they come, stand or go, and ``x`` drifts from where
-they enter to where they will stand (``final_x``, the trivet's destination), so only the recent frames tell how
-soon (and whether) they arrive and where they are heading. Times are in frames at the clip's fps; the walk is
-compressed, never cut, to leave my action time inside short clips.
+In one frame a partner at progress p looks the same whether they come, stand or go, and ``x`` moves from where
+they enter towards where they will stand (``final_x``, the trivet's destination) in step with their progress, so
+only the recent frames tell how soon (and whether) they arrive and where they are heading. Times are in frames at
+the clip's fps; the walk is compressed, never cut, to leave my action time inside short clips.
 """
 
 from __future__ import annotations
@@ -25,12 +26,14 @@ import numpy as np
 from .motion import Path
 
 APPROACHES = ("direct", "hesitant", "return", "pass_by")
-APPROACH_P = (0.25, 0.25, 0.25, 0.25)
+APPROACH_P = (0.15, 0.35, 0.35, 0.15)
 START_PROGRESS = 0.3
 """Where the walk starts: just above the frame, so the partner is in view for most of the approach."""
 GO_PROGRESS = 0.85
-"""My hands start for the partner when the partner, coming to the table, gets this far (:meth:`PartnerWalk.attempts`);
+"""My hands start for the partner when the partner, coming to the table, gets this far (:meth:`PartnerWalk.go_frame`);
 the partner's hands come into view at about 0.45, so their approach is seen for a while before my hands go."""
+TURN_PROGRESS = (0.6, 0.8)
+"""Where a hesitant partner stops and where one who turns back or passes by turns: short of GO_PROGRESS."""
 ACTION_SECONDS = 3.2
 """The partner's entry is drawn so that this much time is left after the walk where the clip allows."""
 ACTION_ROOM = 0.42
@@ -41,9 +44,9 @@ class PartnerWalk:
     """Keyframed ``(progress, x)`` of one partner.
 
     ``kind``: one of :data:`APPROACHES`; ``enter``: the frame the walk starts; ``arrival``: the frame they reach
-    the table (None for ``pass_by``); ``final_x``: where they reach the table (for ``pass_by``, where they
-    would have); ``stand_x``: where they then walk to along the table's edge and stay; ``arrives``: True forces
-    an approach that ends at the table (the robot's episodes).
+    the table (None for ``pass_by``); ``final_x``: where they reach the table and stay (for ``pass_by``, where
+    they would have), the point they head for from the door; ``arrives``: True forces an
+    approach that ends at the table (the robot's episodes).
     """
 
     def __init__(self, rng: np.random.Generator, n: int, fps: float, arrives: bool | None = None) -> None:
@@ -58,16 +61,16 @@ class PartnerWalk:
         # (duration of the move into the key, progress at the key, x at the key); a pause is a repeated key
         keys: list[tuple[float, float, float]] = []
         if self.kind == "direct":
-            keys += [(sec(1.2, 3.2), 1.0, self.final_x)]
+            keys += [(sec(1.6, 3.6), 1.0, self.final_x)]
         elif self.kind == "hesitant":
-            ph = float(rng.uniform(0.7, 0.95))
-            keys += [(sec(0.8, 1.8), ph, x_at(ph)), (sec(0.3, 1.3), ph, x_at(ph)), (sec(0.4, 1.2), 1.0, self.final_x)]
+            ph = float(rng.uniform(*TURN_PROGRESS))
+            keys += [(sec(0.8, 1.8), ph, x_at(ph)), (sec(0.5, 1.5), ph, x_at(ph)), (sec(0.4, 1.2), 1.0, self.final_x)]
         elif self.kind == "return":
-            ph, pr = float(rng.uniform(0.75, 0.97)), float(rng.uniform(0.0, 0.45))
+            ph, pr = float(rng.uniform(*TURN_PROGRESS)), float(rng.uniform(0.0, 0.45))
             keys += [(sec(0.9, 1.8), ph, x_at(ph)), (sec(0.0, 0.5), ph, x_at(ph)),
                      (sec(0.5, 1.2), pr, x_at(pr)), (sec(0.1, 0.8), pr, x_at(pr)), (sec(0.6, 1.4), 1.0, self.final_x)]
         else:  # pass_by: part of the way, then off to a side and out of view
-            ph = float(rng.uniform(0.75, 0.97))
+            ph = float(rng.uniform(*TURN_PROGRESS))
             away = x_at(ph) + float(rng.choice([-1.0, 1.0]) * rng.uniform(0.05, 0.2))
             keys += [(sec(0.9, 1.9), ph, x_at(ph)), (sec(0.0, 0.6), ph, x_at(ph)), (sec(0.6, 1.4), 0.0, away)]
         walk = sum(k[0] for k in keys)
@@ -87,33 +90,19 @@ class PartnerWalk:
         self._times, self._progress = list(times), [v[0] for v in values]
         self.arrival = None if self.kind == "pass_by" else t
         self.leave = t if self.kind == "pass_by" else None
-        # At the table the partner walks on along its edge, to where they put their load down (``stand_x``).
-        side = float(rng.choice([-1.0, 1.0]))
-        self.stand_x = float(np.clip(self.final_x + side * rng.uniform(0.06, 0.2), 0.3, 0.7))
-        if self.arrival is not None:
-            start = t + sec(0.0, 0.3)
-            times += [start, start + sec(1.0, 2.0)]
-            values += [[1.0, self.final_x], [1.0, self.stand_x]]
         self.path = Path(times, values)
 
-    def attempts(self) -> list[tuple[float, float | None, float | None]]:
-        """My hands' tries, in order: ``(go, abort, hold_until)`` frames. ``go``: the partner, coming, passes
-        :data:`GO_PROGRESS`; ``abort``: they turn back before arriving (None: they arrive); ``hold_until``: they
-        stopped past GO_PROGRESS and walk on from there (None: no such stop)."""
-        out: list[list] = []
+    def go_frame(self) -> float | None:
+        """The frame the partner, coming to the table, passes :data:`GO_PROGRESS` (None: they never do). Stops and
+        turns come before it, so a partner past it arrives."""
         ts, ps = self._times, self._progress
         for i in range(len(ts) - 1):
             p0, p1 = ps[i], ps[i + 1]
-            if p1 > p0 and p0 < GO_PROGRESS <= p1:
+            if p0 < GO_PROGRESS <= p1:
                 s = np.linspace(0.0, 1.0, 401)
                 frac = s ** 3 * (10 - 15 * s + 6 * s ** 2)  # the path's minimum-jerk easing
-                k = int(np.argmax(p0 + (p1 - p0) * frac >= GO_PROGRESS))
-                out.append([ts[i] + s[k] * (ts[i + 1] - ts[i]), None, None])
-            elif p1 < p0 and p0 >= GO_PROGRESS and out and out[-1][1] is None:
-                out[-1][1] = ts[i]
-            elif p1 > p0 and p0 >= GO_PROGRESS and out and out[-1][1] is None and ts[i] > out[-1][0]:
-                out[-1][2] = ts[i]
-        return [tuple(a) for a in out]
+                return ts[i] + s[int(np.argmax(p0 + (p1 - p0) * frac >= GO_PROGRESS))] * (ts[i + 1] - ts[i])
+        return None
 
     def __call__(self, t: float) -> tuple[float, float]:
         """``(progress, x)`` at frame ``t``."""

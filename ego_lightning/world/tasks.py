@@ -2,9 +2,9 @@
 
 World version 2. The partner enters from the top and walks to the table in one of the ways of
 :mod:`ego_lightning.world.partner` (direct at a drawn speed, hesitant, turning back once, or passing by), so one
-frame does not tell how soon, or whether, they arrive, nor where they will stand. When a coming partner is close
+frame does not tell how soon, or whether, they arrive, nor where they head for. When a coming partner is close
 (the *cue*), after a short reaction, my hands act (reach, carry / push, return; durations in seconds, so a long
-clip is not a slow one); they wait while the partner stands, and give up when the partner turns away.
+clip is not a slow one); they stay at rest while the partner stops short of the go point or turns away.
 Reaching out and coming back follow the same line, so they look alike in one frame. What my right hand does one
 second later is told by the partner's recent motion and the objects, more than by my own hands.
 """
@@ -46,15 +46,6 @@ class _HandScript:
         self.segments.append((t0, t0 + dur, phase))
         return t0 + dur
 
-    def cut(self, t: float) -> None:
-        """Stop the last segment at ``t`` (where it has got to by then): a move given up half way."""
-        if t >= self.keys[-1][0]:
-            return
-        where = self.path()(t)
-        self.keys = [k for k in self.keys if k[0] < t] + [(t, [float(v) for v in where])]
-        a, _, name = self.segments[-1]
-        self.segments[-1] = (a, t, name)
-
     def path(self) -> Path:
         return Path([k[0] for k in self.keys], [k[1] for k in self.keys])
 
@@ -82,7 +73,7 @@ class _InteractionClip:
         # --- the partner's walk: enters at `enter`, arrives (the cue) at `arrival`, or passes by
         self.walk = PartnerWalk(rng_for(seed, "walk", task), n, fps, arrives=arrives)
         self.enter = self.walk.enter
-        self.partner_x = self.walk.stand_x
+        self.partner_x = self.walk.final_x
         carry = "box" if task == "clear_table" else "pan"
         item_rgb = tuple(int(v) for v in (rng.uniform([160, 115, 70], [195, 150, 100]) if carry == "box"
                                           else rng.uniform([70, 70, 75], [110, 100, 100])))
@@ -91,20 +82,19 @@ class _InteractionClip:
                                     item_rgb=item_rgb)
         self.partner_bare = float(rng.uniform(0.2, 0.6))
         # --- my hands at rest
-        rest = {"my_left": (float(rng.uniform(0.24, 0.36)), float(rng.uniform(0.82, 0.9))),
-                "my_right": (float(rng.uniform(0.64, 0.76)), float(rng.uniform(0.82, 0.9)))}
+        # where my hands rest, and come back to after each move
+        rest = {"my_left": (float(rng.uniform(0.27, 0.33)), float(rng.uniform(0.84, 0.88))),
+                "my_right": (float(rng.uniform(0.67, 0.73)), float(rng.uniform(0.84, 0.88)))}
         self.hands = {k: _HandScript(v, float(rng.uniform(0.35, 0.65))) for k, v in rest.items()}
         self.wobble_keys = [(0.0, 1.0)]
         self.objects: list[SceneObject] = []
         self.carried: list[list[tuple[float, float, str, np.ndarray]]] = []  # per object: (t0, t1, hand, offset)
         self.item_keys = [(0.0, [0.0, 0.0])]
-        self.react = self.seconds(0.0, 0.1)  # my reaction time, frames
-        # My tries (SPEC §3): given up when the partner turns back; the last one, if the partner arrives, is done.
-        tries = self.walk.attempts()
-        self.acts = bool(tries) and tries[-1][1] is None
-        self.given_up = [tr for tr in tries if tr[1] is not None]
-        final = tries[-1] if self.acts else (10.0 * n, None, None)
-        self.cue, self.hold_until = final[0], final[2]
+        self.react = self.seconds(0.4, 0.6)  # my reaction time to the cue, frames
+        # My hands go (SPEC §3) when the partner, coming to the table, passes the go point; never if they pass by.
+        go = self.walk.go_frame()
+        self.acts = go is not None
+        self.cue = go if self.acts else 10.0 * n
         self.reach = self.cue + self.react
         if task == "clear_table":
             self._script_clear(rng, depth)
@@ -126,18 +116,6 @@ class _InteractionClip:
         return 0.5 * (lo + hi) * self.fps
 
     # ------------------------------------------------------------------ scripts
-    def _give_up_tries(self, h: _HandScript, target: tuple[float, float], spread: float) -> float:
-        """My hand ``h`` reaches for ``target`` at each try the partner turns back from and goes back to rest when
-        they do (the way back follows the way out). Returns when ``h`` is free for the next try."""
-        free = 0.0
-        for go, abort, _ in self.given_up:
-            t = max(free, go + self.react)
-            h.move(t, self.seconds(0.55, 0.75), target[0], target[1], spread, "reach")
-            back = max(t + 1.0, abort + self.react)
-            h.cut(back)
-            free = h.move(back, self.seconds(0.45, 0.7), h.rest[0], h.rest[1], h.rest_spread, "return")
-        return free
-
     def _add_object(self, o: SceneObject) -> int:
         self.objects.append(o)
         self.carried.append([])
@@ -149,8 +127,8 @@ class _InteractionClip:
                                             else rng.uniform([80, 80, 85], [130, 130, 135])))
         ti = self._add_object(random_table_object(rng, "trivet", tx, ty, trivet_rgb))
         trivet = self.objects[ti]
-        # Where the trivet should go: in front of the partner, near the far edge.
-        dest = (self.partner_x + float(rng.uniform(-0.05, 0.05)), depth(float(rng.uniform(0.08, 0.16))))
+        # Where the trivet should go: in front of where the partner heads for, near the far edge.
+        dest = (self.partner_x, depth(0.12))
         self._distractors(rng, depth, int(rng.integers(1, 6)), taken=[(tx, ty), dest,
                                                                       ((tx + dest[0]) / 2, (ty + dest[1]) / 2)])
         h = self.hands["my_right"]
@@ -159,14 +137,10 @@ class _InteractionClip:
         # Palm behind the trivet (camera side), fingers over its near rim.
         grip = np.array([0.0, rim_y + 0.3 * my_scale(self.look, self.me, ty) * uy])
         sec = self.seconds
-        free = self._give_up_tries(h, (tx + grip[0], ty + grip[1]), 0.75)
-        self.reach = max(self.reach, free)
         t = self.reach
         t = h.move(t, sec(0.55, 0.75), tx + grip[0], ty + grip[1], 0.75, "reach")
         self.wobble_keys += [(self.reach, 1.0), (self.reach + 6, 0.35)]
         t += sec(0.05, 0.15)
-        if self.hold_until is not None:  # the partner stood still: I wait with my hand on the trivet
-            t = max(t, self.hold_until + self.react)
         t0 = t
         t = h.move(t, sec(0.8, 1.0), dest[0] + grip[0], dest[1] + grip[1], 0.8, "push")
         self.carried[ti].append((t0, t, "my_right", -grip))
@@ -202,24 +176,20 @@ class _InteractionClip:
             h = self.hands[name]
             mine = [i for i in idx if (self.objects[i].x >= 0.5) == (sign > 0)]
             mine.sort(key=lambda i: math.hypot(self.objects[i].x - h.rest[0], self.objects[i].y - h.rest[1]))
-            t = self.reach if name == "my_right" else self.cue + sec(0.0, 0.4)
+            t = self.reach if name == "my_right" else self.cue + sec(0.4, 0.8)
             if not mine:
                 ends.append(t)
                 continue
             if name == "my_right":
-                first = self.objects[mine[0]]
-                self.reach = t = max(t, self._give_up_tries(h, (first.x, first.y + 0.03), 0.25))
                 self.wobble_keys += [(t, 1.0), (t + 6, 0.35)]
-            for j, i in enumerate(mine[:2]):
+            for i in mine[:2]:
                 o = self.objects[i]
                 grip = np.array([0.0, 0.03])
                 t = h.move(t, sec(0.45, 0.6), o.x + grip[0], o.y + grip[1], 0.25, "reach")
                 t += sec(0.05, 0.15)
-                if j == 0 and self.hold_until is not None:  # the partner stood still: I wait, hand on the object
-                    t = max(t, self.hold_until + self.react)
                 t0 = t
-                gx = 0.5 + sign * float(rng.uniform(0.34, 0.41))
-                gy = float(np.clip(o.y + rng.uniform(-0.04, 0.12), depth(0.2), 0.85))
+                gx = 0.5 + sign * 0.375  # out of the way, beside where it stood
+                gy = float(np.clip(o.y + 0.04, depth(0.2), 0.85))
                 t = h.move(t, sec(0.5, 0.65), gx + grip[0], gy + grip[1], 0.25, "carry")
                 self.carried[i].append((t0, t, name, -grip))
                 t += sec(0.05, 0.1)

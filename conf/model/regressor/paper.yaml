@@ -8,3 +8,5 @@ wide_kernel: dilated   # dilated: 5x5 with dilation 3 (the authors' code); dense
 width: 1.0
 batch_norm: false
 residual: false        # true: predict F_t + r(.) (not in the paper)
+motion: false          # true: the older frames as their changes to the newest, F_t - F_{t-j} (not in the paper)
+frame_channels: null   # an int: one 1x1 conv shared by every frame first (not in the paper)
