@@ -73,7 +73,10 @@ def rollout(cfg: DictConfig) -> dict:
     res = write_results(out_dir / "results.json", cfg, stage=STAGE, metrics=metrics, metrics_per_class=None,
                         references=None, timing=timer.as_dict(), upstream=upstream, extra=extra)
     for k, v in metrics.items():
-        print(f"{k:<40} {v['mean']:.3f} ± {v['std']:.3f} (n={v['n']})")
+        if v["mean"] is None:  # e.g. no episode long enough for the demonstrator to act: nothing to compare
+            print(f"{k:<40} n/a (no episode gives it)")
+        else:
+            print(f"{k:<40} {v['mean']:.3f} ± {v['std']:.3f} (n={v['n']})")
     if "status" in extra:
         print(extra["status"])
     log.info("results: %s", out_dir / "results.json")

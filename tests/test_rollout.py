@@ -151,7 +151,7 @@ def test_rollout_entry_writes_results(tmp_path):
     from ego_lightning.rollout import rollout
 
     cfg = _rollout_cfg(tmp_path / "hold", ["control=hold", "episodes=1", "videos=1", "scale=tiny",
-                                           "sim.frames.push_trivet=45"])
+                                           "sim.frames.push_trivet=75"])
     res = rollout(cfg)
     saved = json.loads((tmp_path / "hold" / "results.json").read_text())
     assert saved["stage"] == "rollout" and saved["metrics"]["push_trivet/success_rate"]["mean"] == 0.0
@@ -193,7 +193,7 @@ def test_callback_logs_and_reports_and_the_cli_gives_the_same_numbers(tmp_path):
 
     _random_logs(tmp_path)
     cfg = _rollout_cfg(tmp_path / "cli", ["perception=oracle", "control=ours", "episodes=2", "videos=0",
-                                          "sim.image_size=[128,72]", "sim.frames.push_trivet=40",
+                                          "sim.image_size=[128,72]", "sim.frames.push_trivet=75",
                                           f"control_ckpt={tmp_path / 'm.ckpt'}"])
     dm = rl.RobotLogDataModule(root=str(tmp_path), arm="both")
     cb = SimRollout(combinations=[{"name": "Oracle perception + Our control", "perception": "oracle",
@@ -221,7 +221,7 @@ def test_callback_logs_and_reports_and_the_cli_gives_the_same_numbers(tmp_path):
     final = json.loads((tmp_path / "run" / "sim_rollout" / "final.json").read_text())
     assert final == rep["extra"]["sim_rollout"]
     assert final["combinations"]["ssd_future_ours"]["status"].startswith("not yet") and "not yet" in final["table"]
-    assert final["settings"]["image_size"] == [128, 72] and final["settings"]["frames"]["push_trivet"] == 40
+    assert final["settings"]["image_size"] == [128, 72] and final["settings"]["frames"]["push_trivet"] == 75
     assert len(list((tmp_path / "run" / "sim_rollout").glob("*.mp4"))) == 1
 
     # the robot's control from that fit's checkpoint: a plain policy, the same joints as the trained module's

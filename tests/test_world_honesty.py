@@ -11,15 +11,26 @@ objects, and the partner over the last K frames with my hands at frame t only.
 
 from __future__ import annotations
 
+import multiprocessing
+from concurrent.futures import ProcessPoolExecutor
+
 import pytest
 
 from ego_lightning.data.probe import probe, report, world_labels
 
 
+def _probe_one_thread(clips, k: int) -> dict:
+    import torch
+
+    torch.set_num_threads(1)
+    return probe(clips, k)
+
+
 @pytest.fixture(scope="module")
 def results():
     clips = world_labels("default", 0)
-    out = [probe(clips, k) for k in (1, 10)]
+    with ProcessPoolExecutor(2, mp_context=multiprocessing.get_context("spawn")) as pool:  # K=1 and K=10 at once
+        out = list(pool.map(_probe_one_thread, [clips, clips], [1, 10]))
     print(f"\nworld honesty, {len(clips)} default-scale clips:" + report(out))
     return out
 
