@@ -89,7 +89,6 @@ class PartnerWalk:
             values.append([pg, x])
         self._times, self._progress = list(times), [v[0] for v in values]
         self.arrival = None if self.kind == "pass_by" else t
-        self.leave = t if self.kind == "pass_by" else None
         self.path = Path(times, values)
 
     def go_frame(self) -> float | None:
