@@ -75,7 +75,7 @@ def _moving_blobs(n: int, k: int, delta: int, seed: int):
     return x, at(k - 1 + delta)
 
 
-@pytest.mark.parametrize("options", [{}, {"motion": True, "frame_channels": 2}])
+@pytest.mark.parametrize("options", [{}, {"motion": True, "frame_channels": 2, "history_init": "zero"}])
 def test_r_uses_the_older_frames_to_tell_the_speed(options):
     """A blob's speed is seen only over the window: with K=3, r (residual) learns where it will be far better than
     with K=1, with or without the motion input and the shared per-frame conv."""
@@ -103,10 +103,29 @@ def test_motion_input_is_the_change_to_the_newest_frame():
     assert torch.allclose(frames[:, 0], x[:, 2] - x[:, 0]) and torch.equal(frames[:, 2], x[:, 2])
     still = x[:, 2:].expand(2, 3, C_F, H_F, W_F)
     assert float(r.frames_in(still.flatten(1, 2))[:, : 2 * C_F].abs().max()) == 0.0  # a still scene: zeros
-    shared = FutureRegressor(C_F, 3, width=0.0625, frame_channels=2)
-    assert shared.frames_in(x.flatten(1, 2)).shape == (2, 6, H_F, W_F) and shared.body[0].in_channels == 6
+    shared = FutureRegressor(C_F, 3, width=0.0625, frame_channels=2)  # only the older frames are projected
+    fin = shared.frames_in(x.flatten(1, 2))
+    assert fin.shape == (2, 2 * 2 + C_F, H_F, W_F) and shared.body[0].in_channels == 2 * 2 + C_F
+    assert torch.equal(fin[:, -C_F:], x[:, 2])
+    assert FutureRegressor(C_F, 1, width=0.0625, frame_channels=2).body[0].in_channels == C_F  # K=1: plain r
     with pytest.raises(ValueError, match="frame_channels"):
         FutureRegressor(C_F, 3, frame_channels=0)
+
+
+def test_zero_history_init_starts_as_the_k1_network():
+    """history_init="zero": at the start the older frames change nothing, so r's output is F_t's alone."""
+    torch.manual_seed(0)
+    r = FutureRegressor(C_F, 4, width=0.0625, motion=True, frame_channels=3, history_init="zero")
+    x = torch.rand(2, 4, C_F, H_F, W_F)
+    y = x.clone()
+    y[:, :3] = torch.rand(2, 3, C_F, H_F, W_F)  # other older frames, the same newest
+    with torch.no_grad():
+        assert torch.allclose(r(x), r(y))
+    loss = squared_l2(r(x), torch.rand(2, C_F, H_F, W_F))
+    loss.backward()
+    assert float(r.body[0].weight.grad[:, :9].abs().sum()) > 0  # ... but it learns from them
+    with pytest.raises(ValueError, match="history_init"):
+        FutureRegressor(C_F, 2, history_init="ones")
 
 
 def test_bad_config_and_input_are_clear_errors():

@@ -20,3 +20,4 @@ threshold_candidates: null   # null: 0.05, 0.10, ..., 0.95
 figure_examples: 3           # rows of the Fig. 5-like test figure
 figure_inputs: 3             # input frames shown per row (of the K)
 output_dir: ${paths.output_dir}
+head_loss_weight: 0.0        # > 0: add h's disagreement on the predicted and the true future map (not in the paper)

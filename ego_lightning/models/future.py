@@ -5,6 +5,7 @@
     detect   : F [B, C_F, H_F, W_F], each image's (W, H)          →  per image {"boxes" [N, 4] xyxy in that image's
                                                                       pixels, "scores" [N], "labels" [N] in 1..4} (h)
     predict  : window of features                                →  detect(regress(window))
+    head_loss: F̂, F [B, C_F, H_F, W_F]                            →  h's disagreement on the two maps (a scalar)
     step     : one frame (H, W, 3) uint8 RGB or [3, H, W]         →  the future boxes in that frame's pixels, or
                                                                       ``None`` until K frames have been seen
 
@@ -73,6 +74,21 @@ class FutureHandPredictor(nn.Module):
     def predict(self, window: Tensor, image_sizes: Sequence[Sequence[int]] | None = None) -> list[dict[str, Tensor]]:
         """detect(regress(window)): the boxes of frame t+Δ from the features of t-K+1 … t."""
         return self.detect(self.regress(window), image_sizes)
+
+    def head_loss(self, pred: Tensor, target: Tensor) -> Tensor:
+        """How far h's raw outputs on ``pred`` are from h's on ``target`` (both ``[B, C_F, H_F, W_F]``), summed over
+        the default boxes and averaged over the batch: KL(target's class distribution ‖ pred's) plus the target's
+        hand probability (1 − background) times the smooth-L1 distance of the box regressions. No labels: the target
+        is what the frozen h says on the true future map F_{t+Δ}; the gradient reaches ``pred`` only."""
+        with torch.no_grad():
+            want = self.hand_net.head_outputs(target)
+            p_want = want["cls_logits"].float().softmax(-1)  # [B, A, 1 + classes]
+        got = self.hand_net.head_outputs(pred)
+        log_got = got["cls_logits"].float().log_softmax(-1)
+        kl = (p_want * (p_want.clamp_min(1e-8).log() - log_got)).sum(-1)  # [B, A]
+        box = nn.functional.smooth_l1_loss(got["bbox_regression"].float(), want["bbox_regression"].float(),
+                                           reduction="none").sum(-1)
+        return (kl + (1.0 - p_want[..., 0]) * box).sum(1).mean()
 
     @torch.no_grad()
     def predict_frames(self, frames: Tensor) -> list[dict[str, Tensor]]:

@@ -281,6 +281,12 @@ class HandNet(nn.Module):
         anchors = self._default_boxes((int(h), int(w)), [f.shape[-2:] for f in feats], features.shape[0], feats[0])
         return head_outputs, anchors, (int(h), int(w))
 
+    def head_outputs(self, features: Tensor) -> dict[str, Tensor]:
+        """h's raw outputs in the network's plane, without default boxes or post-processing: F ``[B, C_F, H_F, W_F]``
+        → ``{"bbox_regression": [B, A, 4], "cls_logits": [B, A, 5]}``."""
+        w, h = self._size
+        return self.ssd.head(list(self._sources(features, (int(h), int(w))).values()))
+
     def forward(self, images: Tensor) -> list[dict[str, Tensor]]:
         """f(images) = h(g(images)): detections per image, boxes in pixels of the images as given."""
         x, scale = self._prepare(images)

@@ -12,11 +12,13 @@ preset), never the output, which must equal the hand network's bottleneck ``C_F`
 
 ``residual=True`` (off by default; not in the paper) predicts F_t + r(·) instead of r(·).
 
-Two options (off by default; not in the paper) give the first layer the K frames in a form it can use from few
+Three options (off by default; not in the paper) give the first layer the K frames in a form it can use from few
 clips: ``motion=True`` feeds the changes F_t − F_{t−j} (j = K−1 … 1) beside F_t instead of the older maps, so a
-still scene is zeros and motion stands out; ``frame_channels=c`` first maps every frame's C_F channels to c by one
-1×1 conv shared by all frames, so the first 5×5 layer sees K·c channels, and K=10 costs little more to learn than
-K=1.
+still scene is zeros and motion stands out; ``frame_channels=c`` first maps each older frame's C_F channels to c by
+one 1×1 conv shared by the older frames, so the first 5×5 layer sees C_F + (K−1)·c channels and K=10 costs little
+more to learn than K=1; ``history_init="zero"`` starts the first layer's weights on the older frames at zero, so r
+starts as the K=1 network and learns only what the history adds. The newest map F_t always enters whole: K=1 is the
+plain r, and every K sees F_t alike.
 """
 
 from __future__ import annotations
@@ -27,6 +29,7 @@ import torch
 from torch import Tensor, nn
 
 WIDE_KERNELS = ("dense", "dilated")
+HISTORY_INITS = ("default", "zero")
 
 
 def _scaled(c: int, width: float) -> int:
@@ -45,7 +48,9 @@ class FutureRegressor(nn.Module):
         batch_norm: BatchNorm after each hidden conv (not in the paper).
         residual: predict the change from the newest input map.
         motion: feed the older frames as their changes to the newest, F_t − F_{t−j}.
-        frame_channels: channels of a 1×1 conv shared by every frame before the first layer (None: no such conv).
+        frame_channels: channels of a 1×1 conv shared by the older frames before the first layer (None: no such
+            conv).
+        history_init: ``"default"`` (PyTorch's) or ``"zero"``: the first layer's weights on the older frames.
     """
 
     def __init__(
@@ -62,6 +67,7 @@ class FutureRegressor(nn.Module):
         residual: bool = False,
         motion: bool = False,
         frame_channels: int | None = None,
+        history_init: str = "default",
     ):
         super().__init__()
         if int(k) < 1:
@@ -76,12 +82,15 @@ class FutureRegressor(nn.Module):
         self.residual, self.motion = bool(residual), bool(motion)
         if frame_channels is not None and int(frame_channels) < 1:
             raise ValueError(f"model.regressor.frame_channels must be >= 1 or null, got {frame_channels}")
+        if history_init not in HISTORY_INITS:
+            raise ValueError(f"model.regressor.history_init must be one of {HISTORY_INITS}, got {history_init!r}")
         self.frame_proj = None if frame_channels is None else nn.Conv2d(self.feature_channels, int(frame_channels), 1)
+        older = self.feature_channels if frame_channels is None else int(frame_channels)
         self.wide_kernel = wide_kernel
         hid, wid = _scaled(hidden, width), _scaled(wide, width)
         self.hidden_channels, self.wide_channels = hid, wid
         layers: list[nn.Module] = []
-        cin = self.k * (self.feature_channels if frame_channels is None else int(frame_channels))
+        cin = (self.k - 1) * older + self.feature_channels
         for _ in range(int(num_convs)):
             layers += _block(nn.Conv2d(cin, hid, kernel_size, padding=kernel_size // 2, bias=not batch_norm), hid,
                              batch_norm)
@@ -93,6 +102,9 @@ class FutureRegressor(nn.Module):
         layers += _block(wide_conv, wid, batch_norm)
         self.body = nn.Sequential(*layers)
         self.out = nn.Conv2d(wid, self.feature_channels, 1)
+        if history_init == "zero" and self.k > 1:
+            with torch.no_grad():
+                self.body[0].weight[:, : (self.k - 1) * older].zero_()
 
     def forward(self, x: Tensor) -> Tensor:
         """``x``: ``[B, K·C_F, H, W]`` (or ``[B, K, C_F, H, W]``, oldest first) → ``[B, C_F, H, W]``."""
@@ -110,15 +122,18 @@ class FutureRegressor(nn.Module):
         return y
 
     def frames_in(self, x: Tensor) -> Tensor:
-        """The first layer's input from ``x`` ``[B, K·C_F, H, W]``: the older maps as changes to the newest
-        (``motion``), then every frame through the shared 1×1 conv (``frame_channels``)."""
+        """The first layer's input from ``x`` ``[B, K·C_F, H, W]``: the K−1 older maps (as changes to the newest with
+        ``motion``; through the shared 1×1 conv with ``frame_channels``), oldest first, then F_t whole."""
         b, _, h, w = x.shape
-        frames = x.view(b, self.k, self.feature_channels, h, w)
-        if self.motion and self.k > 1:
-            frames = torch.cat([frames[:, -1:] - frames[:, :-1], frames[:, -1:]], dim=1)
+        newest = x[:, -self.feature_channels:]
+        if self.k == 1:
+            return newest
+        older = x[:, : -self.feature_channels].view(b, self.k - 1, self.feature_channels, h, w)
+        if self.motion:
+            older = newest[:, None] - older
         if self.frame_proj is not None:
-            frames = self.frame_proj(frames.flatten(0, 1)).view(b, self.k, -1, h, w)
-        return frames.flatten(1, 2)
+            older = self.frame_proj(older.flatten(0, 1)).view(b, self.k - 1, -1, h, w)
+        return torch.cat([older.flatten(1, 2), newest], dim=1)
 
 
 def _block(layer: nn.Module, channels: int, batch_norm: bool) -> list[nn.Module]:
@@ -150,4 +165,4 @@ def receptive_field(num_convs: int = 7, kernel_size: int = 5) -> int:
     return 1 + num_convs * (kernel_size - 1) + 12
 
 
-__all__: Sequence[str] = ("WIDE_KERNELS", "FutureRegressor", "build_regressor", "receptive_field", "squared_l2")
+__all__: Sequence[str] = ("HISTORY_INITS", "WIDE_KERNELS", "FutureRegressor", "build_regressor", "receptive_field", "squared_l2")

@@ -2,7 +2,9 @@
 
 Trains r on K-windows of cached hand-network features (:mod:`ego_lightning.data.features`): batches
 ``{"inputs": [B, K, C_F, H_F, W_F] (oldest first), "target": [B, C_F, H_F, W_F], ...}``, loss the squared L2
-distance ‖r(F_{t-K+1} … F_t) − F_{t+Δ}‖² (summed over C, H, W; mean over the batch). g and h are frozen and live in
+distance ‖r(F_{t-K+1} … F_t) − F_{t+Δ}‖² (summed over C, H, W; mean over the batch), plus ``head_loss_weight`` ×
+h's disagreement on F̂ and F_{t+Δ} (:meth:`~ego_lightning.models.future.FutureHandPredictor.head_loss`; not in the
+paper, and like the paper's loss it needs no labels: the map's cells that h reads for hands weigh more). g and h are frozen and live in
 the module (``hand_net``), so a regressor checkpoint alone predicts future boxes: Y_{t+Δ} = h(r([g(X_{t-K+1}), …,
 g(X_t)])) (:class:`~ego_lightning.models.future.FutureHandPredictor`, the module's ``predictor``).
 
@@ -74,6 +76,7 @@ class FutureRegressorModule(L.LightningModule):
         score_threshold: fixed threshold for both methods, or null to choose each on the validation clips.
         figure_examples / figure_inputs: rows of the Fig. 5-like figure and input frames shown per row.
         output_dir: where ``predictions/`` and ``figures/`` go (default: the trainer's root dir).
+        head_loss_weight: weight of h's disagreement on F̂ and F_{t+Δ} beside the feature loss (0: the paper's loss).
     """
 
     stage = STAGE
@@ -93,6 +96,7 @@ class FutureRegressorModule(L.LightningModule):
         figure_examples: int = 3,
         figure_inputs: int = 3,
         output_dir: str | None = None,
+        head_loss_weight: float = 0.0,
     ):
         super().__init__()
         regressor, optimizer, scheduler = _plain(regressor), _plain(optimizer), _plain(scheduler)
@@ -110,7 +114,11 @@ class FutureRegressorModule(L.LightningModule):
             "hand_net_config": hand_net_config, "optimizer": optimizer, "scheduler": scheduler,
             "score_threshold": score_threshold, "threshold_candidates": threshold_candidates,
             "figure_examples": figure_examples, "figure_inputs": figure_inputs, "output_dir": output_dir,
+            "head_loss_weight": float(head_loss_weight),
         })
+        if float(head_loss_weight) < 0:
+            raise ValueError(f"model.head_loss_weight must be >= 0, got {head_loss_weight}")
+        self.head_loss_weight = float(head_loss_weight)
         hand_net.requires_grad_(False).eval()
         self.k, self.delta = int(k), int(delta)
         r = build_regressor(hand_net.feature_shape()[0], self.k, regressor)
@@ -143,8 +151,15 @@ class FutureRegressorModule(L.LightningModule):
 
     # ------------------------------------------------------------------------------------------ training
     def training_step(self, batch: Mapping[str, Any], batch_idx: int) -> Tensor:
-        loss = squared_l2(self(batch["inputs"]), batch["target"])
-        self.log("train/loss", loss, on_step=True, on_epoch=True, prog_bar=True, batch_size=len(batch["target"]))
+        pred, target = self(batch["inputs"]), batch["target"]
+        b = len(target)
+        loss = squared_l2(pred, target)
+        self.log("train/loss", loss, on_step=True, on_epoch=True, prog_bar=True, batch_size=b)
+        if self.head_loss_weight > 0:
+            head = self.predictor.head_loss(pred, target.to(pred.dtype))
+            self.log("train/head_loss", head, on_step=False, on_epoch=True, batch_size=b)
+            loss = loss + self.head_loss_weight * head
+            self.log("train/total_loss", loss, on_step=False, on_epoch=True, batch_size=b)
         return loss
 
     def configure_optimizers(self):

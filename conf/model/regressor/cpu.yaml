@@ -9,4 +9,5 @@ width: 0.125
 batch_norm: false
 residual: true         # predict F_{t+Δ} − F_t (not in the paper; without it r loses to no motion, see README)
 motion: true           # the older frames as their changes to the newest, F_t - F_{t-j} (not in the paper)
-frame_channels: 8      # one 1x1 conv shared by every frame first: K=10 feeds 80, not 320, channels (not in the paper)
+frame_channels: 8      # one 1x1 conv shared by the older frames: K=10 feeds 32 + 9*8, not 320, channels (not in the paper)
+history_init: zero     # the first layer starts blind to the older frames: r starts as K=1 (not in the paper)

@@ -9,4 +9,5 @@ width: 1.0
 batch_norm: false
 residual: false        # true: predict F_t + r(.) (not in the paper)
 motion: false          # true: the older frames as their changes to the newest, F_t - F_{t-j} (not in the paper)
-frame_channels: null   # an int: one 1x1 conv shared by every frame first (not in the paper)
+frame_channels: null   # an int: one 1x1 conv shared by the older frames (not in the paper)
+history_init: default  # zero: the first layer starts blind to the older frames (not in the paper)
