@@ -165,4 +165,6 @@ def receptive_field(num_convs: int = 7, kernel_size: int = 5) -> int:
     return 1 + num_convs * (kernel_size - 1) + 12
 
 
-__all__: Sequence[str] = ("HISTORY_INITS", "WIDE_KERNELS", "FutureRegressor", "build_regressor", "receptive_field", "squared_l2")
+__all__: Sequence[str] = (
+    "HISTORY_INITS", "WIDE_KERNELS", "FutureRegressor", "build_regressor", "receptive_field", "squared_l2",
+)

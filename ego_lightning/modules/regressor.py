@@ -4,9 +4,10 @@ Trains r on K-windows of cached hand-network features (:mod:`ego_lightning.data.
 ``{"inputs": [B, K, C_F, H_F, W_F] (oldest first), "target": [B, C_F, H_F, W_F], ...}``, loss the squared L2
 distance ‖r(F_{t-K+1} … F_t) − F_{t+Δ}‖² (summed over C, H, W; mean over the batch), plus ``head_loss_weight`` ×
 h's disagreement on F̂ and F_{t+Δ} (:meth:`~ego_lightning.models.future.FutureHandPredictor.head_loss`; not in the
-paper, and like the paper's loss it needs no labels: the map's cells that h reads for hands weigh more). g and h are frozen and live in
-the module (``hand_net``), so a regressor checkpoint alone predicts future boxes: Y_{t+Δ} = h(r([g(X_{t-K+1}), …,
-g(X_t)])) (:class:`~ego_lightning.models.future.FutureHandPredictor`, the module's ``predictor``).
+paper, and like the paper's loss it needs no labels: the map's cells that h reads for hands weigh more). g and h are
+frozen and live in the module (``hand_net``), so a regressor checkpoint alone predicts future boxes:
+Y_{t+Δ} = h(r([g(X_{t-K+1}), …, g(X_t)])) (:class:`~ego_lightning.models.future.FutureHandPredictor`, the module's
+``predictor``).
 
 Evaluation (SPEC §5) on the clips' ground-truth boxes of t+Δ, for the regressor and for the no-motion reference
 h(F_t) (today's detections used as the future), each with its own score threshold chosen on the validation clips
