@@ -301,3 +301,27 @@ def test_future_hand_predictor_is_h_of_r_of_g_and_warms_up_on_k_real_frames():
     assert p.warming_up and p.step(frames[0].permute(1, 2, 0).numpy()) is None
     with pytest.raises(ValueError, match="K=3"):
         p.predict_frames(torch.zeros(1, 2, 3, 72, 128))
+
+
+def test_head_loss_is_zero_on_the_true_map_and_its_gradient_reaches_the_prediction_only():
+    """The optional head loss compares what the frozen h says on r's map with what it says on the true future map:
+    zero on that map, positive elsewhere, and following its gradient moves h's outputs on the prediction towards
+    h's outputs on the truth."""
+    from ego_lightning.models.future import FutureHandPredictor
+
+    net = make_hand_net(seed=0).requires_grad_(False)
+    c, h, w = net.feature_shape()
+    p = FutureHandPredictor(net, FutureRegressor(c, 2, width=0.0625), 2)
+    torch.manual_seed(1)
+    target = torch.rand(2, c, h, w)
+    assert float(p.head_loss(target, target)) == pytest.approx(0.0, abs=1e-4)
+    pred = torch.rand(2, c, h, w, requires_grad=True)
+    first = p.head_loss(pred, target)
+    assert float(first) > 1e-3
+    opt = torch.optim.Adam([pred], lr=0.05)
+    for _ in range(20):
+        opt.zero_grad()
+        p.head_loss(pred, target).backward()
+        opt.step()
+    assert float(p.head_loss(pred, target)) < 0.5 * float(first)
+    assert all(q.grad is None for q in net.parameters())

@@ -51,15 +51,19 @@ def test_k10_chains_from_nothing_to_results(tiny_pipeline):
 
 
 def test_k1_reuses_the_hand_network_and_the_feature_cache(tiny_pipeline):
+    """... and trains with the optional head loss through the real path (logged beside the paper's loss)."""
     res, root = tiny_pipeline.results, tiny_pipeline.root
     run1 = root / "k1"
-    run_cli("train", ["+experiment=k1", *TINY, "logger=csv", f"hydra.run.dir={run1}"], root)
+    run_cli("train", ["+experiment=k1", *TINY, "logger=csv", "model.head_loss_weight=1.0", f"hydra.run.dir={run1}"],
+            root)
     res1 = json.loads((run1 / "results.json").read_text())
     assert res1["upstream"]["hand_net"]["source"] == "stage_store"
     assert res1["upstream"]["hand_net"]["ckpt"] == tiny_pipeline.hand_net_ckpt
     assert res1["upstream"]["feature_cache"] == {**res["upstream"]["feature_cache"], "reused": True}
     assert res1["timing"]["hand_net_s"] == 0 and res1["timing"]["feature_cache_s"] == 0
     assert res1["extra"]["k"] == 1
+    logged = "".join(p.read_text() for p in run1.rglob("metrics.csv"))
+    assert "train/head_loss" in logged and "train/total_loss" in logged
 
 
 def _metrics(res):

@@ -280,3 +280,43 @@ def test_a_bad_objects_csv_names_the_file_and_the_field(tmp_path):
     path.write_text("frame,object_id,kind,x1,y1,x2,y2\n0,one,cup,1,2,3,4\n")
     with pytest.raises(DataFormatError, match=r"row 2"):
         vd.read_objects(path)
+
+
+def test_the_feature_probe_reads_the_history_in_the_maps_and_names_a_mismatch(tmp_path, capsys):
+    """``probe --features DIR`` reads a feature cache as r sees it, aligned with the boxes: in maps whose level
+    climbs at my right hand's speed (each clip its own speed, and the level its own offset), the changes of K=10
+    tell where the hand will be and F_t alone does not."""
+    import json
+
+    from ego_lightning.data.features import META_NAME
+    from ego_lightning.data.probe import main
+
+    rng = np.random.default_rng(0)
+    size, (c, h, w), n = (160, 90), (2, 9, 16), 80
+    root, cache = tmp_path / "videos", tmp_path / "features"
+    (root / "boxes").mkdir(parents=True)
+    cache.mkdir()
+    infos = []
+    for i in range(30):
+        clip_id, speed, x0 = f"c{i:02d}", rng.uniform(-0.6, 0.6), rng.uniform(20, 140)
+        xs = x0 + speed * np.arange(n)
+        vd.write_boxes(root / "boxes" / f"{clip_id}.csv", {
+            t: [{"hand": "my_right", "box": [x - 8, 60.0, x + 8, 80.0]}] for t, x in enumerate(xs)})
+        level = rng.uniform(-3, 3) + speed * np.arange(n) / 4.0  # [T]
+        f = np.concatenate([np.broadcast_to(level[:, None, None, None], (n, 1, h, w)),
+                            rng.normal(size=(n, c - 1, h, w))], 1)
+        np.save(cache / f"{clip_id}.npy", f.astype(np.float16))
+        infos.append(vd.ClipInfo(clip_id, "push_trivet", 30, n))
+    vd.write_index(root, infos)
+    meta = {"format": "2", "key": "test", "data_root": str(root), "feature_shape": [c, h, w],
+            "clips": {i.clip_id: n for i in infos}}
+    (cache / META_NAME).write_text(json.dumps(meta))
+    args = ["--features", str(cache), "--image-size", *map(str, size), "--history", "1", "10", "--probes", "ridge"]
+    assert main([*args, "--json", str(tmp_path / "p.json")]) == 0
+    assert "from the feature maps of" in capsys.readouterr().out
+    k1, k10 = (r["ridge"]["map"]["all"] for r in json.loads((tmp_path / "p.json").read_text())["results"])
+    assert k10 < 0.5 * k1, (k1, k10)
+    meta["clips"]["c00"] = n - 1  # a cache of other clips than the boxes: a clear error, not silent misalignment
+    (cache / META_NAME).write_text(json.dumps(meta))
+    with pytest.raises(ValueError, match="c00"):
+        main(args)

@@ -26,6 +26,12 @@ distances on the held-out windows: ``all`` windows, ``active`` windows (from the
 the end of my action, or to the clip's end when my hands do not act) and ``idle`` windows (before the partner's
 hands come into view: my idle drift and the camera's shake, and a partner about to appear).
 ``tests/test_world_honesty.py`` asserts SPEC §3's claims on these numbers.
+
+``--features DIR`` probes what r sees instead: the same windows and targets, with inputs read from a feature cache
+of the hand network (F = g(X), :mod:`ego_lightning.data.features`): ``map`` is F_t, and for K > 1 also the changes
+F_t − F_{t−j} for j = K−1 and ⌊(K−1)/2⌋ (r's ``motion`` input), average-pooled over 2×2 cells. If the history helps
+these probes much less than it helps the boxes' probes, F carries little of it; if it helps them and not r, r does
+not learn to use it.
 """
 
 from __future__ import annotations
@@ -46,6 +52,7 @@ FIRST_T = 9                 # every K is judged on the same windows: the first e
 OBJECT_SLOTS = 3
 OBJECT_KINDS = ("cup", "book", "box", "trivet")
 FEATURE_SETS = ("hands", "partner", "objects", "partner_history")
+MAP_SETS = ("map",)
 PROBES = ("ridge", "mlp")
 RIDGE = (1.0, 10.0, 100.0, 1e3, 1e4)
 MY, YOUR = ("my_left", "my_right"), ("your_left", "your_right")
@@ -322,11 +329,15 @@ def split(clips: Sequence[ClipLabels]) -> tuple[list[ClipLabels], list[ClipLabel
 
 
 def probe(clips: Sequence[ClipLabels], k: int, probes: Sequence[str] = PROBES,
-          feature_sets: Sequence[str] = FEATURE_SETS) -> dict:
+          feature_sets: Sequence[str] = FEATURE_SETS, cache=None) -> dict:
     """Held-out errors (1280×720 px) for windows of ``k`` frames: ``{"no_motion": {span: e}, "windows": {span:
-    n}, probe: {feature set: {span: e}}}`` with spans ``all``, ``active``, ``idle``."""
+    n}, probe: {feature set: {span: e}}}`` with spans ``all``, ``active``, ``idle``. With a feature ``cache`` the
+    inputs are its maps (:func:`map_windows`, feature set ``map``) instead of the boxes."""
     train, test = split(clips)
-    tr, te = windows(train, k), windows(test, k)
+    if cache is not None:
+        tr, te, feature_sets = map_windows(train, cache, k), map_windows(test, cache, k), MAP_SETS
+    else:
+        tr, te = windows(train, k), windows(test, k)
     spans = {"all": np.ones(len(te.target), bool), "active": te.active, "idle": te.idle}
     dist = lambda p: np.linalg.norm(p - te.target, axis=1)  # noqa: E731
     out: dict = {"k": k, "windows": {s: int(m.sum()) for s, m in spans.items()},
@@ -343,6 +354,34 @@ def probe(clips: Sequence[ClipLabels], k: int, probes: Sequence[str] = PROBES,
     return out
 
 
+def map_windows(clips: Sequence[ClipLabels], cache, k: int, delta: int = DELTA, pool: int = 2) -> Windows:
+    """:func:`windows`' windows and targets with the ``map`` inputs of a feature cache (:class:`ego_lightning.data.
+    features.FeatureCache` holding every clip): F_t, and for ``k`` > 1 the changes F_t − F_{t−j} (j = k−1 and
+    ⌊(k−1)/2⌋), each average-pooled over ``pool``×``pool`` cells and flattened."""
+    import torch
+
+    r = HAND_CLASSES.index("my_right")
+    lags = sorted({j for j in (k - 1, (k - 1) // 2) if j > 0}, reverse=True)
+    rows, target, active, idle, clip_of = [], [], [], [], []
+    for ci, c in enumerate(clips):
+        if cache.clips.get(c.clip_id) != len(c.hands):
+            raise ValueError(f"feature cache {cache.folder}: clip {c.clip_id!r} has "
+                             f"{cache.clips.get(c.clip_id)} frames of features, its boxes {len(c.hands)}")
+        ts = [t for t in range(max(k, FIRST_T + 1) - 1, len(c.hands) - delta)
+              if c.hands[t, r, 4] and c.hands[t + delta, r, 4]]
+        if not ts:
+            continue
+        f = torch.nn.functional.avg_pool2d(torch.as_tensor(np.asarray(cache.features(c.clip_id), np.float32)),
+                                           pool, ceil_mode=True).flatten(1).numpy()
+        for t in ts:
+            rows.append(np.concatenate([f[t]] + [f[t] - f[t - j] for j in lags]))
+            target.append(c.hands[t + delta, r, :2] - c.hands[t, r, :2])
+            active.append(bool(c.active[t]))
+            idle.append(bool(c.idle[t]))
+            clip_of.append(ci)
+    return Windows({"map": np.array(rows)}, np.array(target), np.array(active), np.array(idle), np.array(clip_of))
+
+
 def report(results: Sequence[dict]) -> str:
     """The probe table: per probe, span and feature set, the error at each K, and K_max / K_min."""
     ks = [r["k"] for r in results]
@@ -355,7 +394,7 @@ def report(results: Sequence[dict]) -> str:
         for name in PROBES:
             if name not in results[0]:
                 continue
-            for fs in (f for f in FEATURE_SETS if f in results[0][name]):
+            for fs in (f for f in FEATURE_SETS + MAP_SETS if f in results[0][name]):
                 e = [r[name][fs][span] for r in results]
                 lines.append(f"  {name:<6} {fs:<16}" + "".join(f"{v:9.1f}" for v in e) + f"{e[-1] / e[0]:10.3f}")
     return "\n".join(lines)
@@ -369,10 +408,18 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--root", default=None, help="an interaction-video folder with boxes/ (and objects/) instead")
     ap.add_argument("--image-size", type=int, nargs=2, default=None, metavar=("W", "H"),
                     help="frame size of --root's clips (default: the scale's image size)")
+    ap.add_argument("--features", default=None,
+                    help="probe a feature cache folder's maps (what r sees); labels from its clips, or from --root")
     ap.add_argument("--history", type=int, nargs="+", default=[1, 5, 10], help="window lengths K to probe")
     ap.add_argument("--probes", nargs="+", default=list(PROBES), choices=PROBES)
     ap.add_argument("--json", default=None, help="also write the numbers to this JSON file")
     args = ap.parse_args(argv)
+    cache = None
+    if args.features:
+        from ego_lightning.data.features import FeatureCache
+
+        cache = FeatureCache(args.features)
+        args.root = args.root or cache.meta["data_root"]
     if args.root:
         size = tuple(args.image_size or _scale_dict(args.scale, "videos")["image_size"])
         clips = folder_labels(args.root, size)[:args.clips]
@@ -381,9 +428,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         clips = world_labels(args.scale, args.seed, args.clips)
         source = f"scale={args.scale} data seed {args.seed}"
     train, test = split(clips)
-    print(f"my_right centre {DELTA} frames ahead, {len(train)} training / {len(test)} held-out clips of {source} "
-          f"({min(len(c.hands) for c in clips)}-{max(len(c.hands) for c in clips)} frames); px in 1280x720")
-    results = [probe(clips, k, args.probes) for k in args.history]
+    inputs = f"the feature maps of {args.features}" if cache else "the boxes"
+    print(f"my_right centre {DELTA} frames ahead from {inputs}, {len(train)} training / {len(test)} held-out clips "
+          f"of {source} ({min(len(c.hands) for c in clips)}-{max(len(c.hands) for c in clips)} frames); "
+          "px in 1280x720")
+    results = [probe(clips, k, args.probes, cache=cache) for k in args.history]
     print(report(results))
     if args.json:
         from ego_lightning.utils.io import atomic_write_json
