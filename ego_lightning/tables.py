@@ -6,7 +6,10 @@ precision / recall / F-measure; Tables II–III: mean pixel distance, all hands 
 reference. Each cell is the mean over that
 experiment's runs (seeds) of the per-run "mean ± std over test clips". A method without runs says "not yet":
 no number is made up. A second table gives each method's gain over the no-motion reference of the same runs (each
-run's reference is judged on that run's test frames), with the worst run and how many runs gain.
+run's reference is judged on that run's test frames), with the worst run and how many runs gain. Then the K
+experiments paired by seed: first their metrics' differences, then their distances on the (frame, class) pairs that
+both runs predict (from the runs' ``predictions/test.jsonl`` and the clips' boxes), since SPEC §5's distances count
+each run on its own pairs and a run that finds more, harder hands pays for them there.
 """
 
 from __future__ import annotations
@@ -77,7 +80,8 @@ def build_tables(results: list[dict]) -> dict:
     rows["No-motion reference"] = {k: _avg([m[k] for m in refs]) for k in KEYS} | {"seeds": []} if refs else None
     gains = {label: _gains([r for e in exps for r in by_exp.get(e, [])]) for label, exps in PAPER_ROWS}
     paired = {f"{a} vs {b}": p for a, b in PAIRED if (p := _paired(by_exp.get(a, []), by_exp.get(b, [])))}
-    return {"tables_i_iii": rows, "gain_over_no_motion": gains, "paired_by_seed": paired,
+    frames = {f"{a} vs {b}": p for a, b in PAIRED if (p := _paired_frames(by_exp.get(a, []), by_exp.get(b, [])))}
+    return {"tables_i_iii": rows, "gain_over_no_motion": gains, "paired_by_seed": paired, "paired_frames": frames,
             "runs": {e: [r["_path"] for r in rs] for e, rs in by_exp.items()}}
 
 
@@ -101,6 +105,50 @@ def _paired(runs_a: list[dict], runs_b: list[dict]) -> dict | None:
         std = math.sqrt(sum((x - mean) ** 2 for x in v) / (len(v) - 1)) if len(v) > 1 else None
         out[key] = {"per_seed": d, "mean": mean, "std": std, "wins": sum(x > 0 for x in v), "seeds": len(v)}
     return out
+
+
+def _ground_truth(res: dict):
+    """A ``(clip_id, frame) -> boxes`` reader of the clips a regressor run was tested on (its feature cache names
+    them), or None when they are not on this machine."""
+    from ego_lightning.data.formats import videos as vd
+
+    features = ((res.get("config") or {}).get("data") or {}).get("features_dir")
+    meta = Path(features or "") / "FEATURES.json"
+    if not features or not meta.is_file():
+        return None
+    boxes_dir = Path(json.loads(meta.read_text())["data_root"]) / "boxes"
+    if not boxes_dir.is_dir():
+        return None
+    cache: dict[str, dict] = {}
+
+    def gt(clip_id: str, frame: int) -> list:
+        if clip_id not in cache:
+            cache[clip_id] = vd.read_boxes(boxes_dir / f"{clip_id}.csv")
+        return cache[clip_id].get(frame, [])
+
+    return gt
+
+
+def _paired_frames(runs_a: list[dict], runs_b: list[dict]) -> dict | None:
+    """Per seed both experiments ran (with predictions and clips on this machine): both runs' distances on the
+    (frame, class) pairs that both predict (:func:`ego_lightning.evaluation.metrics.paired_distances`), for
+    ``dist_all`` and ``dist_right``: ``{seed: {key: {"a", "b", "n"}}}``. The first run's frames must be among the
+    second's (K=10's windows start at frame 9, K=1's at 0)."""
+    from ego_lightning.evaluation.metrics import paired_distances
+    from ego_lightning.evaluation.predictions import read_predictions, records_from_lines
+
+    b_of = {r.get("seed"): r for r in runs_b}
+    out = {}
+    for ra in sorted(runs_a, key=lambda r: str(r.get("seed"))):
+        rb = b_of.get(ra.get("seed"))
+        paths = [Path(((r or {}).get("extra") or {}).get("predictions") or "") for r in (ra, rb)]
+        gt = _ground_truth(ra) if rb is not None else None
+        if gt is None or not all(p.is_file() for p in paths):
+            continue
+        recs = [records_from_lines(read_predictions(p), gt) for p in paths]
+        d = paired_distances(recs[0], recs[1], ("a", "b"))
+        out[ra.get("seed")] = {k: {"a": v["a"]["mean"], "b": v["b"]["mean"], "n": v["a"]["n"]} for k, v in d.items()}
+    return out or None
 
 
 def _gains(runs: list[dict]) -> dict | None:
@@ -155,6 +203,16 @@ def format_tables(tables: dict) -> str:
                 seeds = " ".join(f"{v:+.2f}" for v in c["per_seed"].values())
                 cells.append(f"{c['mean']:+.2f}{spread} [{c['wins']}/{c['seeds']}] ({seeds})")
             lines.append(f"{label:32s} | " + " | ".join(f"{c:>40s}" for c in cells))
+    frames = tables.get("paired_frames") or {}
+    if frames:
+        lines += ["", "Paired frames (each seed's two runs on the (frame, class) pairs both predict): first / second "
+                  "(pairs)",
+                  f"{'experiments':32s} | {'seed':>4s} | {'dist all':>24s} | {'dist right':>24s}"]
+        for label, per_seed in frames.items():
+            for seed, d in per_seed.items():
+                cells = [f"{d[k]['a']:.2f} / {d[k]['b']:.2f} ({d[k]['n']})" if d[k]["n"] else "n/a"
+                         for k in ("dist_all", "dist_right")]
+                lines.append(f"{label:32s} | {seed!s:>4s} | " + " | ".join(f"{c:>24s}" for c in cells))
     return "\n".join(lines)
 
 

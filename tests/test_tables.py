@@ -64,3 +64,37 @@ def test_k_runs_are_compared_seed_by_seed(tmp_path):
     assert abs(p["f_measure"]["mean"] - 2.0) < 1e-9 and abs(p["f_measure"]["std"] - 4.242640687) < 1e-6
     assert "k5 vs k1" not in built["paired_by_seed"]
     assert "+2.00 ± 4.24 [1/2] (+5.00 -1.00)" in tables.format_tables(built)
+
+
+def test_k_runs_are_compared_on_the_frames_both_predict(tmp_path):
+    """The paired-frames section judges both runs of a seed on the (frame, class) pairs both predict, against the
+    clips' boxes that the runs' feature cache names: a run that also finds a far-off hand is not charged for it."""
+    from ego_lightning.data.formats import videos as vd
+
+    boxes = tmp_path / "videos" / "boxes"
+    boxes.mkdir(parents=True)
+    vd.write_boxes(boxes / "c.csv", {f: [{"hand": "my_right", "box": [10.0, 10.0, 20.0, 20.0]},
+                                         {"hand": "my_left", "box": [50.0, 10.0, 60.0, 20.0]}] for f in range(40)})
+    features = tmp_path / "features"
+    features.mkdir()
+    (features / "FEATURES.json").write_text(json.dumps({"data_root": str(tmp_path / "videos")}))
+
+    def run(name, experiment, frames, dx, left):
+        write(tmp_path / name, experiment, 0, 50.0, 100)
+        pred = tmp_path / name / "test.jsonl"
+        lines = [{"clip_id": "c", "frame": f, "target_frame": f + 30, "image_size": [100, 50],
+                  "method": [{"hand": "my_right", "box": [10.0 + dx, 10.0, 20.0 + dx, 20.0], "score": 0.9}]
+                  + ([{"hand": "my_left", "box": [0.0, 30.0, 10.0, 40.0], "score": 0.9}] if left else []),
+                  "no_motion": []} for f in frames]
+        pred.write_text("".join(json.dumps(d) + "\n" for d in lines))
+        res = json.loads((tmp_path / name / "results.json").read_text())
+        res |= {"config": {"data": {"features_dir": str(features)}}, "extra": {"predictions": str(pred)}}
+        (tmp_path / name / "results.json").write_text(json.dumps(res))
+
+    run("a", "k10", range(9, 10), dx=2.0, left=True)   # also predicts my_left, far off: not a pair both have
+    run("b", "k1", range(0, 10), dx=4.0, left=False)
+    built = tables.build_tables(tables.find_results(tmp_path))
+    d = built["paired_frames"]["k10 vs k1"][0]  # distances in 1280x720 px: 2 and 4 px of a 100 px wide frame
+    for key in ("dist_all", "dist_right"):
+        assert d[key]["n"] == 1 and abs(d[key]["a"] - 25.6) < 1e-6 and abs(d[key]["b"] - 51.2) < 1e-6
+    assert "25.60 / 51.20 (1)" in tables.format_tables(built)
