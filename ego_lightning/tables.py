@@ -110,13 +110,14 @@ def _paired(runs_a: list[dict], runs_b: list[dict]) -> dict | None:
 def _ground_truth(res: dict):
     """A ``(clip_id, frame) -> boxes`` reader of the clips a regressor run was tested on (its feature cache names
     them), or None when they are not on this machine."""
+    from ego_lightning.data.features import FeatureCache
     from ego_lightning.data.formats import videos as vd
 
     features = ((res.get("config") or {}).get("data") or {}).get("features_dir")
-    meta = Path(features or "") / "FEATURES.json"
-    if not features or not meta.is_file():
+    try:
+        boxes_dir = Path(FeatureCache(features).meta["data_root"]) / "boxes"
+    except (TypeError, FileNotFoundError, KeyError):
         return None
-    boxes_dir = Path(json.loads(meta.read_text())["data_root"]) / "boxes"
     if not boxes_dir.is_dir():
         return None
     cache: dict[str, dict] = {}

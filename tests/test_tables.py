@@ -77,7 +77,8 @@ def test_k_runs_are_compared_on_the_frames_both_predict(tmp_path):
                                          {"hand": "my_left", "box": [50.0, 10.0, 60.0, 20.0]}] for f in range(40)})
     features = tmp_path / "features"
     features.mkdir()
-    (features / "FEATURES.json").write_text(json.dumps({"data_root": str(tmp_path / "videos")}))
+    (features / "FEATURES.json").write_text(json.dumps({"data_root": str(tmp_path / "videos"), "key": "t",
+                                                      "clips": {"c": 40}, "feature_shape": [1, 1, 1]}))
 
     def run(name, experiment, frames, dx, left):
         write(tmp_path / name, experiment, 0, 50.0, 100)

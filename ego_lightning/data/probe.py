@@ -218,15 +218,20 @@ class Windows:
     clip: np.ndarray
 
 
+def _window_ends(c: ClipLabels, k: int, delta: int) -> list[int]:
+    """The frames t that end a probed window of ``c``: the same first t for every K, my_right in view at t and t+Δ."""
+    r = HAND_CLASSES.index("my_right")
+    return [t for t in range(max(k, FIRST_T + 1) - 1, len(c.hands) - delta)
+            if c.hands[t, r, 4] and c.hands[t + delta, r, 4]]
+
+
 def windows(clips: Sequence[ClipLabels], k: int, delta: int = DELTA) -> Windows:
     """The windows of the last ``k`` frames of every clip where my_right is in view at t and at t + Δ."""
     r = HAND_CLASSES.index("my_right")
     feats: dict[str, list] = {name: [] for name in FEATURE_SETS}
     target, active, idle, clip_of = [], [], [], []
     for ci, c in enumerate(clips):
-        for t in range(max(k, FIRST_T + 1) - 1, len(c.hands) - delta):
-            if not (c.hands[t, r, 4] and c.hands[t + delta, r, 4]):
-                continue
+        for t in _window_ends(c, k, delta):
             here = c.hands[t, r, :2]
             win = c.hands[t - k + 1:t + 1]
             mine = _hand_rows(win, MY, here).ravel()
@@ -367,8 +372,7 @@ def map_windows(clips: Sequence[ClipLabels], cache, k: int, delta: int = DELTA, 
         if cache.clips.get(c.clip_id) != len(c.hands):
             raise ValueError(f"feature cache {cache.folder}: clip {c.clip_id!r} has "
                              f"{cache.clips.get(c.clip_id)} frames of features, its boxes {len(c.hands)}")
-        ts = [t for t in range(max(k, FIRST_T + 1) - 1, len(c.hands) - delta)
-              if c.hands[t, r, 4] and c.hands[t + delta, r, 4]]
+        ts = _window_ends(c, k, delta)
         if not ts:
             continue
         f = torch.nn.functional.avg_pool2d(torch.as_tensor(np.asarray(cache.features(c.clip_id), np.float32)),

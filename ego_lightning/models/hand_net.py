@@ -276,8 +276,7 @@ class HandNet(nn.Module):
         """h without post-processing: ``(head_outputs, default_boxes, (H, W))`` where ``head_outputs`` =
         ``{"bbox_regression": [B, A, 4], "cls_logits": [B, A, 5]}`` and ``default_boxes`` = ``[B] × [A, 4]``."""
         w, h = image_size or self._size
-        feats = list(self._sources(features, (int(h), int(w))).values())
-        head_outputs = self.ssd.head(feats)
+        head_outputs, feats = self._head(features, (int(h), int(w)))
         anchors = self._default_boxes((int(h), int(w)), [f.shape[-2:] for f in feats], features.shape[0], feats[0])
         return head_outputs, anchors, (int(h), int(w))
 
@@ -285,7 +284,11 @@ class HandNet(nn.Module):
         """h's raw outputs in the network's plane, without default boxes or post-processing: F ``[B, C_F, H_F, W_F]``
         → ``{"bbox_regression": [B, A, 4], "cls_logits": [B, A, 5]}``."""
         w, h = self._size
-        return self.ssd.head(list(self._sources(features, (int(h), int(w))).values()))
+        return self._head(features, (int(h), int(w)))[0]
+
+    def _head(self, features: Tensor, hw: tuple[int, int]) -> tuple[dict[str, Tensor], list[Tensor]]:
+        feats = list(self._sources(features, hw).values())
+        return self.ssd.head(feats), feats
 
     def forward(self, images: Tensor) -> list[dict[str, Tensor]]:
         """f(images) = h(g(images)): detections per image, boxes in pixels of the images as given."""
