@@ -22,3 +22,17 @@ episodes: 20
 control_ckpt: null          # from `python -m ego_lightning.train +experiment=manipulation` (or base_control / table4)
 perception_ckpt: null       # from `python -m ego_lightning.train +experiment=k10`
 videos: 2                   # first episodes per task written as mp4 under <run dir>/videos/
+
+# `diagnose=true`: where the closed loop breaks (ego_lightning.sim.diagnose), link by link, instead of one
+# combination: the hand network on the robot camera's frames, the future open loop on the robot camera and on the
+# human clips of the same scripts, then the closed loop of each combination below (ours/base need control_ckpt).
+diagnose: false
+diagnose_settings:
+  every: 10                 # detection scored on every n-th frame (the future link on every frame)
+  combinations:
+    - {name: "Ours", perception: ours, control: ours}
+    - {name: "Our perception + Base control", perception: ours, control: base}
+    - {name: "Our perception + IK", perception: ours, control: ik}
+    - {name: "Oracle perception + Our control", perception: oracle, control: ours}
+    - {name: "Oracle perception + IK", perception: oracle, control: ik}
+    - {name: "Oracle perception + hold still", perception: oracle, control: hold}

@@ -81,13 +81,15 @@ def store_key(cfg: DictConfig, upstream_keys: Mapping[str, str] | None = None) -
     """``{"stage", "key", "deciding", "versions", "upstream"}`` of a run (see the module docstring)."""
     stage, kind = stage_of(cfg), data_kind_of(cfg)
     versions = {kind: data_version(cfg, kind)} if kind else {}
+    extra = ["robot_frames"] if OmegaConf.select(cfg, "data.robot_frames") else []  # always synthetic
+    versions.update({k: kind_version(k) for k in extra})
     scale = _plain(cfg, "scale") or {}
     trainer = _plain(cfg, "trainer") or {}
     deciding = strip_keys({
         "experiment": cfg.get("experiment"),
         "model": _plain(cfg, "model"),
         "data": _plain(cfg, "data"),
-        "scale": {k: scale.get(k) for k in (*COMMON_SCALE_KEYS, stage, kind) if k in scale},
+        "scale": {k: scale.get(k) for k in (*COMMON_SCALE_KEYS, stage, kind, *extra) if k in scale},
         "seed": cfg.get("seed"),
         "data_seed": cfg.get("data_seed"),
         "trainer": {k: trainer.get(k) for k in TRAINER_SCHEDULE_KEYS if k in trainer},

@@ -28,6 +28,81 @@ log = logging.getLogger("ego_lightning.rollout")
 STAGE = "rollout"
 
 
+def _hand_net_threshold(predictor_ckpt: dict) -> float:
+    """The validation threshold of the hand network a regressor checkpoint was trained on (its recorded
+    ``hand_net_ckpt``), or the regressor's no-motion threshold when that file is gone."""
+    from ego_lightning.checkpoints import meta_of, read
+
+    meta = meta_of(predictor_ckpt)
+    path = meta.get("hand_net_ckpt")
+    if path and Path(path).is_file():
+        return float(meta_of(read(path, expect_stage="hand_net")).get("score_threshold", 0.5))
+    log.warning("hand network %s not found: detections use the regressor's no-motion threshold", path)
+    return float(meta.get("no_motion_threshold", meta.get("score_threshold", 0.5)))
+
+
+def diagnose(cfg: DictConfig) -> dict:
+    """``diagnose=true``: where the closed loop breaks (:mod:`ego_lightning.sim.diagnose`), link by link, on
+    ``episodes`` seeded episodes of each task; writes ``diagnosis.json`` and ``diagnosis.md`` in the run directory
+    and prints the tables."""
+    from ego_lightning.checkpoints import manipulation_from, read, regressor_from
+    from ego_lightning.sim.baxter import Baxter
+    from ego_lightning.sim.diagnose import clip_pass, format_report, robot_camera_pass
+    from ego_lightning.sim.evaluate import evaluate, make_combination
+    from ego_lightning.utils.io import atomic_write_json, atomic_write_text
+
+    timer = Timer()
+    out_dir = Path(cfg.paths.output_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    tasks = list(TASKS) if cfg.task == "both" else [str(cfg.task)]
+    if not cfg.get("perception_ckpt"):
+        raise UserError("diagnose=true needs the learned perception: perception_ckpt=<regressor checkpoint>")
+    ckpt = read(cfg.perception_ckpt, expect_stage="regressor")
+    predictor, det_thr = regressor_from(ckpt), _hand_net_threshold(ckpt)
+    d = cfg.diagnose_settings
+    report: dict = {"perception_ckpt": str(cfg.perception_ckpt), "detection_threshold": det_thr,
+                    "future_threshold": predictor.score_threshold, "tasks": tasks, "episodes": int(cfg.episodes),
+                    "seeds": [int(cfg.seed), int(cfg.seed) + int(cfg.episodes) - 1], "every": int(d.every)}
+    robot = Baxter()
+    try:
+        with timer("robot"):
+            report["robot"] = robot_camera_pass(predictor, det_thr, tasks, int(cfg.episodes), int(cfg.seed), cfg.sim,
+                                                every=int(d.every), robot=robot)
+        with timer("clips"):
+            report["clips"] = clip_pass(predictor, det_thr, tasks, int(cfg.episodes), int(cfg.seed), cfg.sim,
+                                        every=int(d.every))
+        policy = manipulation_from(read(cfg.control_ckpt, expect_stage="manipulation")) if cfg.get("control_ckpt") \
+            else None
+        rows = []
+        with timer("closed_loop"):
+            for combo in d.combinations or []:
+                if combo.control in ("ours", "base") and policy is None:
+                    log.warning("%s skipped: control=%s needs control_ckpt", combo.name, combo.control)
+                    continue
+                perception, control = make_combination(combo.perception, combo.control, cfg.sim, policy=policy,
+                                                       predictor=predictor)
+                summary, _, _ = evaluate(perception, control, tasks, int(cfg.episodes), int(cfg.seed), cfg.sim,
+                                         robot=robot, camera=policy.camera if policy is not None else None)
+                row = {"name": combo.name, "tasks": {}}
+                for task in tasks:
+                    prog = "trivet_progress_cm" if task == "push_trivet" else "cleared_fraction"
+                    row["tasks"][task] = {k: summary.get(f"{task}/{m}", {}).get("mean") for k, m in
+                                          (("success_rate", "success_rate"), ("progress", prog),
+                                           ("hand_path_error_px", "hand_path_error_px"))}
+                rows.append(row)
+                print(row)
+        report["closed_loop"] = rows
+    finally:
+        robot.close()
+    report["timing"] = timer.as_dict()
+    atomic_write_json(out_dir / "diagnosis.json", report)
+    text = format_report(report)
+    atomic_write_text(out_dir / "diagnosis.md", text + "\n")
+    print(text)
+    log.info("diagnosis: %s", out_dir / "diagnosis.md")
+    return report
+
+
 def rollout(cfg: DictConfig) -> dict:
     """Run the configured episodes (:func:`ego_lightning.sim.evaluate.evaluate` with the shared ``cfg.sim``
     settings); returns the results dict written to ``results.json``."""
@@ -86,7 +161,7 @@ def rollout(cfg: DictConfig) -> dict:
 @hydra.main(version_base="1.3", config_path="../conf", config_name="rollout")
 def main(cfg: DictConfig) -> None:
     with exit_on_user_error():
-        rollout(cfg)
+        diagnose(cfg) if cfg.get("diagnose") else rollout(cfg)
 
 
 if __name__ == "__main__":

@@ -16,7 +16,7 @@ def pytest_configure(config):
 
 @pytest.fixture(scope="session")
 def tiny_data(tmp_path_factory):
-    """All three synthetic kinds at scale tiny, generated once per test session (data seed 3)."""
+    """All four synthetic kinds at scale tiny, generated once per test session (data seed 3)."""
     from ego_lightning.data.synthetic import generate
 
     out = tmp_path_factory.mktemp("tiny_data")

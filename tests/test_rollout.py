@@ -77,6 +77,48 @@ def test_robot_camera_draws_grippers_as_my_hands(robot):
         scene.close()
 
 
+def test_robot_camera_sees_its_grippers_as_the_clips_show_my_hands(robot):
+    """Along the demonstrator's push and clearing, the drawn grippers point up the picture, as every my_* hand of the
+    interaction clips does (a forearm from below), and the workspace falls where the clips have it: the grippers at
+    rest in the clips' resting band, the trivet and the objects in the clips' table band; the partner's hands go with
+    the partner's body."""
+    from ego_lightning.sim.scene import _REST_POSTURE, _down_quat
+    from ego_lightning.world import make_interaction_clip
+
+    size = (256, 144)
+    for task in ("push_trivet", "clear_table"):
+        cam = baxter_head_camera()
+        lay = sample_layout(task, 1001, 240, cam, size)
+        scene = TaskScene(robot, lay, cam)
+        try:
+            _, state = render_robot_frame(scene, 0, size)
+            for name in ("my_left", "my_right"):
+                pose = state.hands[name]
+                assert abs(np.degrees(pose.angle)) < 45.0, (task, name, np.degrees(pose.angle))
+                assert 0.84 < pose.y < 0.92, (task, name, pose.y)  # at rest, as my hands rest in the clips
+            for o in state.objects:
+                assert 0.45 < o.y < 0.80, (task, o.kind, o.y)
+            for name in ("your_left", "your_right"):
+                hand = state.hands.get(name)
+                if hand is not None:
+                    assert abs(hand.x - lay.partner_x) < 0.2, (task, name, hand.x, lay.partner_x)
+            # the demonstrator's whole path: fingers up the picture, within the angles the clips' my_* hands take
+            clip = make_interaction_clip(1001, task, 240, size, arrives=True)
+            clip_angles = [abs(np.degrees(clip.state(t).hands[n].angle)) for t in range(0, 240, 10)
+                           for n in ("my_left", "my_right") if clip.state(t).hands.get(n) is not None]
+            scene.close()
+            scene = TaskScene(robot, lay, cam)
+            angles = []
+            for t in range(0, 240, 10):
+                scene.step({a: robot.inverse_kinematics(a, lay.demo[a](t), _down_quat(), rest_pose=_REST_POSTURE[a])
+                            for a in ARMS})
+                _, st = render_robot_frame(scene, t, size)
+                angles += [abs(np.degrees(st.hands[n].angle)) for n in ("my_left", "my_right") if st.hands[n]]
+            assert max(angles) < 90.0 and max(angles) <= max(clip_angles) + 15.0, (task, max(angles), max(clip_angles))
+        finally:
+            scene.close()
+
+
 def _scripted_predictor(k: int, score_threshold: float = 0.5):
     """A real FutureHandPredictor (CPU-preset g, a small r over K maps; its own ring buffer and warm-up) whose h
     is replaced by fixed detections in the network's 256x144 plane: my_right scored 0.9, my_left 0.1."""
@@ -102,17 +144,17 @@ def _scripted_predictor(k: int, score_threshold: float = 0.5):
 
 def test_future_perception_waits_k_frames_then_turns_box_centres_into_palm_positions():
     k = 3
-    per = FuturePerception(_scripted_predictor(k, score_threshold=0.5))
+    per = FuturePerception(_scripted_predictor(k, score_threshold=0.5), box_offset_px={"right": (5.0, -10.0)})
     assert per.k == k and per.thr == 0.5  # the threshold chosen on validation travels with the predictor
     frame = np.zeros((72, 128, 3), np.uint8)
-    obs = Observation(0, frame, {}, {"right": np.array([5.0, -10.0])}, {})
+    obs = Observation(0, frame, {}, {})
     for _ in range(2):  # after every reset: exactly the first K-1 observations predict nothing (the arms hold)
         per.reset(None)
         outs = [per.predict(obs) for _ in range(k + 1)]
         assert [o == {} for o in outs] == [True] * (k - 1) + [False, False]
     out = outs[-1]
     assert set(out) == {"right"}  # the low-score left box is dropped
-    # box (100, 50)-(140, 90) in the 128x72 frame: centre (120, 70) -> x10 in 1280x720, minus the palm offset
+    # box (100, 50)-(140, 90) in the 128x72 frame: centre (120, 70) -> x10 in 1280x720, minus the fixed palm offset
     np.testing.assert_allclose(out["right"], [120 * 10 - 5.0, 70 * 10 + 10.0])
     assert set(FuturePerception(per.predictor, score_threshold=0.0).predict(obs)) == {"left", "right"}
 

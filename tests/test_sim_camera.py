@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from ego_lightning.sim.camera import CAMERA_JSON_KEYS, CameraCalibration, baxter_head_camera
+from ego_lightning.sim.camera import CAMERA_JSON_KEYS, HEAD_CAMERA_PITCH_DEG, CameraCalibration, baxter_head_camera
 
 
 def _rot_z(deg: float) -> np.ndarray:
@@ -125,7 +125,7 @@ def test_baxter_head_camera_is_a_downward_first_person_view():
     assert (cam.width, cam.height) == (1280, 720)
     c2w = cam.camera_to_world
     x_axis, y_axis, z_axis = c2w[:3, 0], c2w[:3, 1], c2w[:3, 2]
-    assert z_axis[2] == pytest.approx(-math.sin(math.radians(45.0)))  # looks 45 deg down
+    assert z_axis[2] == pytest.approx(-math.sin(math.radians(HEAD_CAMERA_PITCH_DEG)))  # looks 55 deg down
     assert z_axis[0] > 0.5  # ... forwards, over the table
     np.testing.assert_allclose(x_axis, [0.0, -1.0, 0.0], atol=1e-9)  # image right = robot's right
     assert y_axis[2] < 0  # image down = world down-ish

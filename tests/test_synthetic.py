@@ -1,4 +1,4 @@
-"""generate -> load -> stats round trip for all three kinds; determinism; atomic, cached generation keyed per kind;
+"""generate -> load -> stats round trip for all four kinds; determinism; atomic, cached generation keyed per kind;
 the format modules' independence from torch; the CLI."""
 
 import hashlib
@@ -75,6 +75,32 @@ def test_videos_round_trip(tiny_data):
     assert not s["missing_files"] and not s["unreadable_files"]
 
 
+def test_robot_frames_are_the_robot_cameras_pictures_labelled_in_the_egohands_layout(tiny_data):
+    """The extra labelled frames (the paper's 466): robot-camera frames of oracle + IK episodes whose seeds no
+    evaluation uses, read by the EgoHands loader; each my_* box holds the drawn gripper (the robot's skin colour)."""
+    from ego_lightning.classes import TASKS
+    from ego_lightning.sim.robot_camera import ROBOT_SKIN
+
+    root = tiny_data / "robot_frames"
+    idx = eh.EgoHandsIndex(root)
+    assert sorted(v.activity_id for v in idx.videos) == sorted(TASKS) * TINY.robot_frames.episodes
+    assert all(int(v.video_id.rsplit("_", 1)[1]) < 1000 for v in idx.videos)  # never an evaluation episode
+    s = ins.stats_egohands(root)
+    assert s["frames"] == sum(-(-n // TINY.robot_frames.every) for n in (300, 360)) * TINY.robot_frames.episodes
+    for v in idx.videos:
+        for fr in v.frames:
+            img = eh.read_rgb(eh.frame_path(root, v.video_id, fr.frame_num)).astype(float)
+            names = [HAND_CLASSES[lab - 1] for lab in fr.labels]
+            assert {"my_left", "my_right"} <= set(names), (v.video_id, fr.frame_num, names)
+            for box, name in zip(fr.boxes, names):
+                if not name.startswith("my_"):
+                    continue
+                x1, y1, x2, y2 = (int(round(c)) for c in box)
+                inside = img[y1:y2, x1:x2].reshape(-1, 3)
+                skin = np.linalg.norm(inside - np.array(ROBOT_SKIN), axis=1) < 60
+                assert skin.mean() > 0.2, (v.video_id, fr.frame_num, name, skin.mean())  # the box holds a hand
+
+
 def test_robot_logs_round_trip(tiny_data):
     root = tiny_data / "robot_logs"
     paths = rl.list_logs(root)
@@ -131,7 +157,7 @@ def keys_of(scale, seed=0):
 def test_cache_key_changes_with_the_scale_values_of_its_kind_and_seed():
     sc = OmegaConf.to_container(load_scale("tiny"))
     k0 = keys_of(sc)
-    assert len(set(k0.values())) == 3
+    assert len(set(k0.values())) == len(synthetic.KINDS) == 4
     assert k0["videos"] == synthetic.cache_key("tiny", 0, "videos") != synthetic.cache_key("tiny", 1, "videos")
     more_clips = {**sc, "videos": {**sc["videos"], "clips": 13}}
     k1 = keys_of(more_clips)
@@ -155,11 +181,12 @@ def test_a_scale_without_the_kinds_subtree_is_a_clear_error():
 
 def test_each_kind_has_its_own_generator_version(monkeypatch):
     from ego_lightning import world
-    from ego_lightning.sim import operator
+    from ego_lightning.sim import operator, robot_camera
 
     versions = {kind: synthetic.kind_version(kind) for kind in synthetic.KINDS}
     assert versions == {"egohands": f"{world.EGOHANDS_VERSION}-f1", "videos": f"{world.CLIPS_VERSION}-f2",
-                        "robot_logs": f"operator-{operator.GENERATOR_VERSION}-f1"}
+                        "robot_logs": f"operator-{operator.GENERATOR_VERSION}-f1",
+                        "robot_frames": f"{robot_camera.ROBOT_CAMERA_VERSION}+{world.CLIPS_VERSION}-f1"}
     k0 = keys_of("tiny")
     assert all(versions[kind] in k0[kind] for kind in synthetic.KINDS)
     with monkeypatch.context() as m:  # a new clip generator: new interaction videos, the same EgoHands set

@@ -3,6 +3,7 @@ _target_: ego_lightning.data.egohands.EgoHandsDataModule
 root: null
 all_frames_dir: null        # every frame of each video (future annotations); synthetic: <root>/all_frames
 extra_roots: []             # e.g. the paper's 466 extra labelled frames, same layout
+robot_frames: true          # add the simulator's labelled robot-camera frames (scale.robot_frames; seeds < 1000)
 image_size: ${scale.image_size}
 batch_size: ${scale.batch_size}
 num_workers: 0

@@ -14,6 +14,9 @@ videos:
 robot_logs:
   logs: 20
   log_frames: 600
+robot_frames:                  # labelled robot-camera frames for the hand network (oracle + IK episodes)
+  episodes: 7                  # per task (7 x 2 tasks x every 10th frame = 462, the paper added 466)
+  every: 10                    # every n-th frame of an episode
 hand_net:
   epochs: 12
   bypass_epochs: 4             # warm start: auto-encoder left out

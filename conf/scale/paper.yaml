@@ -12,6 +12,9 @@ videos:
 robot_logs:
   logs: 50
   log_frames: 1800
+robot_frames:                  # labelled robot-camera frames for the hand network (oracle + IK episodes)
+  episodes: 7                  # per task (7 x 2 tasks x every 10th frame = 462, the paper added 466)
+  every: 10                    # every n-th frame of an episode
 hand_net:
   epochs: 100
   bypass_epochs: 20            # warm start: auto-encoder left out

@@ -12,6 +12,9 @@ videos:
 robot_logs:
   logs: 4                      # robot logs
   log_frames: 120
+robot_frames:                  # labelled robot-camera frames for the hand network (oracle + IK episodes)
+  episodes: 1                  # per task
+  every: 30                    # every n-th frame of an episode
 hand_net:
   epochs: 2
   bypass_epochs: 1             # warm start: auto-encoder left out

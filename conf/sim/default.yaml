@@ -9,3 +9,7 @@ servo_gain: 0.1             # control ours|base: image-space integral correction
 perception_every: 1         # run the perception every n control steps (the paper: ~10 Hz, i.e. 3)
 ik_plane_height: ${oc.select:model.ik_plane_height,0.06}   # control ik: metres above the table top of the 2-D target
 frames: {push_trivet: 300, clear_table: 360}   # episode length (control steps at 30 Hz) per task
+# perception ours|no_motion: the drawn gripper's box centre minus its palm (1280x720 px), a fixed calibration that
+# turns a predicted box into a gripper target (nothing of the scene is read); `rollout diagnose=true` reports it
+# ("Drawn gripper box centre minus palm"): these are its means over oracle + IK episodes of both tasks.
+box_offset_px: {left: [18.0, -18.0], right: [-17.0, -21.0]}

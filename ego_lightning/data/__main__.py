@@ -11,7 +11,8 @@ from pathlib import Path
 
 from ego_lightning.data.errors import DataFormatError
 
-KIND_CHOICES = ("egohands", "videos", "robot_logs")
+KIND_CHOICES = ("egohands", "videos", "robot_logs", "robot_frames")
+LAYOUT_OF = {"robot_frames": "egohands"}  # the labelled robot-camera frames are written in the EgoHands layout
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -52,11 +53,11 @@ def main(argv: list[str] | None = None) -> int:
                 synthetic.generate(a.kind, a.scale, a.seed, a.out, **kwargs)
             print(f"wrote {a.kind} (scale {a.scale}, seed {a.seed}) to {a.out} in {time.perf_counter() - t0:.1f} s")
         elif a.cmd == "stats":
-            fn = inspect.STATS[a.kind]
+            fn = inspect.STATS[LAYOUT_OF.get(a.kind, a.kind)]
             out = fn(a.root, a.k, a.delta) if a.kind == "videos" else fn(a.root)
             print(json.dumps(out, indent=2))
         else:
-            print(inspect.show(a.kind, a.root, a.out, a.n, a.seed))
+            print(inspect.show(LAYOUT_OF.get(a.kind, a.kind), a.root, a.out, a.n, a.seed))
     except (DataFormatError, ValueError, FileNotFoundError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

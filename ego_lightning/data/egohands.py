@@ -129,7 +129,10 @@ class EgoHandsDataModule(SyntheticOrRoot, L.LightningDataModule):
     once into the data cache (SPEC §3) and reused.
 
     Batches: ``(images Tensor[B, 3, H, W] float in [0, 1], targets list[dict])`` — see :class:`EgoHandsFrames`.
-    ``extra_roots`` (folders in the same layout, e.g. the paper's 466 extra frames) are added to training.
+    ``extra_roots`` (folders in the same layout, e.g. the paper's 466 extra frames) are added to training, and with
+    ``robot_frames`` the simulator's labelled robot-camera frames (synthetic kind ``robot_frames``, generated once
+    into the data cache from episode seeds no evaluation uses), as the paper added frames "to cover more hand
+    postures": the robot's grippers are the ``my_*`` hands of the closed loop.
     """
 
     synthetic_kind = "egohands"
@@ -139,6 +142,7 @@ class EgoHandsDataModule(SyntheticOrRoot, L.LightningDataModule):
         root: str | None = None,
         all_frames_dir: str | None = None,
         extra_roots: Sequence[str] = (),
+        robot_frames: bool = False,
         image_size: Sequence[int] | None = (256, 144),
         batch_size: int = 16,
         num_workers: int = 0,
@@ -152,6 +156,7 @@ class EgoHandsDataModule(SyntheticOrRoot, L.LightningDataModule):
         self.root = root
         self.all_frames_dir = all_frames_dir
         self.extra_roots = list(extra_roots or [])
+        self.robot_frames = bool(robot_frames)
         self.image_size = tuple(image_size) if image_size is not None else None
         self.batch_size = batch_size
         self.num_workers = num_workers
@@ -175,7 +180,15 @@ class EgoHandsDataModule(SyntheticOrRoot, L.LightningDataModule):
         root, all_frames = self._resolve_root()
         self.index = EgoHandsIndex(root, all_frames, self.skip_bad, self.split_seed)
         extra_items: list[FrameItem] = []
-        for extra in self.extra_roots:
+        extras = list(self.extra_roots)
+        if self.robot_frames:
+            from ego_lightning.data.synthetic import ensure_synthetic
+
+            synth = {k: v for k, v in self.synthetic.items() if k in ("scale", "seed", "data_dir")}
+            out, secs = ensure_synthetic("robot_frames", return_seconds=True, **synth)
+            self.generation_s += secs
+            extras.append(str(out))
+        for extra in extras:
             ex = EgoHandsIndex(extra, None, self.skip_bad, self.split_seed)
             extra_items += [it for s in ("train", "val", "test") for it in ex.items(s)]
         self.datasets = {}

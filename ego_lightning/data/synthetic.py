@@ -1,14 +1,15 @@
 """Write the synthetic egocentric world in the real on-disk formats (SPEC §2, §3), and cache it.
 
-``generate(kind, scale, seed, out_dir)`` writes ``out_dir/<kind>/`` (kind: egohands | videos | robot_logs)
+``generate(kind, scale, seed, out_dir)`` writes ``out_dir/<kind>/`` (kind: egohands | videos | robot_logs | robot_frames)
 atomically: the folder appears only when complete, so an interrupted generation is redone, never mistaken
 for complete. ``ensure_synthetic`` does the same once per (kind's version, its scale values, data seed) under
 the data cache, with a file lock so that parallel sweep jobs generate it once.
 
 Each kind reads ``scale.name``, ``scale.image_size`` and its own subtree of the scale node: ``scale.egohands``
 (``frames_per_video``), ``scale.videos`` (``clips``, ``clip_frames``), ``scale.robot_logs`` (``logs``,
-``log_frames``); :func:`kind_version` names the generator and writer it depends on. So more interaction clips,
-or a new clip generator, leave the EgoHands set (and the hand networks trained on it) alone.
+``log_frames``), ``scale.robot_frames`` (``episodes``, ``every``); :func:`kind_version` names the generator and
+writer it depends on. So more interaction clips, or a new clip generator, leave the EgoHands set (and the hand
+networks trained on it) alone.
 """
 
 from __future__ import annotations
@@ -35,8 +36,8 @@ from ego_lightning.utils.io import atomic_dir, atomic_write_json
 
 log = logging.getLogger(__name__)
 
-KINDS = ("egohands", "videos", "robot_logs")
-FORMAT_VERSIONS = {"egohands": "1", "videos": "2", "robot_logs": "1"}
+KINDS = ("egohands", "videos", "robot_logs", "robot_frames")
+FORMAT_VERSIONS = {"egohands": "1", "videos": "2", "robot_logs": "1", "robot_frames": "1"}
 """Bump a kind's entry when its writer here (or the format module it writes with) changes the bytes it writes."""
 EGOHANDS_VIDEO_FRAMES = 2700  # frames per EgoHands video (90 s at 30 fps), as the real dataset
 FUTURE_OFFSET = 30  # Δ of the future annotations: the all-frames folder holds f - Δ of each labelled frame f
@@ -75,13 +76,20 @@ def kind_version(kind: str) -> str:
     """The version of what writes ``kind``: its generator's version and its format writer's (FORMAT_VERSIONS).
 
     egohands: ``world.EGOHANDS_VERSION``; videos: ``world.CLIPS_VERSION``; robot_logs:
-    ``sim.operator.GENERATOR_VERSION``. It names the kind's cache folder and is recorded in its GENERATED.json.
+    ``sim.operator.GENERATOR_VERSION``; robot_frames: ``sim.robot_camera.ROBOT_CAMERA_VERSION`` and the clips' (their
+    partner is scripted by the interaction clips). It names the kind's cache folder and is recorded in its
+    GENERATED.json.
     """
     _check_kind(kind)
     if kind == "robot_logs":
         from ego_lightning.sim import operator
 
         return f"operator-{operator.GENERATOR_VERSION}-f{FORMAT_VERSIONS[kind]}"
+    if kind == "robot_frames":
+        from ego_lightning import world
+        from ego_lightning.sim import robot_camera
+
+        return f"{robot_camera.ROBOT_CAMERA_VERSION}+{world.CLIPS_VERSION}-f{FORMAT_VERSIONS[kind]}"
     from ego_lightning import world
 
     gen = world.EGOHANDS_VERSION if kind == "egohands" else world.CLIPS_VERSION
@@ -209,7 +217,45 @@ def write_robot_logs(out: Path, scale: dict, seed: int) -> None:
         robot.close()
 
 
-WRITERS = {"egohands": write_egohands, "videos": write_videos, "robot_logs": write_robot_logs}
+ROBOT_FRAME_SEEDS = range(0, 1000)
+"""Episode seeds the labelled robot frames may come from: evaluation episodes are seeds 1000 and up."""
+
+
+def write_robot_frames(out: Path, scale: dict, seed: int) -> None:
+    """Labelled robot-camera frames in the EgoHands layout (the paper's "extra labelled frames", SPEC §2.1): every
+    ``scale.robot_frames.every``-th frame of ``scale.robot_frames.episodes`` oracle + IK episodes per task (the robot
+    following the demonstrator), one "video" per episode, ``activity_id`` the task, ``location_id`` "ROBOT". Episode
+    seeds come from :data:`ROBOT_FRAME_SEEDS` (never an evaluation episode's)."""
+    from ego_lightning.sim.baxter import Baxter
+    from ego_lightning.sim.episode import DEFAULT_FRAMES, demonstration_frames
+
+    size = tuple(scale["image_size"])
+    cfg = scale["robot_frames"]
+    n, every = int(cfg["episodes"]), int(cfg["every"])
+    first = int(seed) * n
+    seeds = range(first, first + n)
+    if seeds[-1] not in ROBOT_FRAME_SEEDS:
+        raise ValueError(f"robot_frames: episode seeds {first}..{seeds[-1]} reach the evaluation episodes (>= 1000)")
+    videos = []
+    robot = Baxter()
+    try:
+        for task, ep in tqdm([(t, s) for t in TASKS for s in seeds], desc="robot frames", leave=False):
+            vid = f"ROBOT_{task}_{ep:03d}"
+            frames = []
+            for t, image, polygons in demonstration_frames(robot, task, ep, every=every, image_size=size,
+                                                           num_frames=DEFAULT_FRAMES[task]):
+                _imwrite(out / eh.LABELLED_DIR / vid / eh.FRAME_NAME.format(t + 1), image)
+                frames.append((t + 1, polygons))
+            eh.write_polygons(out / eh.LABELLED_DIR / vid / "polygons.mat", frames)
+            videos.append({"video_id": vid, "partner_video_id": "none", "ego_viewer_id": "R", "partner_id": "P",
+                           "location_id": "ROBOT", "activity_id": task, "frames": frames})
+    finally:
+        robot.close()
+    eh.write_metadata(out / "metadata.mat", videos)
+
+
+WRITERS = {"egohands": write_egohands, "videos": write_videos, "robot_logs": write_robot_logs,
+           "robot_frames": write_robot_frames}
 
 
 def generate(kind: str, scale: str | Mapping, seed: int, out_dir: str | Path, **kwargs: Any) -> Path:

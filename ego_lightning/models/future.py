@@ -130,9 +130,18 @@ class FutureHandPredictor(nn.Module):
         dst[:, -1].copy_(f[0])
         self._bufs.reverse()
         self.frames_seen += 1
+        self._last_size = (w, h)
         if self.warming_up:
             return None
         return self.predict(self._bufs[0], [(w, h)])[0]
+
+    @torch.inference_mode()
+    def current_detections(self) -> dict[str, Tensor]:
+        """h on the newest map of the ring buffer: the boxes of the frame last given to :meth:`step` (in its pixels),
+        without another g pass. This is the no-motion reference (the present taken as the future)."""
+        if not self._bufs or self.frames_seen == 0:
+            raise RuntimeError("current_detections needs a frame: call step(frame) first")
+        return self.detect(self._bufs[0][:, -1], [self._last_size])[0]
 
     # ------------------------------------------------------------------------------------------ boxes
     @staticmethod

@@ -262,8 +262,10 @@ def pose_to_world_to_camera(camera_to_world_rot: np.ndarray, position: np.ndarra
 # ----------------------------------------------------------------------------------- Baxter's head
 HEAD_CAMERA_LINK = "head_camera_link"
 
-HEAD_CAMERA_PITCH_DEG = 45.0
-"""Default downward pitch of the optical axis below horizontal (the URDF mount gives ~10.3 deg)."""
+HEAD_CAMERA_PITCH_DEG = 55.0
+"""Default downward pitch of the optical axis below horizontal (the URDF mount gives ~10.3 deg). 55 deg puts the
+workspace where the first-person clips have it (the trivet at 0.66-0.71 of the image height, the partner's spot at
+0.50, the grippers at rest at 0.79); 45 deg put it 0.1-0.2 lower, the resting right gripper on the bottom edge."""
 
 HEAD_CAMERA_HFOV_DEG = 90.0
 """Default horizontal field of view, degrees (a wide, GoPro-like first-person lens)."""

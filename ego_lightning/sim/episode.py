@@ -23,7 +23,7 @@ from ego_lightning.classes import ARMS, TASKS
 from ego_lightning.sim.baxter import Baxter
 from ego_lightning.sim.camera import CameraCalibration, baxter_head_camera
 from ego_lightning.sim.policies import Observation
-from ego_lightning.sim.robot_camera import hand_box_offsets, render_robot_frame, scene_state
+from ego_lightning.sim.robot_camera import render_robot_frame, scene_state
 from ego_lightning.sim.scene import TaskScene, sample_layout
 
 ACTIVE_ARMS = {"push_trivet": ("right",), "clear_table": ("left", "right")}
@@ -58,7 +58,7 @@ def run_episode(robot: Baxter, task: str, seed: int, perception, control, *, num
     ``perception_every`` = n runs the perception on every n-th control step and keeps its last prediction in
     between (the paper's system predicted at ~10 Hz: ~100 ms per frame); control and physics run every step.
     ``timings``: a dict that receives the seconds spent per phase over the episode, added to what it holds
-    (``render`` (frame and box offsets), ``perception``, ``control``, ``physics`` (stepping, joint and gripper
+    (``render`` (the robot-camera frame), ``perception``, ``control``, ``physics`` (stepping, joint and gripper
     read-out, path error))."""
     if int(perception_every) < 1:
         raise ValueError(f"perception_every must be >= 1, got {perception_every}")
@@ -84,18 +84,16 @@ def run_episode(robot: Baxter, task: str, seed: int, perception, control, *, num
         t0 = clock()
         for t in range(num_frames):
             c0 = clock()
-            frame, offsets = None, {}
+            frame = None
             perceive = t % int(perception_every) == 0
             if (perception.needs_frames and perceive) or record:
-                frame, state = render_robot_frame(scene, t, size, seed=int(seed) * 100003 + t)
-                if perception.needs_frames and perceive:
-                    offsets = hand_box_offsets(state, size)
+                frame, _ = render_robot_frame(scene, t, size, seed=int(seed) * 100003 + t)
                 if record:
                     frames.append(frame)
             c1 = clock()
             joints = {a: robot.joint_positions(a) for a in ARMS}
             grip = scene.gripper_px()
-            obs = Observation(t, frame if perception.needs_frames else None, grip, offsets, joints, scene)
+            obs = Observation(t, frame if perception.needs_frames else None, grip, joints, scene)
             c2 = clock()
             if perceive:
                 future = perception.predict(obs)
@@ -125,6 +123,43 @@ def run_episode(robot: Baxter, task: str, seed: int, perception, control, *, num
                              num_frames, num_frames / max(secs, 1e-9), np.stack(frames) if frames else None)
     finally:
         scene.close()
+
+
+class _FrameRecorder:
+    """Wraps a perception; keeps each robot-camera frame it is given with its drawn hands' polygons."""
+
+    needs_frames = True
+
+    def __init__(self, inner, size: tuple[int, int]):
+        self.inner, self.size, self.frames = inner, size, []
+        self.name = getattr(inner, "name", "?")
+
+    def reset(self, scene) -> None:
+        self.inner.reset(scene)
+        self.scene = scene
+
+    def predict(self, obs):
+        from ego_lightning.world import annotate_state
+
+        polygons = annotate_state(scene_state(self.scene, obs.t, self.size), self.size).polygons
+        self.frames.append((obs.t, obs.frame, polygons))
+        return self.inner.predict(obs)
+
+
+def demonstration_frames(robot: Baxter, task: str, seed: int, *, every: int = 10, image_size=(256, 144),
+                         num_frames: int | None = None, delta: int = 30, alpha: float = 0.1,
+                         ik_plane_height: float = 0.06) -> list[tuple[int, np.ndarray, dict]]:
+    """``(frame index, (H, W, 3) uint8 RGB, {hand class: (N, 2) polygon})`` of every ``every``-th robot-camera frame
+    of one oracle + IK episode (the robot following the demonstrator, the partner scripted): labelled robot frames
+    for the hand network, as the paper added labelled frames "to cover more hand postures". The oracle is asked
+    on those frames only (``perception_every = every``: only they are drawn); control and physics run every step."""
+    from ego_lightning.sim.policies import IKControl, OraclePerception
+
+    size = (int(image_size[0]), int(image_size[1]))
+    rec = _FrameRecorder(OraclePerception(delta), size)
+    run_episode(robot, task, seed, rec, IKControl(ik_plane_height), num_frames=num_frames, image_size=size,
+                delta=delta, alpha=alpha, perception_every=every)
+    return rec.frames
 
 
 def summarise(results: list[EpisodeResult]) -> dict[str, dict]:
@@ -167,4 +202,5 @@ def write_mp4(path: str | Path, frames: np.ndarray, fps: int = 30) -> Path:
     return path
 
 
-__all__ = ["ACTIVE_ARMS", "DEFAULT_FRAMES", "EpisodeResult", "run_episode", "scene_state", "summarise", "write_mp4"]
+__all__ = ["ACTIVE_ARMS", "DEFAULT_FRAMES", "EpisodeResult", "demonstration_frames", "run_episode", "scene_state",
+           "summarise", "write_mp4"]

@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from ego_lightning.classes import TASKS
+from ego_lightning.classes import ARMS, TASKS
 from ego_lightning.sim.episode import DEFAULT_FRAMES, run_episode, summarise, write_mp4
 from ego_lightning.sim.policies import make_control, make_perception
 
@@ -35,7 +35,9 @@ class EpisodeSettings:
     low-pass of the commanded pose per step (:mod:`ego_lightning.sim.episode`); ``servo_gain``: control
     ``ours``/``base`` image-space integral correction (:class:`~ego_lightning.sim.policies.NetworkControl`; 0:
     off); ``perception_every``: run the perception every n control steps; ``ik_plane_height``: control ``ik``'s
-    plane above the table (m); ``frames``: episode length (control steps at 30 Hz) per task."""
+    plane above the table (m); ``frames``: episode length (control steps at 30 Hz) per task; ``box_offset_px``:
+    perception ``ours``/``no_motion``, {arm: (x, y)} the drawn gripper's box centre minus its palm (1280x720 px),
+    a calibration constant (``rollout diagnose=true`` measures it)."""
 
     image_size: tuple[int, int] = (256, 144)
     delta: int = 30
@@ -44,6 +46,7 @@ class EpisodeSettings:
     perception_every: int = 1
     ik_plane_height: float = 0.06
     frames: Mapping[str, int] = field(default_factory=lambda: dict(DEFAULT_FRAMES))
+    box_offset_px: Mapping[str, Sequence[float]] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         set_ = object.__setattr__  # frozen: normalise the types once, here
@@ -54,6 +57,10 @@ class EpisodeSettings:
         set_(self, "perception_every", int(self.perception_every))
         set_(self, "ik_plane_height", float(self.ik_plane_height))
         set_(self, "frames", {**DEFAULT_FRAMES, **{str(k): int(v) for k, v in dict(self.frames or {}).items()}})
+        offsets = {str(k): tuple(float(x) for x in v) for k, v in dict(self.box_offset_px or {}).items()}
+        set_(self, "box_offset_px", offsets)
+        if any(k not in ARMS or len(v) != 2 for k, v in offsets.items()):
+            raise ValueError(f"sim.box_offset_px: expected {{left: [x, y], right: [x, y]}}, got {offsets}")
         if len(self.image_size) != 2:
             raise ValueError(f"sim.image_size must be (W, H), got {self.image_size}")
         unknown = sorted(set(self.frames) - set(TASKS))
@@ -75,7 +82,8 @@ class EpisodeSettings:
     def as_dict(self) -> dict:
         return {"image_size": list(self.image_size), "delta": self.delta, "alpha": self.alpha,
                 "servo_gain": self.servo_gain, "perception_every": self.perception_every,
-                "ik_plane_height": self.ik_plane_height, "frames": dict(self.frames)}
+                "ik_plane_height": self.ik_plane_height, "frames": dict(self.frames),
+                "box_offset_px": {k: list(v) for k, v in self.box_offset_px.items()}}
 
 
 def make_combination(perception: str, control: str, settings: EpisodeSettings | Mapping | None = None, *,
@@ -85,7 +93,7 @@ def make_combination(perception: str, control: str, settings: EpisodeSettings | 
     :class:`~ego_lightning.models.future.FutureHandPredictor` for perception ``ours``. Raises
     :class:`~ego_lightning.sim.policies.NotYet` for a component not built or not given."""
     s = EpisodeSettings.of(settings)
-    return (make_perception(perception, s.delta, predictor),
+    return (make_perception(perception, s.delta, predictor, box_offset_px=s.box_offset_px),
             make_control(control, policy, s.ik_plane_height, s.servo_gain, s.delta))
 
 

@@ -30,8 +30,9 @@ from ego_lightning.classes import ARMS, JOINTS
 from ego_lightning.sim.baxter import TABLE, Baxter
 from ego_lightning.sim.camera import CameraCalibration, baxter_head_camera
 
-GENERATOR_VERSION = 2
-"""Bump when the generated numbers change (data caches key on it)."""
+GENERATOR_VERSION = 3
+"""Bump when the generated numbers change (data caches key on it). 3: the head camera looks 55° down (was 45°),
+the workspace starts at x = 0.40 m (was 0.48), where the demonstrator's grippers now rest."""
 
 
 @dataclass(frozen=True)
@@ -50,8 +51,8 @@ class Box:
 
 
 WORKSPACE: dict[str, Box] = {
-    "left": Box(x=(0.48, 0.90), y=(-0.05, 0.60), z=(TABLE.top_z + 0.04, TABLE.top_z + 0.14)),
-    "right": Box(x=(0.48, 0.90), y=(-0.60, 0.05), z=(TABLE.top_z + 0.04, TABLE.top_z + 0.14)),
+    "left": Box(x=(0.40, 0.90), y=(-0.05, 0.60), z=(TABLE.top_z + 0.04, TABLE.top_z + 0.14)),
+    "right": Box(x=(0.40, 0.90), y=(-0.60, 0.05), z=(TABLE.top_z + 0.04, TABLE.top_z + 0.14)),
 }
 """Where each gripper's waypoints are drawn: over the table in front of the robot, each arm on its
 own side plus 5 cm past the middle, 4-14 cm above the table top: the operator moves the grippers low over

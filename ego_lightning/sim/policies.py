@@ -6,7 +6,10 @@ pixels of the 1280x720 plane), ``{arm: (2,) array or None}`` (None: nothing pred
 - :class:`OraclePerception`: the scripted demonstrator's path at t+Δ (no network; the upper bound).
 - :class:`FuturePerception` (``ours``): a :class:`~ego_lightning.models.future.FutureHandPredictor` stepped
   one robot-camera frame at a time (it keeps the last K feature maps); the predicted box centre of ``my_*`` is
-  turned into a palm position with the drawn gripper's own box-to-palm offset.
+  turned into a palm position with a fixed box-to-palm offset (a calibration constant, measured offline by
+  ``rollout diagnose=true``: nothing of the scene's state is read).
+- :class:`NoMotionPerception` (``no_motion``): the present as the future, the hand network's ``my_*`` box on the
+  current frame (the reference that shows whether predicting the future helps).
 - ``ssd_future`` (Base SSD): a later baseline issue; :func:`make_perception` raises :class:`NotYet`.
 
 Control: ``act(arm, z_t (7,), y_t (2,), y_future (2,)) -> (7,)`` joint targets (radians, before clipping), or
@@ -28,7 +31,7 @@ from ego_lightning.classes import ARMS, REFERENCE_SIZE
 from ego_lightning.utils.run import UserError
 
 REF_W, REF_H = float(REFERENCE_SIZE[0]), float(REFERENCE_SIZE[1])
-PERCEPTIONS = ("oracle", "ours", "ssd_future")
+PERCEPTIONS = ("oracle", "ours", "no_motion", "ssd_future")
 CONTROLS = ("ours", "base", "ik", "hold")
 
 
@@ -39,12 +42,12 @@ class NotYet(UserError):
 @dataclass
 class Observation:
     """What the robot has at control step ``t``: ``frame`` (H, W, 3) uint8 RGB robot-camera picture (None when
-    the perception needs none), ``gripper_px`` / ``box_offset_px`` {arm: (2,)} in 1280x720, ``joints`` {arm: (7,)}."""
+    the perception needs none), ``gripper_px`` {arm: (2,)} its own grippers' projection (forward kinematics and the
+    camera calibration) in 1280x720, ``joints`` {arm: (7,)}; ``scene`` is for the oracle and the diagnosis only."""
 
     t: int
     frame: np.ndarray | None
     gripper_px: dict[str, np.ndarray]
-    box_offset_px: dict[str, np.ndarray]
     joints: dict[str, np.ndarray]
     scene: Any = None
 
@@ -78,22 +81,28 @@ class FuturePerception:
     """``ours``: a :class:`~ego_lightning.models.future.FutureHandPredictor` (h∘r∘g with its own ring buffer of K
     feature maps) fed one robot-camera frame per :meth:`predict`. Its future ``my_*`` box of the top score per
     class (at least ``score_threshold``) is turned into a palm position: the box centre (frame pixels -> 1280x720)
-    minus the drawn gripper's box-to-palm offset. For the first K-1 observations after :meth:`reset` the
-    predictor is warming up and nothing is predicted (the arms hold)."""
+    minus ``box_offset_px[arm]`` (a fixed calibration of the drawn gripper's box centre against its palm). For the
+    first K-1 observations after :meth:`reset` the predictor is warming up and nothing is predicted (the arms
+    hold)."""
 
     name = "ours"
     needs_frames = True
 
-    def __init__(self, predictor, score_threshold: float | None = None):
+    def __init__(self, predictor, score_threshold: float | None = None,
+                 box_offset_px: dict[str, Any] | None = None):
         self.predictor = predictor
         self.k = int(predictor.k)
         self.thr = float(getattr(predictor, "score_threshold", 0.0) if score_threshold is None else score_threshold)
+        self.offset = {a: np.asarray((box_offset_px or {}).get(a, (0.0, 0.0)), dtype=np.float64) for a in ARMS}
 
     def reset(self, scene) -> None:
         self.predictor.reset()
 
+    def _boxes(self, obs: Observation):
+        return self.predictor.step(obs.frame)
+
     def predict(self, obs: Observation) -> dict[str, np.ndarray | None]:
-        det = self.predictor.step(obs.frame)
+        det = self._boxes(obs)
         if det is None:
             return {}
         top = self.predictor.top_per_class(det)
@@ -105,20 +114,35 @@ class FuturePerception:
                 continue
             b = np.asarray(hit[0], dtype=np.float64)
             centre = np.array([(b[0] + b[2]) / 2 * REF_W / w, (b[1] + b[3]) / 2 * REF_H / h])
-            out[arm] = centre - obs.box_offset_px.get(arm, np.zeros(2))
+            out[arm] = centre - self.offset[arm]
         return out
 
 
-def make_perception(name: str, delta: int = 30, predictor=None, score_threshold: float | None = None) -> Perception:
-    """``oracle`` | ``ours`` (needs ``predictor``: a :class:`~ego_lightning.models.future.FutureHandPredictor`,
-    e.g. ``ego_lightning.checkpoints.regressor_from(read(path, expect_stage="regressor"))``; ``score_threshold``
-    defaults to the predictor's own) | ``ssd_future`` (:class:`NotYet`)."""
+class NoMotionPerception(FuturePerception):
+    """``no_motion``: the same predictor's hand network on the current frame, its ``my_*`` boxes taken as the
+    future (at the hand network's ``score_threshold``): one g pass per frame, no warm-up, no r."""
+
+    name = "no_motion"
+
+    def _boxes(self, obs: Observation):
+        self.predictor.step(obs.frame)
+        return self.predictor.current_detections()
+
+
+def make_perception(name: str, delta: int = 30, predictor=None, score_threshold: float | None = None,
+                    box_offset_px: dict | None = None) -> Perception:
+    """``oracle`` | ``ours`` / ``no_motion`` (need ``predictor``: a
+    :class:`~ego_lightning.models.future.FutureHandPredictor`, e.g.
+    ``ego_lightning.checkpoints.regressor_from(read(path, expect_stage="regressor"))``; ``score_threshold``
+    defaults to the predictor's own; ``box_offset_px``: {arm: (2,)} box centre minus palm) | ``ssd_future``
+    (:class:`NotYet`)."""
     if name == "oracle":
         return OraclePerception(delta)
-    if name == "ours":
+    if name in ("ours", "no_motion"):
         if predictor is None:
-            raise NotYet("perception=ours needs a future-regressor checkpoint: perception_ckpt=PATH")
-        return FuturePerception(predictor, score_threshold)
+            raise NotYet(f"perception={name} needs a future-regressor checkpoint: perception_ckpt=PATH")
+        cls = FuturePerception if name == "ours" else NoMotionPerception
+        return cls(predictor, score_threshold, box_offset_px)
     if name == "ssd_future":
         raise NotYet("perception=ssd_future (Base SSD, SSD with future annotations) is a later baseline issue")
     raise UserError(f"perception must be one of {PERCEPTIONS}, got {name!r}")

@@ -6,9 +6,13 @@ frame is :func:`ego_lightning.world.render_state` of a :class:`~ego_lightning.wo
 - look and partner are the episode's scripted clip (the partner stands where the trivet must go),
 - objects are the physical bodies, each at the projection of its centre on the table plane, sized by its
   projected width, turned by its yaw,
+- the partner's hands are where that body holds them (:func:`~ego_lightning.world.tasks.partner_hands`),
 - ``my_left`` / ``my_right`` hands are Baxter's grippers: the palm centre at the gripper tip's projection,
-  the fingers pointing away from the projected wrist (the arm enters the picture as a forearm would), sized
-  like a first-person hand at that depth,
+  the fingers pointing away from where a first-person forearm enters the picture (below its bottom edge,
+  :data:`~ego_lightning.world.episode.MY_ARM_ORIGIN`, as in the interaction clips), sized like a first-person
+  hand at that depth. The camera looks down from above the shoulders, so the real forearm projects *above* the
+  tip: drawing the fingers from the projected wrist gave hands pointing down the picture, as a partner's do,
+  which the hand network (trained on first-person hands that point up) never saw as ``my_*``,
 - camera: no ego-motion (``zoom=1``), so normalised scene coordinates are image coordinates.
 
 All positions are normalised image coordinates (x, y in [0, 1]); pixels of an image of ``size = (W, H)``.
@@ -16,7 +20,6 @@ All positions are normalised image coordinates (x, y in [0, 1]); pixels of an im
 
 from __future__ import annotations
 
-import math
 from dataclasses import replace
 
 import numpy as np
@@ -26,7 +29,15 @@ from ego_lightning.sim.baxter import TABLE
 from ego_lightning.sim.camera import CameraCalibration
 from ego_lightning.sim.scene import TaskScene
 from ego_lightning.world import CameraState, HandPose, SceneObject, SceneState, annotate_state, render_state, unit_px
+from ego_lightning.world.episode import MY_ARM_ORIGIN, arm_angle
 from ego_lightning.world.geometry import depth_scale
+from ego_lightning.world.tasks import partner_hands
+
+ROBOT_CAMERA_VERSION = "robot-camera-2"
+"""Bump whenever the robot camera's pictures or boxes change (this module, the head camera's pose, the episodes'
+layouts): it keys the labelled robot-camera frames (``data.synthetic`` kind ``robot_frames``) and so the hand
+networks trained with them. 2: grippers drawn pointing up the picture, the camera 55° down, the grippers resting
+nearer, the partner's hands with the partner's body (1 drew them as a partner's hands, the workspace too low)."""
 
 HAND_NAMES = {"left": "my_left", "right": "my_right"}
 HAND_LENGTH = 0.27
@@ -55,7 +66,9 @@ def scene_state(scene: TaskScene, t: int, size: tuple[int, int]) -> SceneState:
                                    height=0.06 if o.kind == "box" else 0.0))
     partner = replace(clip_state.partner, x=lay.partner_x, item_dx=0.0, item_dy=0.0)
     hands = {name: None for name in ("my_left", "my_right")}
-    hands.update({k: v for k, v in clip_state.hands.items() if k.startswith("your")})
+    mine = clip_state.hands.get("your_left") or clip_state.hands.get("my_left")
+    if mine is not None:
+        hands.update(partner_hands(partner, mine, mine.bare_forearm, size))
     for arm in ARMS:
         hands[HAND_NAMES[arm]] = gripper_hand(scene, arm, look)
     return SceneState(look=look, objects=objects, partner=partner, hands=hands,
@@ -68,13 +81,12 @@ def gripper_hand(scene: TaskScene, arm: str, look) -> HandPose | None:
     """The :class:`HandPose` drawing ``arm``'s gripper, or None when its tip is behind the camera."""
     cam: CameraCalibration = scene.camera
     tip = scene.robot.gripper_position(arm)
-    wrist = scene.robot.link_position(f"{arm}_lower_forearm")
     if not cam.in_front(tip[None])[0]:
         return None
-    uv = cam.project(np.stack([tip, wrist]))
-    x, y = uv[0, 0] / cam.width, uv[0, 1] / cam.height
-    dx, dy = uv[0] - uv[1]
-    angle = math.atan2(dx, -dy)  # 0 = fingers up the image, clockwise positive
+    uv = cam.project(tip[None])[0]
+    x, y = uv[0] / cam.width, uv[1] / cam.height
+    name = HAND_NAMES[arm]
+    angle = arm_angle(x, y, MY_ARM_ORIGIN[name], (cam.width, cam.height))  # 0 = fingers up, clockwise positive
     scale = HAND_LENGTH * min(1.1, max(0.55, depth_scale(look, y) / depth_scale(look, 0.88)))
     return HandPose(x=float(x), y=float(y), angle=float(angle), scale=float(scale), spread=0.5, skin=ROBOT_SKIN,
                     sleeve=ROBOT_SLEEVE, bare_forearm=0.3)

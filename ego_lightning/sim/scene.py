@@ -44,7 +44,7 @@ ROD_RADIUS = 0.025
 ROD_LENGTH = 0.60
 DEMO_HEIGHT = 0.06
 """Gripper-tip height above the table of the demonstrator's path (the logs cover 0.04-0.35 m)."""
-REST_XY = {"right": (0.50, -0.32), "left": (0.50, 0.32)}
+REST_XY = {"right": (0.42, -0.32), "left": (0.42, 0.32)}
 REST_HEIGHT = 0.10
 PUSH_SUCCESS_FRACTION = 0.5
 CENTRE_HALF_WIDTH = 0.20

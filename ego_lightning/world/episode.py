@@ -67,6 +67,10 @@ def check_clip_args(num_frames: int, fps: int, minimum: int = 30) -> None:
         raise ValueError(f"fps must be positive, got {fps}")
 
 
+MY_ARM_ORIGIN = {"my_left": (0.2, 1.45), "my_right": (0.8, 1.45)}
+"""Where my forearms come from (normalised image coordinates, below the picture): my hands point away from it."""
+
+
 def arm_angle(x: float, y: float, origin: tuple[float, float], size: tuple[int, int]) -> float:
     """Finger direction of a hand at (x, y) whose arm comes from ``origin`` (normalised), in pixel space."""
     w, h = size

@@ -19,14 +19,22 @@ import numpy as np
 
 from ego_lightning.classes import TASKS
 
-from .episode import Episode, Person, arm_angle, check_clip_args, my_scale, place_objects, random_table_object, rng_for
+from .episode import (
+    MY_ARM_ORIGIN,
+    Episode,
+    Person,
+    arm_angle,
+    check_clip_args,
+    my_scale,
+    place_objects,
+    random_table_object,
+    rng_for,
+)
 from .geometry import arm_length_to, depth_scale, foreshortening, partner_layout, partner_shoulder
 from .looks import LOCATIONS, CameraAndLight, random_cloth, random_look, random_object_rgb, random_skin
 from .motion import Path
 from .partner import PartnerWalk
-from .state import PartnerState, SceneObject, SceneState, units_to_norm
-
-_ORIGIN = {"my_left": (0.2, 1.45), "my_right": (0.8, 1.45)}
+from .state import HandPose, PartnerState, SceneObject, SceneState, units_to_norm
 
 
 class _HandScript:
@@ -225,7 +233,7 @@ class _InteractionClip:
         x, y, spread = self.paths[name](t)
         side = name.split("_")[1]
         w = float(self.wobble_path(t)[0]) if name == "my_right" else 1.0
-        ang = arm_angle(x, y, _ORIGIN[name], self.size)
+        ang = arm_angle(x, y, MY_ARM_ORIGIN[name], self.size)
         return self.me.pose(side, x, y, ang, spread, t, my_scale(self.look, self.me, y), wobble=w)
 
     def state(self, t: int) -> SceneState:
@@ -241,14 +249,7 @@ class _InteractionClip:
         p, px = self.walk(t)
         dx, dy = self.item_path(t)
         partner = replace(self.partner, progress=p, x=px, item_dx=float(dx), item_dy=float(dy))
-        lay = partner_layout(partner, self.size)
-        for name in ("your_left", "your_right"):
-            hx, hy, ang, scale = lay.hands[name]
-            arm = arm_length_to((hx, hy), partner_shoulder(partner, lay.shoulder_y, lay.torso_width, name, self.size),
-                                scale, self.size)
-            hands[name] = replace(hands["my_left"], x=hx, y=hy, angle=ang, scale=scale, spread=0.2,
-                                  skin=partner.skin, sleeve=partner.shirt, bare_forearm=self.partner_bare,
-                                  arm_length=arm)
+        hands.update(partner_hands(partner, hands["my_left"], self.partner_bare, self.size))
         if t < self.enter or p < 0.3:
             phase = "idle"
         elif t < self.cue:
@@ -259,6 +260,21 @@ class _InteractionClip:
         return SceneState(look=self.look, objects=objects, partner=partner, hands=hands, camera=self.env.camera(t),
                           light_gain=gain, light_tint=tint, blur=self.env.blur_at(t), noise=self.env.noise,
                           phase=phase, info=copy.copy(self.info))
+
+
+def partner_hands(partner: PartnerState, template: HandPose, bare_forearm: float,
+                  size: tuple[int, int]) -> dict[str, HandPose]:
+    """``your_left`` / ``your_right`` where ``partner``'s body holds them (its item, or at its sides), drawn like
+    ``template`` (the hand shape) in the partner's skin and shirt."""
+    lay = partner_layout(partner, size)
+    out = {}
+    for name in ("your_left", "your_right"):
+        hx, hy, ang, scale = lay.hands[name]
+        arm = arm_length_to((hx, hy), partner_shoulder(partner, lay.shoulder_y, lay.torso_width, name, size),
+                            scale, size)
+        out[name] = replace(template, x=hx, y=hy, angle=ang, scale=scale, spread=0.2, skin=partner.skin,
+                            sleeve=partner.shirt, bare_forearm=bare_forearm, arm_length=arm)
+    return out
 
 
 def make_interaction_clip(seed: int, task: str, num_frames: int, size: tuple[int, int], fps: int = 30,
