@@ -1,8 +1,8 @@
 """Speed of the closed loop (SPEC §7 targets): physics + projection alone (target >= 10x real time) and a
 closed-loop episode with robot-camera rendering and the CPU-preset networks (target >= 30 control steps/s).
 
-The networks are built from the CPU presets (conf/model/backbone/cpu.yaml, conf/model/autoencoder/cpu.yaml, a
-FutureRegressor with K=10 at width 0.25, the paper's manipulation MLP) with untrained weights: speed does not
+The networks are built from the CPU presets (conf/model/backbone/cpu.yaml, conf/model/autoencoder/cpu.yaml,
+conf/model/regressor/cpu.yaml with K=10, the paper's manipulation MLP) with untrained weights: speed does not
 depend on the weights. Perception is a FutureHandPredictor stepped frame by frame: g on the newest frame only (a
 ring buffer of K feature maps), then r and h.
 
@@ -22,7 +22,7 @@ from ego_lightning.config import CONF_DIR
 from ego_lightning.models.future import FutureHandPredictor
 from ego_lightning.models.hand_net import HandNet
 from ego_lightning.models.manipulation import ManipulationPolicy
-from ego_lightning.models.regressor import FutureRegressor
+from ego_lightning.models.regressor import build_regressor
 from ego_lightning.sim.baxter import Baxter
 from ego_lightning.sim.camera import baxter_head_camera
 from ego_lightning.sim.episode import run_episode
@@ -56,7 +56,8 @@ def main() -> None:
     ae = OmegaConf.to_container(OmegaConf.load(CONF_DIR / "model/autoencoder/cpu.yaml"))
     det = {"score_thresh": 0.01, "nms_thresh": 0.45, "topk_candidates": 400, "detections_per_img": 200}
     net = HandNet.from_config(bb, ae, det, size)
-    reg = FutureRegressor(net.feature_shape()[0], args.k, width=0.25)
+    reg = build_regressor(net.feature_shape()[0], args.k,
+                          OmegaConf.to_container(OmegaConf.load(CONF_DIR / "model/regressor/cpu.yaml")))
     perception = FuturePerception(FutureHandPredictor(net, reg, args.k).eval(), score_threshold=0.5)
     policy = ManipulationPolicy().eval()
     timings: dict = {}

@@ -15,17 +15,21 @@ experiment: rollout_${perception}_${control}
 seed: 1000                  # episode seeds are seed, seed+1, ..., seed+episodes-1
 data_seed: 0
 
-perception: oracle          # oracle | ours (perception_ckpt: a future-regressor checkpoint) | ssd_future (not yet)
+perception: oracle          # oracle | ours | no_motion (the present as the future) | ssd_future (not yet)
 control: ours               # ours | base (control_ckpt: a manipulation checkpoint) | ik | hold
 task: push_trivet           # push_trivet | clear_table | both
 episodes: 20
-control_ckpt: null          # from `python -m ego_lightning.train +experiment=manipulation` (or base_control / table4)
-perception_ckpt: null       # from `python -m ego_lightning.train +experiment=k10`
+# Without a path, the stage store's run of seed `stage_seed` at this scale is used (trained first if missing):
+# perception ours|no_motion: `+experiment=k10` (and its hand network); control ours|base: `+experiment=manipulation
+# model.variants=[ours,base]`. Each is printed with where it came from.
+control_ckpt: null          # a manipulation checkpoint (+experiment=manipulation, base_control or table4)
+perception_ckpt: null       # a future-regressor checkpoint (+experiment=k10)
+stage_seed: 0               # the training seed of the stored stages
 videos: 2                   # first episodes per task written as mp4 under <run dir>/videos/
 
 # `diagnose=true`: where the closed loop breaks (ego_lightning.sim.diagnose), link by link, instead of one
 # combination: the hand network on the robot camera's frames, the future open loop on the robot camera and on the
-# human clips of the same scripts, then the closed loop of each combination below (ours/base need control_ckpt).
+# human clips of the same scripts, then the closed loop of each combination below (checkpoints as for a rollout).
 diagnose: false
 diagnose_settings:
   every: 10                 # detection scored on every n-th frame (the future link on every frame)
@@ -33,6 +37,7 @@ diagnose_settings:
     - {name: "Ours", perception: ours, control: ours}
     - {name: "Our perception + Base control", perception: ours, control: base}
     - {name: "Our perception + IK", perception: ours, control: ik}
+    - {name: "No-motion perception + Our control", perception: no_motion, control: ours}
     - {name: "Oracle perception + Our control", perception: oracle, control: ours}
     - {name: "Oracle perception + IK", perception: oracle, control: ik}
     - {name: "Oracle perception + hold still", perception: oracle, control: hold}

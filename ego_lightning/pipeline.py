@@ -12,8 +12,9 @@ config). What ``prepare`` does for a run:
    a new clip generator does not retrain one either, while a new EgoHands generator does;
 2. its **upstream** (``cfg.pipeline.upstream``, e.g. ``{hand_net: {experiment: hand_net, overrides: []}}``): a
    given ``hand_net_ckpt=PATH`` or the store's finished run of that experiment at this scale and seeds, trained
-   there first (once, under a lock) when missing. The checkpoint is opened once (:func:`ego_lightning.checkpoints.read`)
-   and the network handed to the model;
+   there first (once, under a lock) when missing; the same for ``regressor`` (``table4``'s perception, given by
+   ``callbacks.sim_rollout.perception_ckpt``), whose own hand network is resolved in turn. The checkpoint is
+   opened once (:func:`ego_lightning.checkpoints.read`) and the network handed to the model;
 3. the **feature cache** of the regressor's data (:func:`feature_step`), keyed by g's weights;
 4. writes the resolved upstream checkpoint, the feature folder and the key into the run's config, before the
    checkpoint callback stores it, so every checkpoint can be evaluated on its own.
@@ -51,7 +52,10 @@ TRAINER_SCHEDULE_KEYS = ("max_epochs", "min_epochs", "max_steps", "precision", "
                          "devices", "num_nodes", "limit_val_batches", "check_val_every_n_epoch", "val_check_interval")
 """The trainer keys that change what is trained: the schedule, the number of processes (global batch, steps) and
 when validation picks the best checkpoint."""
-UPSTREAM_STAGES = ("hand_net",)
+UPSTREAM_STAGES = ("hand_net", "regressor")
+"""What ``pipeline.upstream`` may name: a hand network (the regressor's g and h) and a future regressor (the
+closed loop's perception, ``+experiment=table4``)."""
+CHOICE_GROUPS = ("trainer", "callbacks", "logger")
 
 
 # ----------------------------------------------------------------------------------------------- keys
@@ -116,10 +120,12 @@ def compose_upstream(cfg: DictConfig, experiment: str, overrides: Sequence[str] 
 
     from ego_lightning.config import CONF_DIR
 
-    choices = _hydra_choices()
+    # the run's group choices (a composed upstream records the ones it was made with); its own override wins
+    choices = dict(_plain(cfg, "pipeline.choices") or _hydra_choices())
+    choices.update(o.split("=", 1) for o in overrides if o.split("=", 1)[0] in CHOICE_GROUPS)
     ovr = [f"+experiment={experiment}", f"scale={cfg.scale.name}", f"seed={cfg.seed}", f"data_seed={cfg.data_seed}"]
-    ovr += [f"{g}={choices[g]}" for g in ("trainer", "callbacks", "logger") if choices.get(g)]
-    ovr += list(overrides)
+    ovr += [f"{g}={choices[g]}" for g in CHOICE_GROUPS if choices.get(g)]
+    ovr += [o for o in overrides if o.split("=", 1)[0] not in CHOICE_GROUPS]
     try:
         if GlobalHydra.instance().is_initialized():
             up = compose(config_name="train", overrides=ovr)
@@ -129,10 +135,23 @@ def compose_upstream(cfg: DictConfig, experiment: str, overrides: Sequence[str] 
     except Exception as e:  # noqa: BLE001 - a bad override is the user's to fix
         raise UserError(f"cannot compose the upstream {experiment!r} config with overrides {ovr}: {e}") from None
     with open_dict(up):
+        up.pipeline.choices = {g: choices[g] for g in CHOICE_GROUPS if choices.get(g)}
         up.scale = OmegaConf.create(OmegaConf.to_container(cfg.scale, resolve=True))
         for key in ("root_dir", "data_dir", "outputs_dir", "stage_store", "output_dir", "log_dir"):
             up.paths[key] = str(OmegaConf.select(cfg, f"paths.{key}"))  # output dirs: set again by ensure_stage
     return up
+
+
+def upstream_keys(cfg: DictConfig) -> dict[str, str]:
+    """The store keys of ``cfg``'s upstream stages (``pipeline.upstream``), found without training anything: what
+    its own store key hashes, so a stage with upstream stages of its own (a regressor under ``table4``) is looked up
+    before anything is resolved."""
+    keys = {}
+    for name, spec in (_plain(cfg, "pipeline.upstream") or {}).items():
+        spec = dict(spec or {})
+        sub = compose_upstream(cfg, spec.get("experiment", name), list(spec.get("overrides") or []))
+        keys[name] = store_key(sub, upstream_keys(sub))["key"]
+    return keys
 
 
 def ensure_stage(up: DictConfig) -> dict:
@@ -142,10 +161,7 @@ def ensure_stage(up: DictConfig) -> dict:
     from ego_lightning.train import train
 
     t0 = time.perf_counter()
-    if OmegaConf.select(up, "pipeline.upstream"):
-        raise UserError(f"the upstream experiment {up.get('experiment')!r} has upstream stages of its own; "
-                        "train it first and pass its checkpoint")
-    key = store_key(up)
+    key = store_key(up, upstream_keys(up))
     root = up.paths.stage_store
     rec = store.lookup(root, key["stage"], key["key"])
     if rec is None:
@@ -200,6 +216,26 @@ def resolve_hand_net(cfg: DictConfig, experiment: str = "hand_net", overrides: S
             "seconds": 0.0 if rec["reused"] else rec["seconds"]}
 
 
+def resolve_stage_ckpt(cfg: DictConfig, given: str | None, experiment: str, overrides: Sequence[str] = (),
+                       expect_stage: str | None = None) -> dict:
+    """A checkpoint of an upstream stage: ``given`` if set, else the store's run of ``experiment`` at this run's
+    scale and seeds (trained first if missing, its own upstream too). Returns ``{"ckpt", "info", "key",
+    "seconds"}``; the checkpoint is checked to be of ``expect_stage``."""
+    t0 = time.perf_counter()
+    if given:
+        path = Path(str(given)).expanduser().resolve()
+        ckpt = checkpoints.read(path, expect_stage=expect_stage)
+        key = "weights:" + state_digest(ckpt.get("state_dict") or {})[:16]
+        return {"ckpt": str(path), "info": {"source": "given", "ckpt": str(path)}, "key": key, "seconds": 0.0}
+    rec = ensure_stage(compose_upstream(cfg, experiment, overrides))
+    checkpoints.read(rec["ckpt"], expect_stage=expect_stage)
+    info = {"source": "stage_store" if rec["reused"] else "trained", "ckpt": rec["ckpt"], "run_dir": rec["run_dir"],
+            "key": rec["key"], "results": rec.get("results"), "test_metrics": rec.get("test_metrics"),
+            "experiment": experiment, "overrides": list(overrides)}
+    return {"ckpt": rec["ckpt"], "info": info, "key": rec["key"],
+            "seconds": 0.0 if rec["reused"] else time.perf_counter() - t0}
+
+
 def videos_root(data: DictConfig) -> tuple[Path, float]:
     """The interaction-video folder a data node reads (``root``, or the synthetic clips, generated on first use)
     and the seconds spent generating."""
@@ -248,9 +284,12 @@ def _check_resume(cfg: DictConfig, hand_net) -> None:
                         "was started with")
 
 
-def prepare(cfg: DictConfig, upstream: Mapping[str, Mapping] | None = None) -> dict:
+def prepare(cfg: DictConfig, upstream: Mapping[str, Mapping] | None = None,
+            choices: Mapping[str, str] | None = None) -> dict:
     """``cfg.pipeline``'s target: the upstream stages, the feature cache and the store key of a run (module
-    docstring). Returns ``{"upstream": info for results.json, "model_kwargs", "timing": seconds per step}``."""
+    docstring). ``choices``: the config-group choices a composed upstream config was made with (read by
+    :func:`compose_upstream` for its own upstream; nothing to do here). Returns ``{"upstream": info for
+    results.json, "model_kwargs", "timing": seconds per step}``."""
     infos: dict[str, Any] = {}
     model_kwargs: dict[str, Any] = {}
     timing: dict[str, float] = {}
@@ -259,6 +298,15 @@ def prepare(cfg: DictConfig, upstream: Mapping[str, Mapping] | None = None) -> d
         if name not in UPSTREAM_STAGES:
             raise UserError(f"pipeline.upstream.{name}: unknown upstream stage (known: {', '.join(UPSTREAM_STAGES)})")
         spec = dict(spec or {})
+        if name == "regressor":  # the closed loop's perception (table4): its checkpoint goes to the rollout callback
+            given = OmegaConf.select(cfg, "callbacks.sim_rollout.perception_ckpt")
+            got = resolve_stage_ckpt(cfg, given, spec.get("experiment", "k10"), list(spec.get("overrides") or []),
+                                     expect_stage="regressor")
+            infos["regressor"], up_keys["regressor"], timing["regressor"] = got["info"], got["key"], got["seconds"]
+            if OmegaConf.select(cfg, "callbacks.sim_rollout") is not None:
+                with open_dict(cfg):
+                    cfg.callbacks.sim_rollout.perception_ckpt = got["ckpt"]
+            continue
         got = resolve_hand_net(cfg, spec.get("experiment", "hand_net"), list(spec.get("overrides") or []))
         hand_net = got["hand_net"]
         _check_resume(cfg, hand_net)

@@ -18,7 +18,7 @@ import logging
 from pathlib import Path
 
 import hydra
-from omegaconf import DictConfig
+from omegaconf import DictConfig, OmegaConf
 
 from ego_lightning.classes import TASKS
 from ego_lightning.config import set_project_root
@@ -26,6 +26,32 @@ from ego_lightning.utils.run import Timer, UserError, exit_on_user_error, write_
 
 log = logging.getLogger("ego_lightning.rollout")
 STAGE = "rollout"
+
+
+PERCEPTION_EXPERIMENT = "k10"
+CONTROL_EXPERIMENT, CONTROL_OVERRIDES = "manipulation", ("model.variants=[ours,base]", "callbacks=default")
+
+
+def resolve_checkpoints(cfg: DictConfig) -> dict:
+    """The checkpoints a rollout needs: ``perception_ckpt`` / ``control_ckpt`` when given, else the stage store's
+    K=10 regressor and manipulation network (ours and base) of ``stage_seed`` at this scale, trained first when
+    missing. Returns ``{"perception" | "control": {"ckpt", "info", ...}}`` for what the combination needs; each is
+    printed with where it came from."""
+    from ego_lightning.pipeline import resolve_stage_ckpt
+
+    view = OmegaConf.merge(cfg, {"seed": int(cfg.get("stage_seed", 0))})  # the stages' seed, not the episodes'
+    out = {}
+    if cfg.perception in ("ours", "no_motion"):
+        out["perception"] = resolve_stage_ckpt(view, cfg.get("perception_ckpt"), PERCEPTION_EXPERIMENT,
+                                               expect_stage="regressor")
+    if cfg.control in ("ours", "base"):
+        out["control"] = resolve_stage_ckpt(view, cfg.get("control_ckpt"), CONTROL_EXPERIMENT,
+                                            list(CONTROL_OVERRIDES), expect_stage="manipulation")
+    for what, got in out.items():
+        msg = f"{what}: {got['ckpt']} ({got['info']['source']})"
+        print(msg)
+        log.info("%s", msg)
+    return out
 
 
 def _hand_net_threshold(predictor_ckpt: dict) -> float:
@@ -55,12 +81,13 @@ def diagnose(cfg: DictConfig) -> dict:
     out_dir = Path(cfg.paths.output_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     tasks = list(TASKS) if cfg.task == "both" else [str(cfg.task)]
-    if not cfg.get("perception_ckpt"):
-        raise UserError("diagnose=true needs the learned perception: perception_ckpt=<regressor checkpoint>")
-    ckpt = read(cfg.perception_ckpt, expect_stage="regressor")
+    view = OmegaConf.merge(cfg, {"perception": "ours", "control": "ours"})
+    ckpts = resolve_checkpoints(view)
+    ckpt = read(ckpts["perception"]["ckpt"], expect_stage="regressor")
     predictor, det_thr = regressor_from(ckpt), _hand_net_threshold(ckpt)
     d = cfg.diagnose_settings
-    report: dict = {"perception_ckpt": str(cfg.perception_ckpt), "detection_threshold": det_thr,
+    report: dict = {"perception_ckpt": ckpts["perception"]["ckpt"], "control_ckpt": ckpts["control"]["ckpt"],
+                    "detection_threshold": det_thr,
                     "future_threshold": predictor.score_threshold, "tasks": tasks, "episodes": int(cfg.episodes),
                     "seeds": [int(cfg.seed), int(cfg.seed) + int(cfg.episodes) - 1], "every": int(d.every)}
     robot = Baxter()
@@ -71,14 +98,10 @@ def diagnose(cfg: DictConfig) -> dict:
         with timer("clips"):
             report["clips"] = clip_pass(predictor, det_thr, tasks, int(cfg.episodes), int(cfg.seed), cfg.sim,
                                         every=int(d.every))
-        policy = manipulation_from(read(cfg.control_ckpt, expect_stage="manipulation")) if cfg.get("control_ckpt") \
-            else None
+        policy = manipulation_from(read(ckpts["control"]["ckpt"], expect_stage="manipulation"))
         rows = []
         with timer("closed_loop"):
             for combo in d.combinations or []:
-                if combo.control in ("ours", "base") and policy is None:
-                    log.warning("%s skipped: control=%s needs control_ckpt", combo.name, combo.control)
-                    continue
                 perception, control = make_combination(combo.perception, combo.control, cfg.sim, policy=policy,
                                                        predictor=predictor)
                 summary, _, _ = evaluate(perception, control, tasks, int(cfg.episodes), int(cfg.seed), cfg.sim,
@@ -122,16 +145,15 @@ def rollout(cfg: DictConfig) -> dict:
     metrics: dict = {}
     policy = predictor = None
     with timer("load"):
-        if cfg.control in ("ours", "base") and cfg.get("control_ckpt"):
-            from ego_lightning.checkpoints import manipulation_from, read
+        from ego_lightning.checkpoints import manipulation_from, read, regressor_from
 
-            policy = manipulation_from(read(cfg.control_ckpt, expect_stage="manipulation"))
-            upstream["manipulation"] = {"ckpt": str(cfg.control_ckpt)}
-        if cfg.perception == "ours" and cfg.get("perception_ckpt"):
-            from ego_lightning.checkpoints import read, regressor_from
-
-            predictor = regressor_from(read(cfg.perception_ckpt, expect_stage="regressor"))
-            upstream["regressor"] = {"ckpt": str(cfg.perception_ckpt)}
+        ckpts = resolve_checkpoints(cfg)
+        if "control" in ckpts:
+            policy = manipulation_from(read(ckpts["control"]["ckpt"], expect_stage="manipulation"))
+            upstream["manipulation"] = ckpts["control"]["info"]
+        if "perception" in ckpts:
+            predictor = regressor_from(read(ckpts["perception"]["ckpt"], expect_stage="regressor"))
+            upstream["regressor"] = ckpts["perception"]["info"]
     try:
         perception, control = make_combination(cfg.perception, cfg.control, cfg.sim, policy=policy,
                                                 predictor=predictor)

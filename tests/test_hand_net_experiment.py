@@ -91,9 +91,17 @@ def test_checkpoint_has_stage_and_loads_as_g_and_h(tiny_run, tmp_path):
 
 
 def test_run_resumes_from_last_checkpoint(tiny_run, tmp_path):
-    run_dir, data_dir = tiny_run
-    first = torch.load(run_dir / "checkpoints" / "last.ckpt", map_location="cpu", weights_only=False)
-    p = _train(tmp_path / "resumed", data_dir, f"ckpt_path={run_dir / 'checkpoints' / 'last.ckpt'}",
+    """An interrupted run goes on from its last.ckpt: epoch and step count continue. Run with a constant learning rate:
+    a one-cycle schedule ends with the epochs it was made for, so more epochs after a finished one would step past it
+    (resuming an interrupted one-cycle run within its epochs is what `ckpt_path=` is for)."""
+    _, data_dir = tiny_run
+    const = ["model.scheduler.name=none", "model.warm_start.bypass_epochs=0", "model.warm_start.recon_epochs=0",
+             "callbacks.model_checkpoint.save_top_k=-1"]  # every epoch saved, so last.ckpt is the latest
+    p = _train(tmp_path / "first", data_dir, *const, "trainer.max_epochs=1", "trainer.limit_train_batches=3")
+    assert p.returncode == 0, p.stdout[-3000:] + p.stderr[-3000:]
+    ckpt = tmp_path / "first" / "checkpoints" / "last.ckpt"
+    first = torch.load(ckpt, map_location="cpu", weights_only=False)
+    p = _train(tmp_path / "resumed", data_dir, *const, f"ckpt_path={ckpt}",
                f"trainer.max_epochs={first['epoch'] + 2}", "trainer.limit_train_batches=2")
     assert p.returncode == 0, p.stdout[-3000:] + p.stderr[-3000:]
     log = p.stdout + p.stderr

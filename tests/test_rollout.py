@@ -292,3 +292,66 @@ def test_episode_reports_where_the_time_goes(robot):
     res = run_episode(robot, "push_trivet", 3, OraclePerception(30), HoldControl(), num_frames=30, timings=timings)
     assert set(timings) == {"render", "perception", "control", "physics"}
     assert timings["physics"] > 0 and sum(timings.values()) <= res.steps / res.steps_per_s + 1e-3
+
+
+def test_diagnose_measures_each_link_and_rollout_finds_its_stages_in_the_store(tiny_pipeline):
+    """`rollout diagnose=true` on the trained tiny perception (the real path: the hand network on rendered robot
+    frames, the ring buffer, r and h): its three tables are written; the control it needs is trained into the stage
+    store once (and said so); a plain rollout with the learned perception then reuses it, runs both tasks and
+    writes success, progress and path error."""
+    from _pipeline import run_cli
+
+    out = tiny_pipeline.root / "diag"
+    combos = ("[{name: Ours, perception: ours, control: ours},"
+              "{name: No-motion perception + Our control, perception: no_motion, control: ours}]")
+    short = ["scale=tiny", "episodes=1", "task=both", "sim.frames.push_trivet=60", "sim.frames.clear_table=60"]
+    r = run_cli("rollout", ["diagnose=true", *short, f"perception_ckpt={tiny_pipeline.regressor_ckpt}",
+                            "diagnose_settings.every=5", f"diagnose_settings.combinations={combos}",
+                            f"hydra.run.dir={out}"], tiny_pipeline.root, timeout=600)
+    assert "control: " in r.stdout and "(trained)" in r.stdout
+    text = (out / "diagnosis.md").read_text()
+    for part in ("**1. Detection now**", "**2. Future, open loop**", "**3. Closed loop**", "| robot | my_right |",
+                 "| clips | my_right |", "| Ours | push_trivet |",
+                 "| No-motion perception + Our control | clear_table |"):
+        assert part in text, part
+    rep = json.loads((out / "diagnosis.json").read_text())
+    assert rep["robot"]["frames"] == rep["clips"]["frames"] == 2 * 12  # 60 frames, every 5th, two tasks
+    assert rep["robot"]["detection"]["my_right"]["frames_with_truth"] == 24  # the resting gripper is always drawn
+    assert set(rep["robot"]["box_offset_px"]) == {"left", "right"}
+    assert all(set(row["tasks"]) == {"push_trivet", "clear_table"} for row in rep["closed_loop"])
+
+    run = tiny_pipeline.root / "ours"
+    r = run_cli("rollout", ["perception=ours", "control=ours", *short, "videos=0",
+                            f"perception_ckpt={tiny_pipeline.regressor_ckpt}", f"hydra.run.dir={run}"],
+                tiny_pipeline.root)
+    assert "(stage_store)" in r.stdout and "(trained)" not in r.stdout  # the same control, nothing trained
+    res = json.loads((run / "results.json").read_text())
+    for key in ("push_trivet/success_rate", "push_trivet/trivet_progress_cm", "push_trivet/hand_path_error_px",
+                "clear_table/success_rate", "clear_table/cleared_fraction"):
+        assert key in res["metrics"], key
+    assert res["upstream"]["manipulation"]["source"] == "stage_store"
+
+
+def test_the_servo_compares_the_prediction_made_delta_steps_before_and_skips_steps_without_one():
+    """The servo's error at step t is Ŷ predicted at t-Δ minus where the gripper is: a step with nothing detected
+    leaves a gap in that history (it used to shift it by a call, comparing predictions from the wrong step)."""
+    from ego_lightning.models.manipulation import ManipulationPolicy
+    from ego_lightning.sim.policies import NetworkControl
+
+    ctl = NetworkControl(ManipulationPolicy().eval(), "ours", servo_gain=0.5, delta=3)
+    z, here = np.zeros(7), np.array([100.0, 100.0])
+    for t in (0, 1, 2):  # nothing Δ=3 steps old yet: no correction
+        ctl.act("right", z, here, np.array([100.0 + 10 * t, 100.0]), t=t)
+        assert np.all(ctl._integral["right"] == 0)
+    ctl.act("right", z, here, np.array([0.0, 0.0]), t=3)  # the step-0 prediction (100, 100) is where it is: no error
+    assert np.all(ctl._integral["right"] == 0)
+    ctl.act("right", z, here, np.array([0.0, 0.0]), t=5)  # step 4 had no prediction; step 5 compares step 2's (120)
+    np.testing.assert_allclose(ctl._integral["right"], [0.5 * 20.0, 0.0])
+    ctl.act("right", z, here, np.array([0.0, 0.0]), t=7)  # step 4 predicted nothing: nothing to compare at 7
+    np.testing.assert_allclose(ctl._integral["right"], [0.5 * 20.0, 0.0])
+
+
+def test_a_stretched_k_window_is_refused(robot):
+    per = FuturePerception(_scripted_predictor(3))
+    with pytest.raises(ValueError, match="perception_every=3 with a K=3 perception"):
+        run_episode(robot, "push_trivet", 0, per, HoldControl(), num_frames=40, perception_every=3)

@@ -10,6 +10,7 @@ import pytest
 from _pipeline import run_cli
 from hydra import compose, initialize_config_dir
 from hydra.core.global_hydra import GlobalHydra
+from omegaconf import OmegaConf
 
 from ego_lightning import pipeline
 from ego_lightning.config import CONF_DIR
@@ -50,7 +51,12 @@ def test_each_stage_hashes_its_own_scale_subtree_and_the_data_it_reads():
     assert key("k10", "scale.hand_net.epochs=5") == reg  # reaches r only through the upstream's key
     assert pipeline.store_key(_cfg("k10"), upstream_keys={"hand_net": "a"})["key"] != \
         pipeline.store_key(_cfg("k10"), upstream_keys={"hand_net": "b"})["key"]
-    assert pipeline.store_key(_cfg("hand_net"))["versions"] == {"egohands": pipeline.kind_version("egohands")}
+    assert pipeline.store_key(_cfg("hand_net"))["versions"] == {"egohands": pipeline.kind_version("egohands"),
+                                                               "robot_frames": pipeline.kind_version("robot_frames")}
+    # the labelled robot-camera frames count for the hand network (their scale subtree, their version), and only there
+    for over in ["scale.robot_frames.episodes=3", "data.robot_frames=false"]:
+        assert key("hand_net", over) != hn, over
+    assert key("k10", "scale.robot_frames.episodes=3") == reg
     assert pipeline.store_key(_cfg("k10"))["versions"] == {"videos": pipeline.kind_version("videos")}
 
 
@@ -94,12 +100,61 @@ def test_stage_trains_once_under_the_lock_and_is_reused(tmp_path, monkeypatch):
     assert len(calls) == 1
     assert sorted(r["reused"] for r in recs) == [False, True]
     assert recs[0]["ckpt"] == recs[1]["ckpt"] and Path(recs[0]["ckpt"]).is_file()
-    assert recs[0]["versions"] == {"egohands": pipeline.kind_version("egohands")}
+    assert recs[0]["versions"] == {"egohands": pipeline.kind_version("egohands"),
+                                   "robot_frames": pipeline.kind_version("robot_frames")}
     assert pipeline.ensure_stage(up())["reused"] and len(calls) == 1
     pipeline.ensure_stage(up("seed=1"))  # another seed is another hand network
     assert len(calls) == 2
     Path(recs[0]["ckpt"]).unlink()  # a record whose checkpoint vanished is retrained
     assert not pipeline.ensure_stage(up())["reused"] and len(calls) == 3
+
+
+def test_table4_finds_its_perception_through_the_regressors_own_upstream(tmp_path, monkeypatch):
+    """table4's perception is the store's K=10 run of its seeds: its key is found without training (through the
+    hand network's key), it is trained once when missing (its hand network first, with the callbacks it names, not
+    table4's rollouts), and then reused; a given perception_ckpt wins."""
+    import ego_lightning.train as train_mod
+
+    hn = key("hand_net")
+    table4 = _cfg("table4", root=str(tmp_path))
+    keys = pipeline.upstream_keys(table4)
+    assert keys == {"regressor": pipeline.store_key(_cfg("k10"), upstream_keys={"hand_net": hn})["key"]}
+    calls = []
+
+    def fake_train(cfg):  # what train() would do: its own prepare() first (so the hand network is resolved), then fit
+        if cfg.get("pipeline") and cfg.pipeline.upstream:
+            pipeline.prepare(cfg, cfg.pipeline.upstream, cfg.pipeline.get("choices"))
+        calls.append((cfg.experiment, OmegaConf.select(cfg, "callbacks.sim_rollout") is not None))
+        ck = Path(cfg.paths.output_dir) / "checkpoints" / "best.ckpt"
+        ck.parent.mkdir(parents=True)
+        ck.write_bytes(b"x")
+        return {"metrics": {}}, {"checkpoint": str(ck)}
+
+    monkeypatch.setattr(train_mod, "train", fake_train)
+    monkeypatch.setattr(pipeline.checkpoints, "read", lambda path, expect_stage=None: {"state_dict": {}})
+    monkeypatch.setattr(pipeline.checkpoints, "hand_net_from", lambda ckpt: _StubNet())
+    monkeypatch.setattr(pipeline, "attach_features", lambda cfg, net: {"cache": _StubCache(), "seconds": 0.0,
+                                                                         "reused": True, "generation_s": 0.0})
+    got = pipeline.prepare(table4, table4.pipeline.upstream)
+    assert calls == [("hand_net", False), ("k10", False)]  # the hand network, then r; no rollouts in either
+    assert got["upstream"]["regressor"]["key"] == keys["regressor"]
+    assert table4.callbacks.sim_rollout.perception_ckpt == got["upstream"]["regressor"]["ckpt"]
+    again = _cfg("table4", root=str(tmp_path))
+    assert pipeline.prepare(again, again.pipeline.upstream)["upstream"]["regressor"]["source"] == "stage_store"
+    assert len(calls) == 2
+    given = _cfg("table4", f"callbacks.sim_rollout.perception_ckpt={tmp_path / 'mine.ckpt'}", root=str(tmp_path))
+    assert pipeline.prepare(given, given.pipeline.upstream)["upstream"]["regressor"]["source"] == "given"
+
+
+class _StubNet:
+    image_size = (128, 72)
+
+    def state_dict(self):
+        return {}
+
+
+class _StubCache:
+    folder, key = Path("/features"), "k"
 
 
 def test_a_plain_finished_run_is_registered_and_then_reused(tmp_path, monkeypatch):

@@ -79,6 +79,7 @@ def test_robot_frames_are_the_robot_cameras_pictures_labelled_in_the_egohands_la
     """The extra labelled frames (the paper's 466): robot-camera frames of oracle + IK episodes whose seeds no
     evaluation uses, read by the EgoHands loader; each my_* box holds the drawn gripper (the robot's skin colour)."""
     from ego_lightning.classes import TASKS
+    from ego_lightning.sim.episode import DEFAULT_FRAMES
     from ego_lightning.sim.robot_camera import ROBOT_SKIN
 
     root = tiny_data / "robot_frames"
@@ -86,7 +87,8 @@ def test_robot_frames_are_the_robot_cameras_pictures_labelled_in_the_egohands_la
     assert sorted(v.activity_id for v in idx.videos) == sorted(TASKS) * TINY.robot_frames.episodes
     assert all(int(v.video_id.rsplit("_", 1)[1]) < 1000 for v in idx.videos)  # never an evaluation episode
     s = ins.stats_egohands(root)
-    assert s["frames"] == sum(-(-n // TINY.robot_frames.every) for n in (300, 360)) * TINY.robot_frames.episodes
+    per_episode = {task: -(-n // TINY.robot_frames.every) for task, n in DEFAULT_FRAMES.items()}
+    assert s["frames"] == sum(per_episode.values()) * TINY.robot_frames.episodes
     for v in idx.videos:
         for fr in v.frames:
             img = eh.read_rgb(eh.frame_path(root, v.video_id, fr.frame_num)).astype(float)

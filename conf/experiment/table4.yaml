@@ -1,8 +1,9 @@
 # @package _global_
 # Table IV in the simulator: trains our manipulation network and the base control together (one network per arm
 # each) and, at the end of training, scores the paper's four combinations plus the oracle upper bound on
-# >= 20 seeded episodes per task. Rows whose perception is not built (ssd_future) or not given
-# (ours without callbacks.sim_rollout.perception_ckpt) say "not yet".
+# >= 20 seeded episodes per task. Rows whose perception is not built (ssd_future) say "not yet". The perception is
+# the K=10 regressor of the same scale and seeds from the stage store (trained first if missing, its hand network
+# too); callbacks.sim_rollout.perception_ckpt=PATH overrides it.
 #   python -m ego_lightning.train +experiment=table4 [callbacks.sim_rollout.perception_ckpt=.../regressor.ckpt]
 defaults:
   - override /data: robot_logs
@@ -11,6 +12,11 @@ defaults:
 
 experiment: table4
 tags: [manipulation, table4]
+pipeline:
+  upstream:
+    regressor:
+      experiment: k10
+      overrides: [callbacks=default]
 optimized_metric: val/joint_rmse
 optimized_mode: min
 
@@ -30,12 +36,15 @@ trainer:
 callbacks:
   sim_rollout:
     every_n_epochs: 0
-    episodes: 20
+    episodes: ${scale.rollout.table4_episodes}
     combinations:
       - {name: "Base SSD + Base control", perception: ssd_future, control: base}
       - {name: "Base SSD + Our control", perception: ssd_future, control: ours}
       - {name: "Our perception + Base control", perception: ours, control: base}
       - {name: "Ours", perception: ours, control: ours}
+      # references (not in the paper): the present as the future, and our perception driving IK
+      - {name: "No-motion perception + Our control", perception: no_motion, control: ours}
+      - {name: "Our perception + IK", perception: ours, control: ik}
       - {name: "Oracle perception + Our control", perception: oracle, control: ours}
       # references (not in the paper): PyBullet IK and a robot that never moves (so the score can fail)
       - {name: "Oracle perception + Base control", perception: oracle, control: base}

@@ -15,7 +15,7 @@ robot_logs:
   logs: 20
   log_frames: 600
 robot_frames:                  # labelled robot-camera frames for the hand network (oracle + IK episodes)
-  episodes: 7                  # per task (7 x 2 tasks x every 10th frame = 462, the paper added 466)
+  episodes: 7                  # per task (7 x (30 + 45) every 10th frame = 525; the paper added 466)
   every: 10                    # every n-th frame of an episode
 hand_net:
   epochs: 12
@@ -30,3 +30,4 @@ manipulation:
   epochs: 30
 rollout:
   episodes: 4                  # seeded episodes per task and combination of the training-time rollout callback
+  table4_episodes: 20           # seeded episodes per task and combination of +experiment=table4

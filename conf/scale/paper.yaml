@@ -13,7 +13,7 @@ robot_logs:
   logs: 50
   log_frames: 1800
 robot_frames:                  # labelled robot-camera frames for the hand network (oracle + IK episodes)
-  episodes: 7                  # per task (7 x 2 tasks x every 10th frame = 462, the paper added 466)
+  episodes: 7                  # per task (7 x (30 + 45) every 10th frame = 525; the paper added 466)
   every: 10                    # every n-th frame of an episode
 hand_net:
   epochs: 100
@@ -28,3 +28,4 @@ manipulation:
   epochs: 100
 rollout:
   episodes: 20
+  table4_episodes: 20           # seeded episodes per task and combination of +experiment=table4

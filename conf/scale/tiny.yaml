@@ -14,7 +14,7 @@ robot_logs:
   log_frames: 120
 robot_frames:                  # labelled robot-camera frames for the hand network (oracle + IK episodes)
   episodes: 1                  # per task
-  every: 30                    # every n-th frame of an episode
+  every: 24                    # every n-th frame of an episode (13 + 19 frames: 144 + 32 = 22 batches of 8)
 hand_net:
   epochs: 2
   bypass_epochs: 1             # warm start: auto-encoder left out
@@ -28,3 +28,4 @@ manipulation:
   epochs: 5
 rollout:
   episodes: 2
+  table4_episodes: 1           # seeded episodes per task and combination of +experiment=table4

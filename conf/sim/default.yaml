@@ -8,7 +8,7 @@ alpha: 0.1                  # low-pass of the commanded future pose per 30 Hz st
 servo_gain: 0.1             # control ours|base: image-space integral correction (ego_lightning.sim.policies; 0: off)
 perception_every: 1         # run the perception every n control steps (the paper: ~10 Hz, i.e. 3)
 ik_plane_height: ${oc.select:model.ik_plane_height,0.06}   # control ik: metres above the table top of the 2-D target
-frames: {push_trivet: 300, clear_table: 360}   # episode length (control steps at 30 Hz) per task
+frames: {push_trivet: 300, clear_table: 450}   # episode length (control steps at 30 Hz) per task
 # perception ours|no_motion: the drawn gripper's box centre minus its palm (1280x720 px), a fixed calibration that
 # turns a predicted box into a gripper target (nothing of the scene is read); `rollout diagnose=true` reports it
 # ("Drawn gripper box centre minus palm"): these are its means over oracle + IK episodes of both tasks.

@@ -1,7 +1,7 @@
 """Write the synthetic egocentric world in the real on-disk formats (SPEC §2, §3), and cache it.
 
-``generate(kind, scale, seed, out_dir)`` writes ``out_dir/<kind>/`` (kind: egohands | videos | robot_logs | robot_frames)
-atomically: the folder appears only when complete, so an interrupted generation is redone, never mistaken
+``generate(kind, scale, seed, out_dir)`` writes ``out_dir/<kind>/`` (kind: egohands | videos | robot_logs |
+robot_frames) atomically: the folder appears only when complete, so an interrupted generation is redone, never mistaken
 for complete. ``ensure_synthetic`` does the same once per (kind's version, its scale values, data seed) under
 the data cache, with a file lock so that parallel sweep jobs generate it once.
 

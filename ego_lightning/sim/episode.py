@@ -27,7 +27,7 @@ from ego_lightning.sim.robot_camera import render_robot_frame, scene_state
 from ego_lightning.sim.scene import TaskScene, sample_layout
 
 ACTIVE_ARMS = {"push_trivet": ("right",), "clear_table": ("left", "right")}
-DEFAULT_FRAMES = {"push_trivet": 300, "clear_table": 360}
+DEFAULT_FRAMES = {"push_trivet": 300, "clear_table": 450}
 
 
 @dataclass
@@ -62,6 +62,10 @@ def run_episode(robot: Baxter, task: str, seed: int, perception, control, *, num
     read-out, path error))."""
     if int(perception_every) < 1:
         raise ValueError(f"perception_every must be >= 1, got {perception_every}")
+    if int(perception_every) > 1 and int(getattr(perception, "k", 1)) > 1:
+        raise ValueError(f"perception_every={perception_every} with a K={perception.k} perception: its window of K "
+                         "frames must be 1/30 s apart as in training (calls every n steps would stretch it n times); "
+                         "use sim.perception_every=1")
     if task not in TASKS:
         raise ValueError(f"task must be one of {TASKS}, got {task!r}")
     camera = (camera or baxter_head_camera()).resized(1280, 720)
@@ -102,7 +106,7 @@ def run_episode(robot: Baxter, task: str, seed: int, perception, control, *, num
                 yf = future.get(arm)
                 if yf is None or not np.all(np.isfinite(yf)):
                     continue
-                zhat = control.act(arm, joints[arm], grip[arm], np.asarray(yf, dtype=np.float64))
+                zhat = control.act(arm, joints[arm], grip[arm], np.asarray(yf, dtype=np.float64), t=t)
                 if zhat is None:
                     continue
                 targets[arm] = robot.clip(arm, (1.0 - alpha) * targets[arm] + alpha * np.asarray(zhat))

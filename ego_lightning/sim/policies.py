@@ -12,15 +12,15 @@ pixels of the 1280x720 plane), ``{arm: (2,) array or None}`` (None: nothing pred
   current frame (the reference that shows whether predicting the future helps).
 - ``ssd_future`` (Base SSD): a later baseline issue; :func:`make_perception` raises :class:`NotYet`.
 
-Control: ``act(arm, z_t (7,), y_t (2,), y_future (2,)) -> (7,)`` joint targets (radians, before clipping), or
-None to keep the previous target. :class:`NetworkControl` (``ours`` / ``base`` of a
-:class:`~ego_lightning.models.manipulation.ManipulationPolicy`), :class:`IKControl` (PyBullet IK towards the 2-D target
-back-projected onto a plane above the table) and :class:`HoldControl` (never moves: the score can fail).
+Control: ``act(arm, z_t (7,), y_t (2,), y_future (2,), t=step) -> (7,)`` joint targets (radians, before clipping),
+or None to keep the previous target (``t``: the control step, for controls that keep a history).
+:class:`NetworkControl` (``ours`` / ``base`` of a :class:`~ego_lightning.models.manipulation.ManipulationPolicy`),
+:class:`IKControl` (PyBullet IK towards the 2-D target back-projected onto a plane above the table) and
+:class:`HoldControl` (never moves: the score can fail).
 """
 
 from __future__ import annotations
 
-from collections import deque
 from dataclasses import dataclass
 from typing import Any, Protocol
 
@@ -158,6 +158,8 @@ class NetworkControl:
     said, Δ steps ago, the hand should be now and where it is, ``e_t = Ŷ_{t|t-Δ} - Y_t``, is integrated,
     ``I += servo_gain * e_t`` (at most ``servo_limit`` px), and m is asked for ``Ŷ_{t+Δ} + I``. It removes m's
     steady bias (tens of pixels: its offline reach error) that otherwise leaves the gripper short of the trivet.
+    The predictions are kept by control step ``t``, so a step without one (nothing detected) leaves a gap: the
+    error compares the prediction made at t-Δ, or nothing.
     """
 
     def __init__(self, policy, variant: str, servo_gain: float = 0.0, servo_limit: float = 150.0, delta: int = 30):
@@ -172,19 +174,27 @@ class NetworkControl:
         self.reset(None)
 
     def reset(self, scene) -> None:
-        self._past = {a: deque(maxlen=self.delta) for a in ARMS}
+        self._past: dict[str, dict[int, np.ndarray]] = {a: {} for a in ARMS}
         self._integral = {a: np.zeros(2) for a in ARMS}
+        self._calls = 0
 
-    def act(self, arm: str, z_t: np.ndarray, y_t: np.ndarray, y_future: np.ndarray) -> np.ndarray:
+    def act(self, arm: str, z_t: np.ndarray, y_t: np.ndarray, y_future: np.ndarray,
+            t: int | None = None) -> np.ndarray:
         device = self.policy.device
         f = lambda a: torch.from_numpy(np.asarray(a, np.float32)[None]).to(device)
         if self.servo_gain > 0:
+            if t is None:  # a caller without steps: one call per step
+                t = self._calls
+                self._calls += 1
             past = self._past[arm]
-            if len(past) == past.maxlen:
-                err = past[0] - y_t
+            then = past.pop(int(t) - self.delta, None)  # what was predicted, Δ steps ago, for now
+            for old in [k for k in past if k < int(t) - self.delta]:
+                del past[old]
+            if then is not None:
+                err = then - y_t
                 self._integral[arm] = np.clip(self._integral[arm] + self.servo_gain * err, -self.servo_limit,
                                               self.servo_limit)
-            past.append(np.asarray(y_future, dtype=np.float64).copy())
+            past[int(t)] = np.asarray(y_future, dtype=np.float64).copy()
             y_future = y_future + self._integral[arm]
         with torch.inference_mode():
             out = self.policy.predict_joints(self.variant, arm, f(z_t), f(y_t * self.scale), f(y_future * self.scale))
@@ -203,7 +213,8 @@ class IKControl:
     def reset(self, scene) -> None:
         self.scene = scene
 
-    def act(self, arm: str, z_t: np.ndarray, y_t: np.ndarray, y_future: np.ndarray) -> np.ndarray:
+    def act(self, arm: str, z_t: np.ndarray, y_t: np.ndarray, y_future: np.ndarray,
+            t: int | None = None) -> np.ndarray:
         from ego_lightning.sim.scene import _REST_POSTURE, _down_quat, table_point
 
         try:
@@ -222,7 +233,7 @@ class HoldControl:
     def reset(self, scene) -> None:
         pass
 
-    def act(self, arm, z_t, y_t, y_future):
+    def act(self, arm, z_t, y_t, y_future, t=None):
         return None
 
 

@@ -36,8 +36,10 @@ from ego_lightning.world.tasks import partner_hands
 ROBOT_CAMERA_VERSION = "robot-camera-2"
 """Bump whenever the robot camera's pictures or boxes change (this module, the head camera's pose, the episodes'
 layouts): it keys the labelled robot-camera frames (``data.synthetic`` kind ``robot_frames``) and so the hand
-networks trained with them. 2: grippers drawn pointing up the picture, the camera 55° down, the grippers resting
-nearer, the partner's hands with the partner's body (1 drew them as a partner's hands, the workspace too low)."""
+networks trained with them. 2: the partner's clip as long as a training clip, the clearing done outer object first
+with pauses, clear_table episodes 450 frames; grippers drawn pointing up the picture, the camera 55° down, the
+grippers resting nearer, the partner's hands with the partner's body (1 drew the grippers as a partner's hands and
+the workspace too low)."""
 
 HAND_NAMES = {"left": "my_left", "right": "my_right"}
 HAND_LENGTH = 0.27

@@ -16,13 +16,14 @@ z up; the table top is at ``TABLE.top_z``. Pixels are always the reference plane
   ``make_interaction_clip`` for the same seed and task; the partner stands where the trivet must go.
 - The scripted demonstrator: per arm, a 3-D gripper path at ``DEMO_HEIGHT`` above the table that does the
   task with these rods (reach behind the trivet and push it to the partner; or sweep each centre object to
-  its side), starting at the clip's ``reach_frame``. Its projection is the oracle's future hand location
-  and the reference of ``hand_path_error_px``.
+  its side, the outer one first, pausing at each waypoint), starting at the clip's ``reach_frame``. The clip
+  is :data:`EPISODE_CLIP_FRAMES` long whatever the episode's length, so its cue comes as early as in training.
+  Its projection is the oracle's future hand location and the reference of ``hand_path_error_px``.
 
 Scores (:meth:`TaskScene.score`): push_trivet: ``trivet_progress_cm`` (how much closer to the partner's
 spot the trivet ended, cm) and success when it covered at least ``PUSH_SUCCESS_FRACTION`` of the initial
-distance; clear_table: ``cleared_fraction`` (centre objects that ended outside the centre strip
-|y| < ``CENTRE_HALF_WIDTH`` or off the table) and success when all were cleared.
+distance; clear_table: ``cleared_fraction`` (centre objects that ended on the table outside the centre strip
+|y| < ``CENTRE_HALF_WIDTH``; one knocked off the table is not cleared) and success when all were cleared.
 """
 
 from __future__ import annotations
@@ -48,6 +49,16 @@ REST_XY = {"right": (0.42, -0.32), "left": (0.42, 0.32)}
 REST_HEIGHT = 0.10
 PUSH_SUCCESS_FRACTION = 0.5
 CENTRE_HALF_WIDTH = 0.20
+CLEAR_MARGIN = 0.04
+"""clear_table: the demonstrator's rod passes this far (m) from an object's edge on its way behind it."""
+CLEAR_PAUSE_S = (0.3, 0.45)
+"""clear_table: the demonstrator's pause at each waypoint (s): long enough for a gripper that follows its path
+through a low-pass filter to reach the push's end before turning (shorter pauses cut the corner, leaving the
+objects a few cm inside the centre band)."""
+EPISODE_CLIP_FRAMES = 240
+"""Frames of the interaction clip that scripts an episode's partner: the longest training clip (scale
+``videos.clip_frames``), so the partner's cue comes as early as in training and the robot has the rest of the
+episode to act."""
 SIDE_Y = 0.32
 DEST_X = 0.90
 
@@ -170,7 +181,9 @@ def sample_layout(task: str, seed: int, num_frames: int, camera: CameraCalibrati
     if task not in TASKS:
         raise ValueError(f"task must be one of {TASKS}, got {task!r}")
     rng = np.random.default_rng([int(seed), 7, TASKS.index(task)])
-    clip = make_interaction_clip(int(seed), task, int(num_frames), image_size, arrives=True)
+    # The partner's script is a clip of the training clips' length: its cue comes when it would in training (the cue
+    # timing scales with the clip's length); after the clip the partner stays where it ended.
+    clip = make_interaction_clip(int(seed), task, min(int(num_frames), EPISODE_CLIP_FRAMES), image_size, arrives=True)
     start = int(clip.info["reach_frame"])
     budget = max(30.0, num_frames - 15 - start)
     rest = {arm: _at(REST_XY[arm], REST_HEIGHT) for arm in ARMS}
@@ -225,10 +238,10 @@ def sample_layout(task: str, seed: int, num_frames: int, camera: CameraCalibrati
         ends = [float(start)]
         for arm, sign in (("right", -1.0), ("left", 1.0)):
             mine = [o for o in objects if np.sign(o.xy[1]) == sign]
-            mine.sort(key=lambda o: abs(o.xy[1]))
+            mine.sort(key=lambda o: -abs(o.xy[1]))  # the outer one first: an inner one pushed out would hit it
             pts = []
             for o in mine:
-                m = o.footprint + ROD_RADIUS + 0.02
+                m = o.footprint + ROD_RADIUS + CLEAR_MARGIN
                 x, y = o.xy
                 inner = y - sign * m  # the centre side of the object
                 pts += [_at((x - m - 0.04, inner), DEMO_HEIGHT), _at((x, inner), DEMO_HEIGHT),
@@ -236,7 +249,7 @@ def sample_layout(task: str, seed: int, num_frames: int, camera: CameraCalibrati
                         _at((x - m - 0.04, sign * SIDE_Y), DEMO_HEIGHT)]
             if pts:
                 t0 = start if arm == "right" else start + float(rng.uniform(0, 0.3)) * FPS
-                ends.append(_segments(demo_keys[arm], pts + [rest[arm]], t0, rng, speed * 1.2, (0.05, 0.15)))
+                ends.append(_segments(demo_keys[arm], pts + [rest[arm]], t0, rng, speed, CLEAR_PAUSE_S))
                 demo_keys[arm] = _fit(demo_keys[arm], t0, budget - (t0 - start))
         end = min(max(ends), start + budget)
     demo = {arm: DemoPath(k) for arm, k in demo_keys.items()}
@@ -356,7 +369,7 @@ class TaskScene:
         cleared = 0
         for o in lay.objects:
             pos, _ = self.object_pose(o)
-            if abs(pos[1]) >= CENTRE_HALF_WIDTH or pos[2] < TABLE.top_z - 0.05:
+            if abs(pos[1]) >= CENTRE_HALF_WIDTH and pos[2] > TABLE.top_z - 0.05:  # knocked off the table: not cleared
                 cleared += 1
         frac = cleared / max(1, len(lay.objects))
         return {"success": float(frac >= 1.0), "cleared_fraction": frac}
