@@ -112,6 +112,7 @@ def diagnose(cfg: DictConfig) -> dict:
                     row["tasks"][task] = {k: summary.get(f"{task}/{m}", {}).get("mean") for k, m in
                                           (("success_rate", "success_rate"), ("progress", prog),
                                            ("hand_path_error_px", "hand_path_error_px"))}
+                    row["tasks"][task]["episodes"] = summary.get(f"{task}/success_rate", {}).get("n")
                 rows.append(row)
                 print(row)
         report["closed_loop"] = rows

@@ -355,3 +355,11 @@ def test_a_stretched_k_window_is_refused(robot):
     per = FuturePerception(_scripted_predictor(3))
     with pytest.raises(ValueError, match="perception_every=3 with a K=3 perception"):
         run_episode(robot, "push_trivet", 0, per, HoldControl(), num_frames=40, perception_every=3)
+
+
+def test_wilson_interval_matches_the_textbook_values():
+    from ego_lightning.sim.diagnose import wilson_interval
+
+    assert wilson_interval(17, 20) == pytest.approx((0.6396, 0.9476), abs=1e-4)
+    assert wilson_interval(0, 20) == pytest.approx((0.0, 0.1611), abs=1e-4)
+    assert wilson_interval(0, 0) == (0.0, 1.0)

@@ -20,6 +20,7 @@ perception must remove to turn a box into a gripper target, and where the worksp
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 
@@ -245,6 +246,16 @@ def robot_and_clip_strip(task: str, seed: int, steps: Sequence[int], settings=No
                            np.concatenate([clip.frame(t).image for t in steps], axis=1)], axis=0)
 
 
+def wilson_interval(successes: float, n: int, z: float = 1.96) -> tuple[float, float]:
+    """The 95 % Wilson score interval of a success rate ``successes / n`` (``(0, 1)`` for ``n = 0``)."""
+    if n <= 0:
+        return 0.0, 1.0
+    p = successes / n
+    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
+    return max(0.0, centre - half), min(1.0, centre + half)
+
+
 def _f(v, fmt: str = "{:.1f}") -> str:
     return "n/a" if v is None else fmt.format(v)
 
@@ -279,13 +290,17 @@ def format_report(report: Mapping) -> str:
                                                   else "") for k, v in report["robot"]["image_y"].items())]
         lines += [f"Drawn gripper box centre minus palm (1280x720 px): {report['robot']['box_offset_px']}"]
     if report.get("closed_loop"):
-        lines += ["", "**3. Closed loop**", "",
+        lines += ["", "**3. Closed loop** (success with its 95 % Wilson interval; progress: trivet cm closer to the "
+                  "partner's spot, or the share of objects cleared)", "",
                   "| combination | task | success | progress | right-gripper path error px |", "|---|---|---|---|---|"]
         for row in report["closed_loop"]:
             for task, m in row["tasks"].items():
-                lines.append(f"| {row['name']} | {task} | {_f(m.get('success_rate'), '{:.2f}')} | "
+                rate, n = m.get("success_rate"), m.get("episodes")
+                ci = "" if rate is None or not n else " [{:.2f}, {:.2f}]".format(*wilson_interval(rate * n, n))
+                lines.append(f"| {row['name']} | {task} | {_f(rate, '{:.2f}')}{ci} | "
                              f"{_f(m.get('progress'), '{:.2f}')} | {_f(m.get('hand_path_error_px'))} |")
     return "\n".join(lines)
 
 
-__all__ = ["FutureTrack", "clip_pass", "detection_table", "format_report", "robot_and_clip_strip", "robot_camera_pass"]
+__all__ = ["FutureTrack", "clip_pass", "detection_table", "format_report", "robot_and_clip_strip", "robot_camera_pass",
+           "wilson_interval"]
