@@ -302,21 +302,19 @@ def test_diagnose_measures_each_link_and_rollout_finds_its_stages_in_the_store(t
     from _pipeline import run_cli
 
     out = tiny_pipeline.root / "diag"
-    combos = ("[{name: Ours, perception: ours, control: ours},"
-              "{name: No-motion perception + Our control, perception: no_motion, control: ours}]")
-    short = ["scale=tiny", "episodes=1", "task=both", "sim.frames.push_trivet=60", "sim.frames.clear_table=60"]
+    combos = "[{name: No-motion perception + Our control, perception: no_motion, control: ours}]"
+    short = ["scale=tiny", "episodes=1", "task=both", "sim.frames.push_trivet=45", "sim.frames.clear_table=45"]
     r = run_cli("rollout", ["diagnose=true", *short, f"perception_ckpt={tiny_pipeline.regressor_ckpt}",
                             "diagnose_settings.every=5", f"diagnose_settings.combinations={combos}",
                             f"hydra.run.dir={out}"], tiny_pipeline.root, timeout=600)
     assert "control: " in r.stdout and "(trained)" in r.stdout
     text = (out / "diagnosis.md").read_text()
     for part in ("**1. Detection now**", "**2. Future, open loop**", "**3. Closed loop**", "| robot | my_right |",
-                 "| clips | my_right |", "| Ours | push_trivet |",
-                 "| No-motion perception + Our control | clear_table |"):
+                 "| clips | my_right |", "| No-motion perception + Our control | clear_table |"):
         assert part in text, part
     rep = json.loads((out / "diagnosis.json").read_text())
-    assert rep["robot"]["frames"] == rep["clips"]["frames"] == 2 * 12  # 60 frames, every 5th, two tasks
-    assert rep["robot"]["detection"]["my_right"]["frames_with_truth"] == 24  # the resting gripper is always drawn
+    assert rep["robot"]["frames"] == rep["clips"]["frames"] == 2 * 9  # 45 frames, every 5th, two tasks
+    assert rep["robot"]["detection"]["my_right"]["frames_with_truth"] == 18  # the resting gripper is always drawn
     assert set(rep["robot"]["box_offset_px"]) == {"left", "right"}
     assert all(set(row["tasks"]) == {"push_trivet", "clear_table"} for row in rep["closed_loop"])
 

@@ -87,7 +87,8 @@ def test_robot_frames_are_the_robot_cameras_pictures_labelled_in_the_egohands_la
     assert sorted(v.activity_id for v in idx.videos) == sorted(TASKS) * TINY.robot_frames.episodes
     assert all(int(v.video_id.rsplit("_", 1)[1]) < 1000 for v in idx.videos)  # never an evaluation episode
     s = ins.stats_egohands(root)
-    per_episode = {task: -(-n // TINY.robot_frames.every) for task, n in DEFAULT_FRAMES.items()}
+    n = TINY.robot_frames.episode_frames
+    per_episode = {task: -(-(n or m) // TINY.robot_frames.every) for task, m in DEFAULT_FRAMES.items()}
     assert s["frames"] == sum(per_episode.values()) * TINY.robot_frames.episodes
     for v in idx.videos:
         for fr in v.frames:

@@ -14,7 +14,8 @@ robot_logs:
   log_frames: 120
 robot_frames:                  # labelled robot-camera frames for the hand network (oracle + IK episodes)
   episodes: 1                  # per task
-  every: 24                    # every n-th frame of an episode (13 + 19 frames: 144 + 32 = 22 batches of 8)
+  every: 6                     # every n-th frame of an episode (2 x 15 frames)
+  episode_frames: 90           # short episodes (absent: the tasks' default lengths)
 hand_net:
   epochs: 2
   bypass_epochs: 1             # warm start: auto-encoder left out

@@ -224,8 +224,9 @@ ROBOT_FRAME_SEEDS = range(0, 1000)
 def write_robot_frames(out: Path, scale: dict, seed: int) -> None:
     """Labelled robot-camera frames in the EgoHands layout (the paper's "extra labelled frames", SPEC §2.1): every
     ``scale.robot_frames.every``-th frame of ``scale.robot_frames.episodes`` oracle + IK episodes per task (the robot
-    following the demonstrator), one "video" per episode, ``activity_id`` the task, ``location_id`` "ROBOT". Episode
-    seeds come from :data:`ROBOT_FRAME_SEEDS` (never an evaluation episode's)."""
+    following the demonstrator; ``episode_frames`` long, or the task's default length when absent), one "video" per
+    episode, ``activity_id`` the task, ``location_id`` "ROBOT". Episode seeds come from :data:`ROBOT_FRAME_SEEDS`
+    (never an evaluation episode's)."""
     from ego_lightning.sim.baxter import Baxter
     from ego_lightning.sim.episode import DEFAULT_FRAMES, demonstration_frames
 
@@ -242,8 +243,9 @@ def write_robot_frames(out: Path, scale: dict, seed: int) -> None:
         for task, ep in tqdm([(t, s) for t in TASKS for s in seeds], desc="robot frames", leave=False):
             vid = f"ROBOT_{task}_{ep:03d}"
             frames = []
+            n_frames = int(cfg.get("episode_frames") or DEFAULT_FRAMES[task])
             for t, image, polygons in demonstration_frames(robot, task, ep, every=every, image_size=size,
-                                                           num_frames=DEFAULT_FRAMES[task]):
+                                                           num_frames=n_frames):
                 _imwrite(out / eh.LABELLED_DIR / vid / eh.FRAME_NAME.format(t + 1), image)
                 frames.append((t + 1, polygons))
             eh.write_polygons(out / eh.LABELLED_DIR / vid / "polygons.mat", frames)
