@@ -207,32 +207,29 @@ def resolve_hand_net(cfg: DictConfig, experiment: str = "hand_net", overrides: S
         hand_net = checkpoints.hand_net_from(ckpt)
         key = "weights:" + state_digest(hand_net.state_dict())[:16]
         return {"hand_net": hand_net, "info": info, "key": key, "seconds": time.perf_counter() - t0}
-    rec = ensure_stage(compose_upstream(cfg, experiment, overrides))
-    ckpt = checkpoints.read(rec["ckpt"], expect_stage="hand_net")
-    info = {"source": "stage_store" if rec["reused"] else "trained", "ckpt": rec["ckpt"], "run_dir": rec["run_dir"],
-            "key": rec["key"], "results": rec.get("results"), "test_metrics": rec.get("test_metrics"),
-            "overrides": list(overrides)}
-    return {"hand_net": checkpoints.hand_net_from(ckpt), "info": info, "key": rec["key"],
-            "seconds": 0.0 if rec["reused"] else rec["seconds"]}
+    got = resolve_stage_ckpt(cfg, None, experiment, overrides, expect_stage="hand_net")
+    return {"hand_net": checkpoints.hand_net_from(got["checkpoint"]), "info": got["info"], "key": got["key"],
+            "seconds": got["seconds"]}
 
 
 def resolve_stage_ckpt(cfg: DictConfig, given: str | None, experiment: str, overrides: Sequence[str] = (),
                        expect_stage: str | None = None) -> dict:
     """A checkpoint of an upstream stage: ``given`` if set, else the store's run of ``experiment`` at this run's
-    scale and seeds (trained first if missing, its own upstream too). Returns ``{"ckpt", "info", "key",
-    "seconds"}``; the checkpoint is checked to be of ``expect_stage``."""
+    scale and seeds (trained first if missing, its own upstream too). Returns ``{"ckpt" (its path), "checkpoint"
+    (the loaded dict, read once here and checked to be of ``expect_stage``), "info", "key", "seconds"}``."""
     t0 = time.perf_counter()
     if given:
         path = Path(str(given)).expanduser().resolve()
         ckpt = checkpoints.read(path, expect_stage=expect_stage)
         key = "weights:" + state_digest(ckpt.get("state_dict") or {})[:16]
-        return {"ckpt": str(path), "info": {"source": "given", "ckpt": str(path)}, "key": key, "seconds": 0.0}
+        return {"ckpt": str(path), "checkpoint": ckpt, "info": {"source": "given", "ckpt": str(path)}, "key": key,
+                "seconds": 0.0}
     rec = ensure_stage(compose_upstream(cfg, experiment, overrides))
-    checkpoints.read(rec["ckpt"], expect_stage=expect_stage)
+    ckpt = checkpoints.read(rec["ckpt"], expect_stage=expect_stage)
     info = {"source": "stage_store" if rec["reused"] else "trained", "ckpt": rec["ckpt"], "run_dir": rec["run_dir"],
             "key": rec["key"], "results": rec.get("results"), "test_metrics": rec.get("test_metrics"),
-            "experiment": experiment, "overrides": list(overrides)}
-    return {"ckpt": rec["ckpt"], "info": info, "key": rec["key"],
+            "overrides": list(overrides)}
+    return {"ckpt": rec["ckpt"], "checkpoint": ckpt, "info": info, "key": rec["key"],
             "seconds": 0.0 if rec["reused"] else time.perf_counter() - t0}
 
 

@@ -71,7 +71,7 @@ def diagnose(cfg: DictConfig) -> dict:
     """``diagnose=true``: where the closed loop breaks (:mod:`ego_lightning.sim.diagnose`), link by link, on
     ``episodes`` seeded episodes of each task; writes ``diagnosis.json`` and ``diagnosis.md`` in the run directory
     and prints the tables."""
-    from ego_lightning.checkpoints import manipulation_from, read, regressor_from
+    from ego_lightning.checkpoints import manipulation_from, regressor_from
     from ego_lightning.sim.baxter import Baxter
     from ego_lightning.sim.diagnose import clip_pass, format_report, robot_camera_pass
     from ego_lightning.sim.evaluate import evaluate, make_combination
@@ -83,7 +83,7 @@ def diagnose(cfg: DictConfig) -> dict:
     tasks = list(TASKS) if cfg.task == "both" else [str(cfg.task)]
     view = OmegaConf.merge(cfg, {"perception": "ours", "control": "ours"})
     ckpts = resolve_checkpoints(view)
-    ckpt = read(ckpts["perception"]["ckpt"], expect_stage="regressor")
+    ckpt = ckpts["perception"]["checkpoint"]
     predictor, det_thr = regressor_from(ckpt), _hand_net_threshold(ckpt)
     d = cfg.diagnose_settings
     report: dict = {"perception_ckpt": ckpts["perception"]["ckpt"], "control_ckpt": ckpts["control"]["ckpt"],
@@ -98,7 +98,7 @@ def diagnose(cfg: DictConfig) -> dict:
         with timer("clips"):
             report["clips"] = clip_pass(predictor, det_thr, tasks, int(cfg.episodes), int(cfg.seed), cfg.sim,
                                         every=int(d.every))
-        policy = manipulation_from(read(ckpts["control"]["ckpt"], expect_stage="manipulation"))
+        policy = manipulation_from(ckpts["control"]["checkpoint"])
         rows = []
         with timer("closed_loop"):
             for combo in d.combinations or []:
@@ -146,14 +146,14 @@ def rollout(cfg: DictConfig) -> dict:
     metrics: dict = {}
     policy = predictor = None
     with timer("load"):
-        from ego_lightning.checkpoints import manipulation_from, read, regressor_from
+        from ego_lightning.checkpoints import manipulation_from, regressor_from
 
         ckpts = resolve_checkpoints(cfg)
         if "control" in ckpts:
-            policy = manipulation_from(read(ckpts["control"]["ckpt"], expect_stage="manipulation"))
+            policy = manipulation_from(ckpts["control"]["checkpoint"])
             upstream["manipulation"] = ckpts["control"]["info"]
         if "perception" in ckpts:
-            predictor = regressor_from(read(ckpts["perception"]["ckpt"], expect_stage="regressor"))
+            predictor = regressor_from(ckpts["perception"]["checkpoint"])
             upstream["regressor"] = ckpts["perception"]["info"]
     try:
         perception, control = make_combination(cfg.perception, cfg.control, cfg.sim, policy=policy,

@@ -126,11 +126,10 @@ class _Watcher:
         self.scene, self.pending = scene, _Pending(self.predictor.delta)
 
     def predict(self, obs):
-        from ego_lightning.sim.robot_camera import hand_box_offsets, scene_state
+        from ego_lightning.sim.robot_camera import hand_box_offsets
         from ego_lightning.world import annotate_state
 
-        lay = self.scene.layout
-        state = scene_state(self.scene, obs.t, self.size)
+        lay, state = self.scene.layout, obs.drawn
         truth = annotate_state(state, self.size).boxes(self.size)
         future = self.predictor.step(obs.frame)
         now = self.predictor.current_detections()
@@ -146,6 +145,11 @@ class _Watcher:
             for name, box in truth.items():
                 self.where.setdefault(name, []).append(float(_centre_px(box, self.size)[1] / REF[1]))
         return self.inner.predict(obs)
+
+
+def _spread(where: Mapping[str, Sequence[float]]) -> dict[str, list[float]]:
+    """{class: [min, median, max]} of the drawn box centres' height fractions."""
+    return {k: [round(float(f(v)), 3) for f in (np.min, np.median, np.max)] for k, v in sorted(where.items())}
 
 
 def detection_table(records: Sequence[FrameRecord]) -> dict:
@@ -178,8 +182,7 @@ def robot_camera_pass(predictor, det_threshold: float, tasks: Sequence[str], epi
     run_episodes(watcher, IKControl(s.ik_plane_height), tasks, episodes, seed, s, robot=robot, camera=camera)
     return {"detection": detection_table(watcher.records), "future": watcher.track.summary(),
             "box_offset_px": {a: np.mean(v, axis=0).round(1).tolist() for a, v in watcher.offsets.items() if v},
-            "image_y": {k: [round(float(np.min(v)), 3), round(float(np.median(v)), 3), round(float(np.max(v)), 3)]
-                        for k, v in sorted(watcher.where.items())},
+            "image_y": _spread(watcher.where),
             "frames": len(watcher.records)}
 
 
@@ -214,8 +217,7 @@ def clip_pass(predictor, det_threshold: float, tasks: Sequence[str], episodes: i
                     for name, box in truth.items():
                         where.setdefault(name, []).append(float(_centre_px(box, size)[1] / REF[1]))
     return {"detection": detection_table(records), "future": track.summary(),
-            "image_y": {k: [round(float(np.min(v)), 3), round(float(np.median(v)), 3), round(float(np.max(v)), 3)]
-                        for k, v in sorted(where.items())},
+            "image_y": _spread(where),
             "frames": len(records)}
 
 
@@ -260,30 +262,31 @@ def _f(v, fmt: str = "{:.1f}") -> str:
     return "n/a" if v is None else fmt.format(v)
 
 
+def _per_source(report: Mapping, table: str):
+    """(source, row key, row) of one table of the robot and the clips passes, in that order."""
+    for src in ("robot", "clips"):
+        for key, row in (report.get(src) or {}).get(table, {}).items():
+            yield src, key, row
+
+
 def format_report(report: Mapping) -> str:
     """The diagnosis as Markdown tables: detection per class, the future link, the closed loop."""
     lines = ["**1. Detection now** (one box per class at the hand network's threshold, IoU > 0.5; centre error in "
              "1280x720 px)", "", "| source | class | P | R | F | centre px | frames with it |",
              "|---|---|---|---|---|---|---|"]
-    for src in ("robot", "clips"):
-        if src not in report:
-            continue
-        for hand, m in report[src]["detection"].items():
-            lines.append(f"| {src} | {hand} | {_f(m['precision'])} | {_f(m['recall'])} | {_f(m['f_measure'])} | "
-                         f"{_f(m['centre_px'])} | {m['frames_with_truth']} |")
+    for src, hand, m in _per_source(report, "detection"):
+        lines.append(f"| {src} | {hand} | {_f(m['precision'])} | {_f(m['recall'])} | {_f(m['f_measure'])} | "
+                     f"{_f(m['centre_px'])} | {m['frames_with_truth']} |")
     lines += ["", "**2. Future, open loop**: my_right Δ ahead against the drawn my_right at t+Δ (1280x720 px); "
               "coverage = share of frames with a box; paired = frames both give one", "",
               "| source | window | frames | predicted | coverage | no motion | coverage "
               "| paired: predicted / no motion |",
               "|---|---|---|---|---|---|---|---|"]
-    for src in ("robot", "clips"):
-        if src not in report:
-            continue
-        for part, m in report[src]["future"].items():
-            lines.append(f"| {src} | {part} | {m['frames']} | {_f(m['pred_px'])} | "
-                         f"{_f(m['pred_coverage'], '{:.2f}')} | {_f(m['no_motion_px'])} | "
-                         f"{_f(m['no_motion_coverage'], '{:.2f}')} | "
-                         f"{_f(m['paired_pred_px'])} / {_f(m['paired_no_motion_px'])} (n={m['paired']}) |")
+    for src, part, m in _per_source(report, "future"):
+        lines.append(f"| {src} | {part} | {m['frames']} | {_f(m['pred_px'])} | "
+                     f"{_f(m['pred_coverage'], '{:.2f}')} | {_f(m['no_motion_px'])} | "
+                     f"{_f(m['no_motion_coverage'], '{:.2f}')} | "
+                     f"{_f(m['paired_pred_px'])} / {_f(m['paired_no_motion_px'])} (n={m['paired']}) |")
     if report.get("robot", {}).get("image_y"):
         lines += ["", "Where the drawn boxes' centres fall (fraction of the image height, min / median / max): "
                   + "; ".join(f"{k} robot {v}" + (f", clips {report['clips']['image_y'].get(k)}" if "clips" in report

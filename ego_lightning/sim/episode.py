@@ -88,16 +88,16 @@ def run_episode(robot: Baxter, task: str, seed: int, perception, control, *, num
         t0 = clock()
         for t in range(num_frames):
             c0 = clock()
-            frame = None
+            frame = state = None
             perceive = t % int(perception_every) == 0
             if (perception.needs_frames and perceive) or record:
-                frame, _ = render_robot_frame(scene, t, size, seed=int(seed) * 100003 + t)
+                frame, state = render_robot_frame(scene, t, size, seed=int(seed) * 100003 + t)
                 if record:
                     frames.append(frame)
             c1 = clock()
             joints = {a: robot.joint_positions(a) for a in ARMS}
             grip = scene.gripper_px()
-            obs = Observation(t, frame if perception.needs_frames else None, grip, joints, scene)
+            obs = Observation(t, frame if perception.needs_frames else None, grip, joints, scene, state)
             c2 = clock()
             if perceive:
                 future = perception.predict(obs)
@@ -140,12 +140,11 @@ class _FrameRecorder:
 
     def reset(self, scene) -> None:
         self.inner.reset(scene)
-        self.scene = scene
 
     def predict(self, obs):
         from ego_lightning.world import annotate_state
 
-        polygons = annotate_state(scene_state(self.scene, obs.t, self.size), self.size).polygons
+        polygons = annotate_state(obs.drawn, self.size).polygons
         self.frames.append((obs.t, obs.frame, polygons))
         return self.inner.predict(obs)
 

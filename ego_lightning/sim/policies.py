@@ -43,13 +43,15 @@ class NotYet(UserError):
 class Observation:
     """What the robot has at control step ``t``: ``frame`` (H, W, 3) uint8 RGB robot-camera picture (None when
     the perception needs none), ``gripper_px`` {arm: (2,)} its own grippers' projection (forward kinematics and the
-    camera calibration) in 1280x720, ``joints`` {arm: (7,)}; ``scene`` is for the oracle and the diagnosis only."""
+    camera calibration) in 1280x720, ``joints`` {arm: (7,)}; ``scene`` (the physics) and ``drawn`` (the
+    :class:`~ego_lightning.world.SceneState` the frame was drawn from) are for the oracle and the diagnosis only."""
 
     t: int
     frame: np.ndarray | None
     gripper_px: dict[str, np.ndarray]
     joints: dict[str, np.ndarray]
     scene: Any = None
+    drawn: Any = None
 
 
 class Perception(Protocol):
