@@ -21,6 +21,7 @@ from typing import Any
 
 import torch
 
+from ego_lightning.classes import JOINTS, REFERENCE_SIZE
 from ego_lightning.utils.errors import UserError
 
 FORMAT = 2
@@ -145,7 +146,39 @@ def manipulation_from(ckpt: dict):
     from ego_lightning.models.manipulation import ManipulationPolicy
 
     _expect(ckpt, "manipulation")
+    meta = meta_of(ckpt)
+    where = meta.get("path", "the manipulation checkpoint")
+    joints = meta.get("joints")
+    if joints is not None and list(joints) != list(JOINTS):
+        raise CheckpointError(f"{where}: a manipulation network for the joints {list(joints)}; the simulated Baxter "
+                              f"arm needs {list(JOINTS)} (retrain it on logs of those joints with "
+                              f"{_how_to_train('manipulation')})")
+    for net, out in _output_widths(ckpt["state_dict"]).items():
+        if out != len(JOINTS):
+            raise CheckpointError(f"{where}: the network {net!r} outputs {out} joint angles; the simulated Baxter arm "
+                                  f"has {len(JOINTS)} ({', '.join(JOINTS)})")
+    camera = meta.get("camera")
+    if camera:
+        aspect, need = float(camera["width"]) / float(camera["height"]), REFERENCE_SIZE[0] / REFERENCE_SIZE[1]
+        if abs(aspect - need) > 0.01 * need:
+            raise CheckpointError(f"{where}: trained on logs of a {camera['width']}x{camera['height']} camera; the "
+                                  f"robot's pixels are the {REFERENCE_SIZE[0]}x{REFERENCE_SIZE[1]} plane, so the logs' "
+                                  "camera needs its 16:9 aspect (a resized head camera)")
     return ManipulationPolicy.from_checkpoint(ckpt)
+
+
+def _output_widths(state: dict) -> dict[str, int]:
+    """{network name: rows of its last Linear weight} of a manipulation state dict
+    (``[policy.]nets.<name>.net.<i>.weight``)."""
+    last: dict[str, tuple[int, int]] = {}
+    for key, value in state.items():
+        parts = key.split(".")
+        if "nets" in parts and key.endswith(".weight") and getattr(value, "ndim", 0) == 2:
+            i = parts.index("nets")
+            name, layer = parts[i + 1], int(parts[-2])
+            if layer >= last.get(name, (-1, 0))[0]:
+                last[name] = (layer, int(value.shape[0]))
+    return {name: rows for name, (_, rows) in last.items()}
 
 
 def stamp(checkpoint: dict, stage: str, **meta: Any) -> None:

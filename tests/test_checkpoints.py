@@ -86,12 +86,11 @@ def _validate(ckpt, root, out, *trainer):
     return json.loads((out / "results.json").read_text())["metrics"]
 
 
-@pytest.mark.parametrize("which", ["hand_net", "regressor"])
-def test_validation_under_ddp_is_gathered(tiny_pipeline, tmp_path, which):
+def test_validation_of_the_regressor_under_ddp_is_gathered(tiny_pipeline, tmp_path):
     """`trainer=ddp trainer.devices=2` (CPU, gloo): each process validates half the set, the records are gathered,
-    so the threshold and the metrics are those of one process. The loss is a mean of per-batch losses (SSD's is
-    normalised by each batch's positives), and the batches differ, so it only agrees to 1e-3."""
-    ckpt = tiny_pipeline.hand_net_ckpt if which == "hand_net" else tiny_pipeline.regressor_ckpt
+    so the threshold and the metrics are those of one process (the hand network's: ``test_train.py``). The loss is a
+    mean of per-batch losses, and the batches differ, so it only agrees to 1e-3."""
+    ckpt = tiny_pipeline.regressor_ckpt
     one = _validate(ckpt, tiny_pipeline.root, tmp_path / "one")
     two = _validate(ckpt, tiny_pipeline.root, tmp_path / "two", "trainer=ddp", "trainer.devices=2")
     assert set(one) == set(two)

@@ -95,8 +95,7 @@ def test_run_resumes_from_last_checkpoint(tiny_run, tmp_path):
     a one-cycle schedule ends with the epochs it was made for, so more epochs after a finished one would step past it
     (resuming an interrupted one-cycle run within its epochs is what `ckpt_path=` is for)."""
     _, data_dir = tiny_run
-    const = ["model.scheduler.name=none", "model.warm_start.bypass_epochs=0", "model.warm_start.recon_epochs=0",
-             "callbacks.model_checkpoint.save_top_k=-1"]  # every epoch saved, so last.ckpt is the latest
+    const = ["model.scheduler.name=none", "model.warm_start.bypass_epochs=0", "model.warm_start.recon_epochs=0"]
     p = _train(tmp_path / "first", data_dir, *const, "trainer.max_epochs=1", "trainer.limit_train_batches=3")
     assert p.returncode == 0, p.stdout[-3000:] + p.stderr[-3000:]
     ckpt = tmp_path / "first" / "checkpoints" / "last.ckpt"

@@ -153,6 +153,20 @@ def test_offline_report_and_checkpoint_round_trip(log_root, tmp_path):
     torch.testing.assert_close(old.predict_joints("ours", "left", *args), back.predict_joints("ours", "left", *args),
                                rtol=0, atol=0)
 
+    # a checkpoint for other joints, or from logs of a camera the robot's 16:9 plane cannot be, is refused by name
+    meta = loaded["ego_lightning"]
+    assert meta["joints"] == list(JOINTS)
+    for bad, what in ((dict(meta, joints=["s0", "s1", "e0", "e1", "w0", "w1"]), "for the joints"),
+                      (dict(meta, camera=dict(meta["camera"], width=640, height=480)), "640x480 camera")):
+        with pytest.raises(CheckpointError, match=what) as e:
+            manipulation_from({**loaded, "ego_lightning": bad})
+        assert str(ckpt.resolve()) in str(e.value)
+    head = max((k for k in loaded["state_dict"] if k.startswith("policy.nets.ours_right.") and k.endswith("weight")),
+               key=lambda k: int(k.split(".")[-2]))
+    six = dict(loaded["state_dict"], **{head: loaded["state_dict"][head][:6]})
+    with pytest.raises(CheckpointError, match="'ours_right' outputs 6 joint angles"):
+        manipulation_from({**loaded, "state_dict": six})
+
 
 def test_checkpoint_keeps_the_run_config_and_refuses_other_stages(log_root, tmp_path):
     from omegaconf import OmegaConf

@@ -269,11 +269,16 @@ def test_callback_logs_and_reports_and_the_cli_gives_the_same_numbers(tmp_path):
     # the robot's control from that fit's checkpoint: a plain policy, the same joints as the trained module's
     policy = ManipulationPolicy.from_checkpoint(torch.load(tmp_path / "m.ckpt", map_location="cpu", weights_only=False))
     z, y_now, y_future = np.full(7, 0.1), np.array([600.0, 400.0]), np.array([640.0, 420.0])
-    got = NetworkControl(policy, "ours").act("right", z, y_now, y_future)
     f = lambda a: torch.as_tensor(np.asarray(a, np.float32)[None])
     with torch.no_grad():  # 1280x720 pixels -> the logs' 256x144
         want = model.policy.predict_joints("ours", "right", f(z), f(y_now / 5), f(y_future / 5))[0].numpy()
+        stay = model.policy.predict_joints("ours", "right", f(z), f(y_now / 5), f(y_now / 5))[0].numpy()
+    got = NetworkControl(policy, "ours", form="direct").act("right", z, y_now, y_future)
     np.testing.assert_array_equal(got, want.astype(np.float64))
+    # the default: m's answer minus its answer to "stay where you are", from the pose the robot is in
+    got = NetworkControl(policy, "ours").act("right", z, y_now, y_future)
+    np.testing.assert_allclose(got, z + want.astype(np.float64) - stay, atol=1e-6)
+    np.testing.assert_allclose(NetworkControl(policy, "ours").act("right", z, y_now, y_now), z, atol=1e-6)
 
     res = rollout(cfg)
     assert res["upstream"]["manipulation"]["ckpt"] == str(tmp_path / "m.ckpt")

@@ -63,7 +63,11 @@ def test_unknown_key_is_a_clear_error(tmp_path):
     assert r.returncode != 0 and "not_a_key" in r.stderr and "Traceback" not in r.stderr
 
 
-def test_ddp_two_processes_on_cpu(tmp_path, data_dir):
+def test_ddp_two_processes_on_cpu_give_the_metrics_of_one(tmp_path, data_dir):
+    """`trainer=ddp` (CPU, gloo, two processes) trains the hand network; each process validates and tests half the
+    split and the records are gathered, so the threshold chosen on validation and the test metrics are those that
+    one process gives on the same checkpoint (`eval`). The loss is a mean of per-batch losses (SSD's is normalised
+    by each batch's positives), and the batches differ, so it only agrees to 1e-3."""
     out = tmp_path / "ddp"
     r = run_cli(["+experiment=hand_net", "scale=tiny", "trainer=ddp", "trainer.max_epochs=1", "logger=csv",
                  f"paths.data_dir={data_dir}", f"hydra.run.dir={out}"])
@@ -72,6 +76,19 @@ def test_ddp_two_processes_on_cpu(tmp_path, data_dir):
     assert res["config"]["trainer"]["devices"] == 2
     assert res["metrics"]["f_measure"]["n"] > 0
     assert (out / "checkpoints" / "last.ckpt").is_file()
+    (best,) = (out / "checkpoints").glob("epoch_*.ckpt")
+    one = tmp_path / "one"
+    r = subprocess.run([sys.executable, "-m", "ego_lightning.eval", f"ckpt_path={best}", "split=test",
+                        f"paths.data_dir={data_dir}", f"hydra.run.dir={one}"], cwd=ROOT, capture_output=True,
+                       text=True, timeout=600, env=dict(os.environ, PYTHONUNBUFFERED="1"))
+    assert r.returncode == 0, r.stderr[-3000:]
+    two, one = res["metrics"], json.loads((one / "results.json").read_text())["metrics"]
+    assert set(one) == set(two)
+    exact = [k for k in one if "loss" not in k]  # the test's F at the threshold that validation chose
+    assert "f_measure" in exact and "precision" in exact
+    assert {k: two[k] for k in exact} == {k: one[k] for k in exact}
+    for k in set(one) - set(exact):
+        assert two[k] == pytest.approx(one[k], rel=1e-3), k
 
 
 def test_joblib_sweep_runs_every_job(tmp_path, data_dir):

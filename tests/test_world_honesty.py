@@ -28,9 +28,11 @@ def _probe_one_thread(clips, k: int) -> dict:
 
 @pytest.fixture(scope="module")
 def results():
-    clips = world_labels("default", 0)
-    with ProcessPoolExecutor(2, mp_context=multiprocessing.get_context("spawn")) as pool:  # K=1 and K=10 at once
-        out = list(pool.map(_probe_one_thread, [clips, clips], [1, 10]))
+    with ProcessPoolExecutor(2, mp_context=multiprocessing.get_context("spawn")) as pool:
+        halves = pool.map(world_labels, ["default"] * 2, [0, 0], [slice(0, 100), slice(100, None)])  # in order
+        clips = [c for half in halves for c in half]
+        assert len({c.clip_id for c in clips}) == len(clips) == 200
+        out = list(pool.map(_probe_one_thread, [clips, clips], [1, 10]))  # K=1 and K=10 at once
     print(f"\nworld honesty, {len(clips)} default-scale clips:" + report(out))
     return out
 

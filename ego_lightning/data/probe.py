@@ -99,15 +99,16 @@ def labels_from_rows(clip_id: str, task: str, num_frames: int, boxes: dict[int, 
     return ClipLabels(clip_id, task, hands, per_frame_objects, (frames >= entry) & (frames < end), frames < entry)
 
 
-def world_labels(scale: str = "default", seed: int = 0, clips: int | None = None) -> list[ClipLabels]:
+def world_labels(scale: str = "default", seed: int = 0, clips: int | slice | None = None) -> list[ClipLabels]:
     """The labels of the interaction clips ``make train`` writes for ``scale`` and data ``seed`` (the first
-    ``clips`` of them), built by the writer's own row builders from the world's annotations (nothing drawn)."""
+    ``clips`` of them, or the ``clips`` slice of the list: parts that processes can build side by side), built by
+    the writer's own row builders from the world's annotations (nothing drawn)."""
     from ego_lightning.world.tasks import make_interaction_clip
 
     sc = _scale_dict(scale, "videos")
     size = tuple(sc["image_size"])
     out = []
-    for clip_id, task, n, clip_seed in clip_specs(sc, seed)[:clips]:
+    for clip_id, task, n, clip_seed in clip_specs(sc, seed)[clips if isinstance(clips, slice) else slice(clips)]:
         ep = make_interaction_clip(clip_seed, task, n, size)
         boxes, objects = {}, {}
         for t in range(n):

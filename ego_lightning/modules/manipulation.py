@@ -38,7 +38,7 @@ import torch
 from torch import Tensor, nn
 
 from ego_lightning.checkpoints import stamp
-from ego_lightning.classes import ARMS, REFERENCE_SIZE
+from ego_lightning.classes import ARMS, JOINTS, REFERENCE_SIZE
 from ego_lightning.models.manipulation import PAPER_HIDDEN, TARGETS, VARIANTS, ManipulationPolicy
 from ego_lightning.modules.common import configure_adamw
 
@@ -147,7 +147,7 @@ class ManipulationModule(L.LightningModule):
     # ------------------------------------------------------------------ checkpoints
     def on_save_checkpoint(self, checkpoint: dict) -> None:
         stamp(checkpoint, STAGE, variants=list(self.policy.variants), target=self.policy.target,
-              camera=self.policy.camera, delta=self.policy.delta)
+              camera=self.policy.camera, delta=self.policy.delta, joints=list(JOINTS))
 
     def on_load_checkpoint(self, checkpoint: dict) -> None:
         meta = checkpoint.get("ego_lightning") or {}

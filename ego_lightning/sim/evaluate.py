@@ -34,7 +34,8 @@ class EpisodeSettings:
     ``image_size``: robot-camera frames (W, H); ``delta``: Δ, frames ahead of the predicted location; ``alpha``:
     low-pass of the commanded pose per step (:mod:`ego_lightning.sim.episode`); ``servo_gain``: control
     ``ours``/``base`` image-space integral correction (:class:`~ego_lightning.sim.policies.NetworkControl`; 0:
-    off); ``perception_every``: run the perception every n control steps; ``ik_plane_height``: control ``ik``'s
+    off); ``control_form``: ``differential`` or ``direct`` (how m's output becomes the command, the same
+    class); ``perception_every``: run the perception every n control steps; ``ik_plane_height``: control ``ik``'s
     plane above the table (m); ``frames``: episode length (control steps at 30 Hz) per task; ``box_offset_px``:
     perception ``ours``/``no_motion``, {arm: (x, y)} the drawn gripper's box centre minus its palm (1280x720 px),
     a calibration constant (``rollout diagnose=true`` measures it)."""
@@ -42,7 +43,8 @@ class EpisodeSettings:
     image_size: tuple[int, int] = (256, 144)
     delta: int = 30
     alpha: float = 0.1
-    servo_gain: float = 0.1
+    servo_gain: float = 0.0
+    control_form: str = "differential"
     perception_every: int = 1
     ik_plane_height: float = 0.06
     frames: Mapping[str, int] = field(default_factory=lambda: dict(DEFAULT_FRAMES))
@@ -54,6 +56,7 @@ class EpisodeSettings:
         set_(self, "delta", int(self.delta))
         set_(self, "alpha", float(self.alpha))
         set_(self, "servo_gain", float(self.servo_gain))
+        set_(self, "control_form", str(self.control_form))
         set_(self, "perception_every", int(self.perception_every))
         set_(self, "ik_plane_height", float(self.ik_plane_height))
         set_(self, "frames", {**DEFAULT_FRAMES, **{str(k): int(v) for k, v in dict(self.frames or {}).items()}})
@@ -81,7 +84,8 @@ class EpisodeSettings:
 
     def as_dict(self) -> dict:
         return {"image_size": list(self.image_size), "delta": self.delta, "alpha": self.alpha,
-                "servo_gain": self.servo_gain, "perception_every": self.perception_every,
+                "servo_gain": self.servo_gain, "control_form": self.control_form,
+                "perception_every": self.perception_every,
                 "ik_plane_height": self.ik_plane_height, "frames": dict(self.frames),
                 "box_offset_px": {k: list(v) for k, v in self.box_offset_px.items()}}
 
@@ -94,7 +98,7 @@ def make_combination(perception: str, control: str, settings: EpisodeSettings | 
     :class:`~ego_lightning.sim.policies.NotYet` for a component not built or not given."""
     s = EpisodeSettings.of(settings)
     return (make_perception(perception, s.delta, predictor, box_offset_px=s.box_offset_px),
-            make_control(control, policy, s.ik_plane_height, s.servo_gain, s.delta))
+            make_control(control, policy, s.ik_plane_height, s.servo_gain, s.delta, s.control_form))
 
 
 def evaluate(perception, control, tasks: Sequence[str], episodes: int, seed: int,

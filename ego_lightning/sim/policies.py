@@ -162,9 +162,22 @@ class NetworkControl:
     steady bias (tens of pixels: its offline reach error) that otherwise leaves the gripper short of the trivet.
     The predictions are kept by control step ``t``, so a step without one (nothing detected) leaves a gap: the
     error compares the prediction made at t-Δ, or nothing.
-    """
 
-    def __init__(self, policy, variant: str, servo_gain: float = 0.0, servo_limit: float = 150.0, delta: int = 30):
+    ``form``: ``direct`` sends m's output as the paper does; ``differential`` (the default, a deviation) sends
+    ``Z_t + m(Z_t, Y_t, Ŷ_{t+Δ}) - m(Z_t, Y_t, Y_t)``: m's answer minus its answer to "stay where you are". A
+    small m trained on operator logs answers "stay" with a pose a few tens of pixels off, and fed its own pose
+    back every step that bias becomes a drift (the right gripper climbs ~100 px up the image within 3 s of an
+    oracle target that does not move); the difference keeps m's direction and size of motion and cancels its
+    bias at the current pose. ``base`` (no Z_t input) becomes ``Z_t + m(Ŷ) - m(Y_t)`` alike: the same control
+    law, so neither is weakened by it.
+    """
+    FORMS = ("direct", "differential")
+
+    def __init__(self, policy, variant: str, servo_gain: float = 0.0, servo_limit: float = 150.0, delta: int = 30,
+                 form: str = "differential"):
+        if form not in self.FORMS:
+            raise UserError(f"sim.control_form must be one of {self.FORMS}, got {form!r}")
+        self.form = form
         if variant not in policy.variants:
             raise UserError(f"control={variant}: the manipulation checkpoint holds {list(policy.variants)}; train "
                             f"it with model.variants=[{variant}] "
@@ -198,9 +211,14 @@ class NetworkControl:
                                               self.servo_limit)
             past[int(t)] = np.asarray(y_future, dtype=np.float64).copy()
             y_future = y_future + self._integral[arm]
+        z, y, yf = f(z_t), f(y_t * self.scale), f(y_future * self.scale)
         with torch.inference_mode():
-            out = self.policy.predict_joints(self.variant, arm, f(z_t), f(y_t * self.scale), f(y_future * self.scale))
-        return out[0].cpu().numpy().astype(np.float64)
+            if self.form == "direct":
+                return self.policy.predict_joints(self.variant, arm, z, y, yf)[0].cpu().numpy().astype(np.float64)
+            # one batch of two: the target asked for, and "stay where you are"
+            out = self.policy.predict_joints(self.variant, arm, z.expand(2, -1), y.expand(2, -1), torch.cat([yf, y]))
+        out = out.cpu().numpy().astype(np.float64)
+        return np.asarray(z_t, dtype=np.float64) + out[0] - out[1]
 
 
 class IKControl:
@@ -239,14 +257,15 @@ class HoldControl:
         return None
 
 
-def make_control(name: str, policy=None, ik_plane_height: float = 0.06, servo_gain: float = 0.0, delta: int = 30):
+def make_control(name: str, policy=None, ik_plane_height: float = 0.06, servo_gain: float = 0.0, delta: int = 30,
+                 form: str = "differential"):
     """``ours`` | ``base`` (need ``policy``: a :class:`~ego_lightning.models.manipulation.ManipulationPolicy`;
-    ``servo_gain``: see :class:`NetworkControl`) | ``ik`` | ``hold``."""
+    ``servo_gain``, ``form``: see :class:`NetworkControl`) | ``ik`` | ``hold``."""
     if name in ("ours", "base"):
         if policy is None:
             raise UserError(f"control={name} needs a manipulation checkpoint: control_ckpt=PATH (from "
                             "`python -m ego_lightning.train +experiment=manipulation` or +experiment=base_control)")
-        return NetworkControl(policy, name, servo_gain=servo_gain, delta=delta)
+        return NetworkControl(policy, name, servo_gain=servo_gain, delta=delta, form=form)
     if name == "ik":
         return IKControl(ik_plane_height)
     if name == "hold":
