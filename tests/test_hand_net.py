@@ -159,6 +159,33 @@ def test_h_of_g_equals_torchvision_full_forward(size):
             assert torch.equal(a[k], b[k]) and torch.equal(a[k], c[k])
 
 
+def test_top_per_class_is_the_best_box_of_each_class_that_h_gives():
+    """The robot's fast path (one argmax per class, four decodes) finds the box h's post-processing ranks first in
+    each class, in the network's plane and in a frame's own pixels."""
+    from ego_lightning.models.future import FutureHandPredictor
+    from ego_lightning.models.regressor import FutureRegressor
+
+    net = tiny_net((128, 72)).eval()
+    net.ssd.detections_per_img = 100_000  # so no class's best box is cut by the count of the others'
+    with torch.no_grad():
+        f = net.g(torch.rand(3, 3, 72, 128))
+        tops = net.top_per_class(f)
+        for det, top in zip(net.h(f), tops):
+            want = FutureHandPredictor.top_per_class(det)
+            assert set(top) == set(want) and len(top) == len(HAND_CLASSES)
+            for name, (box, score) in want.items():
+                assert top[name][1] == pytest.approx(score, abs=1e-6)
+                np.testing.assert_allclose(top[name][0], box, atol=1e-4)
+        pred = FutureHandPredictor(net, FutureRegressor(net.feature_shape()[0], 1, hidden=8, num_convs=1, wide=8), 1)
+        frame = (np.random.default_rng(0).random((144, 256, 3)) * 255).astype(np.uint8)
+        fast = pred.step_top(frame)
+        slow = pred.top_per_class(pred.step(frame))
+        assert set(fast) == set(slow)
+        for name in slow:
+            np.testing.assert_allclose(fast[name][0], slow[name][0], atol=1e-3)
+        assert set(pred.current_top()) == set(pred.top_per_class(pred.current_detections()))
+
+
 def test_paper_preset_shapes():
     net = HandNet.from_config(
         {"name": "vgg16", "pretrained": False,

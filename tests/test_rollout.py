@@ -135,6 +135,9 @@ def _scripted_predictor(k: int, score_threshold: float = 0.5):
                    "labels": torch.tensor([label_of("my_right"), label_of("my_left")])}
             return [self.rescale(det, self.image_size, s) for s in image_sizes]
 
+        def detect_top(self, features, image_size):
+            return self.top_per_class(self.detect(features, [image_size])[0])
+
     bb = OmegaConf.to_container(OmegaConf.load(CONF_DIR / "model/backbone/cpu.yaml"))
     ae = OmegaConf.to_container(OmegaConf.load(CONF_DIR / "model/autoencoder/cpu.yaml"))
     net = HandNet.from_config(bb, ae, {}, (256, 144))

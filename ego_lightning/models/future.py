@@ -8,6 +8,7 @@
     head_loss: F̂, F [B, C_F, H_F, W_F]                            →  h's disagreement on the two maps (a scalar)
     step     : one frame (H, W, 3) uint8 RGB or [3, H, W]         →  the future boxes in that frame's pixels, or
                                                                       ``None`` until K frames have been seen
+    step_top : the same                                           →  the top box per class only (the robot's use)
 
 :meth:`FutureHandPredictor.rescale` is the project's only mapping of boxes between the network's plane and an
 image's own pixels. The regressor's training module, the feature cache, the robot's perception and (later) the
@@ -71,6 +72,14 @@ class FutureHandPredictor(nn.Module):
             raise ValueError(f"{len(dets)} feature maps but {len(image_sizes)} image sizes")
         return [self.rescale(d, self.image_size, s) for d, s in zip(dets, image_sizes)]
 
+    def detect_top(self, features: Tensor, image_size: Sequence[int]) -> dict[str, tuple[list[float], float]]:
+        """The top box of each class of one map ``[1, C_F, H_F, W_F]``, in pixels of ``image_size`` (W, H): what
+        ``top_per_class(detect(features, [image_size])[0])`` gives, found without decoding every default box."""
+        (w, h), (nw, nh) = image_size, self.image_size
+        top = self.hand_net.top_per_class(features)[0]
+        s = (w / nw, h / nh, w / nw, h / nh)
+        return {name: ([v * f for v, f in zip(box, s)], score) for name, (box, score) in top.items()}
+
     def predict(self, window: Tensor, image_sizes: Sequence[Sequence[int]] | None = None) -> list[dict[str, Tensor]]:
         """detect(regress(window)): the boxes of frame t+Δ from the features of t-K+1 … t."""
         return self.detect(self.regress(window), image_sizes)
@@ -115,6 +124,30 @@ class FutureHandPredictor(nn.Module):
     def step(self, frame: np.ndarray | Tensor) -> dict[str, Tensor] | None:
         """Push one frame (the newest) through g into the ring buffer; the future boxes of frame t+Δ in this
         frame's pixels once K frames have been seen, ``None`` before. One g pass per call, no window rebuilt."""
+        if not self.push(frame):
+            return None
+        return self.predict(self._bufs[0], [self._last_size])[0]
+
+    @torch.inference_mode()
+    def step_top(self, frame: np.ndarray | Tensor) -> dict[str, tuple[list[float], float]] | None:
+        """:meth:`step`, keeping only the top box of each class (:meth:`HandNet.top_per_class`, the same boxes as
+        ``top_per_class(step(frame))`` without decoding every default box): ``{class: (xyxy, score)}`` or ``None``
+        while warming up."""
+        if not self.push(frame):
+            return None
+        return self.detect_top(self.regress(self._bufs[0]), self._last_size)
+
+    @torch.inference_mode()
+    def current_top(self) -> dict[str, tuple[list[float], float]]:
+        """The top box of each class on the newest map (:meth:`current_detections`' first box per class)."""
+        if not self._bufs or self.frames_seen == 0:
+            raise RuntimeError("current_top needs a frame: call push(frame) or step(frame) first")
+        return self.detect_top(self._bufs[0][:, -1], self._last_size)
+
+    @torch.inference_mode()
+    def push(self, frame: np.ndarray | Tensor) -> bool:
+        """One frame (the newest, (H, W, 3) uint8 RGB or [3, H, W]) through g into the ring buffer; True once K
+        frames have been seen since :meth:`reset` (a window is ready)."""
         x = torch.from_numpy(np.ascontiguousarray(frame)).permute(2, 0, 1) if isinstance(frame, np.ndarray) else frame
         x = x.to(next(self.parameters()).device)
         if x.dim() != 3 or x.shape[0] != 3:
@@ -131,9 +164,7 @@ class FutureHandPredictor(nn.Module):
         self._bufs.reverse()
         self.frames_seen += 1
         self._last_size = (w, h)
-        if self.warming_up:
-            return None
-        return self.predict(self._bufs[0], [(w, h)])[0]
+        return not self.warming_up
 
     @torch.inference_mode()
     def current_detections(self) -> dict[str, Tensor]:

@@ -280,6 +280,25 @@ class HandNet(nn.Module):
         anchors = self._default_boxes((int(h), int(w)), [f.shape[-2:] for f in feats], features.shape[0], feats[0])
         return head_outputs, anchors, (int(h), int(w))
 
+    @torch.no_grad()
+    def top_per_class(self, features: Tensor, image_size: Sequence[int] | None = None
+                      ) -> list[dict[str, tuple[list[float], float]]]:
+        """The top-scoring box of each hand class, per map: ``[{class name: (xyxy box in pixels of image_size,
+        score)}]`` (classes whose best score is not above the post-processing's ``score_thresh`` omitted). It is the
+        first box of that class in :meth:`h`'s output (non-maximum suppression never removes a class's best box),
+        found with one argmax per class and four box decodes instead of decoding every default box and running NMS:
+        the robot's perception needs only that box."""
+        head, anchors, hw = self.h_raw(features, image_size)
+        scores = head["cls_logits"].softmax(-1)[..., 1:]  # [B, A, classes]
+        best, idx = scores.max(1)  # [B, classes]
+        out = []
+        for b in range(features.shape[0]):
+            boxes = self.ssd.box_coder.decode_single(head["bbox_regression"][b, idx[b]], anchors[b][idx[b]])
+            boxes = clip_boxes_to_image(boxes, hw).tolist()
+            out.append({name: (boxes[c], float(best[b, c])) for c, name in enumerate(HAND_CLASSES)
+                        if float(best[b, c]) > self.ssd.score_thresh})
+        return out
+
     def head_outputs(self, features: Tensor) -> dict[str, Tensor]:
         """h's raw outputs in the network's plane, without default boxes or post-processing: F ``[B, C_F, H_F, W_F]``
         → ``{"bbox_regression": [B, A, 4], "cls_logits": [B, A, 5]}``."""
@@ -362,8 +381,14 @@ class HandNet(nn.Module):
         return [tuple(f.shape[-2:]) for f in feats.values()]
 
     def _default_boxes(self, hw, grid_sizes, batch: int, like: Tensor | None = None) -> list[Tensor]:
+        """``[batch]`` × the default boxes of one image (the same tensor: they depend on the sizes only, so they are
+        made once per size, device and dtype)."""
         kw = {"device": like.device, "dtype": like.dtype} if like is not None else {}
-        return self.ssd.anchor_generator.for_size(hw, grid_sizes, batch, **kw)
+        key = (tuple(int(v) for v in hw), tuple(tuple(int(v) for v in g) for g in grid_sizes), str(kw))
+        cache = self.__dict__.setdefault("_anchor_cache", {})
+        if key not in cache:
+            cache[key] = self.ssd.anchor_generator.for_size(hw, grid_sizes, 1, **kw)[0]
+        return [cache[key]] * int(batch)
 
     def _prepare(self, images: Tensor) -> tuple[Tensor, tuple[float, float] | None]:
         """Validate, convert to float [0, 1] and resize to :attr:`image_size`. Returns the batch and the

@@ -100,14 +100,13 @@ class FuturePerception:
     def reset(self, scene) -> None:
         self.predictor.reset()
 
-    def _boxes(self, obs: Observation):
-        return self.predictor.step(obs.frame)
+    def _top(self, obs: Observation):
+        return self.predictor.step_top(obs.frame)
 
     def predict(self, obs: Observation) -> dict[str, np.ndarray | None]:
-        det = self._boxes(obs)
-        if det is None:
+        top = self._top(obs)
+        if top is None:
             return {}
-        top = self.predictor.top_per_class(det)
         h, w = obs.frame.shape[:2]
         out: dict[str, np.ndarray | None] = {}
         for arm in ARMS:
@@ -126,9 +125,9 @@ class NoMotionPerception(FuturePerception):
 
     name = "no_motion"
 
-    def _boxes(self, obs: Observation):
-        self.predictor.step(obs.frame)
-        return self.predictor.current_detections()
+    def _top(self, obs: Observation):
+        self.predictor.push(obs.frame)
+        return self.predictor.current_top()
 
 
 def make_perception(name: str, delta: int = 30, predictor=None, score_threshold: float | None = None,
