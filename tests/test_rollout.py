@@ -369,3 +369,18 @@ def test_wilson_interval_matches_the_textbook_values():
     assert wilson_interval(17, 20) == pytest.approx((0.6396, 0.9476), abs=1e-4)
     assert wilson_interval(0, 20) == pytest.approx((0.0, 0.1611), abs=1e-4)
     assert wilson_interval(0, 0) == (0.0, 1.0)
+
+
+def test_each_learned_control_gets_its_form_and_a_bad_one_is_refused():
+    """`sim.control_form`: ours sends m's answer minus its answer to "stay" (it is fed its own pose), base sends its
+    output as is (nothing fed back); one word sets both; anything else is a clear error."""
+    from ego_lightning.models.manipulation import ManipulationPolicy
+    from ego_lightning.sim.evaluate import EpisodeSettings, make_combination
+
+    policy = ManipulationPolicy(variants=("ours", "base")).eval()
+    assert EpisodeSettings().control_form == {"ours": "differential", "base": "direct"}
+    assert make_combination("oracle", "ours", None, policy=policy)[1].form == "differential"
+    assert make_combination("oracle", "base", None, policy=policy)[1].form == "direct"
+    assert make_combination("oracle", "base", {"control_form": "differential"}, policy=policy)[1].form == "differential"
+    with pytest.raises(ValueError, match="sim.control_form"):
+        EpisodeSettings(control_form={"ours": "sideways"})

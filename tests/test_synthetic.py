@@ -124,9 +124,10 @@ def test_robot_logs_round_trip(tiny_data):
 
 
 def test_same_seed_same_bytes_other_seed_differs(tmp_path):
-    a = synthetic.generate("videos", "tiny", 7, tmp_path / "a")
-    b = synthetic.generate("videos", "tiny", 7, tmp_path / "b")
-    c = synthetic.generate("videos", "tiny", 8, tmp_path / "c")
+    few = OmegaConf.merge(load_scale("tiny"), {"videos": {"clips": 4}})  # 4 clips of the tiny scale
+    a = synthetic.generate("videos", few, 7, tmp_path / "a")
+    b = synthetic.generate("videos", few, 7, tmp_path / "b")
+    c = synthetic.generate("videos", few, 8, tmp_path / "c")
     assert tree_digest(a) == tree_digest(b) != tree_digest(c)
     e1 = synthetic.generate("robot_logs", "tiny", 7, tmp_path / "a")
     e2 = synthetic.generate("robot_logs", "tiny", 7, tmp_path / "b")

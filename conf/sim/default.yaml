@@ -6,7 +6,9 @@ image_size: ${scale.image_size}   # robot-camera frames (W, H) for the perceptio
 delta: ${oc.select:data.delta,30}   # Δ frames (1 s at 30 Hz): the logs' horizon when training on them
 alpha: 0.1                  # low-pass of the commanded future pose per 30 Hz step (ego_lightning.sim.episode)
 servo_gain: 0.0             # control ours|base: image-space integral correction (ego_lightning.sim.policies; 0: off)
-control_form: differential  # control ours|base: Z_t + m(Ŷ) - m(Y_t) (cancels m's bias at the current pose) | direct: m(Ŷ)
+# how ours|base turn m's output into the command: differential Z_t + m(Ŷ) - m(Y_t) (cancels m's bias at the current
+# pose, which ours, fed its own pose back, turns into a drift) | direct m(Ŷ) (the paper); each the form it does best with
+control_form: {ours: differential, base: direct}
 perception_every: 1         # run the perception every n control steps (the paper: ~10 Hz, i.e. 3)
 ik_plane_height: ${oc.select:model.ik_plane_height,0.06}   # control ik: metres above the table top of the 2-D target
 frames: {push_trivet: 300, clear_table: 450}   # episode length (control steps at 30 Hz) per task

@@ -22,9 +22,16 @@ from typing import Any
 
 from ego_lightning.classes import ARMS, TASKS
 from ego_lightning.sim.episode import DEFAULT_FRAMES, run_episode, summarise, write_mp4
-from ego_lightning.sim.policies import make_control, make_perception
+from ego_lightning.sim.policies import NetworkControl, make_control, make_perception
 
 log = logging.getLogger(__name__)
+
+
+CONTROL_FORMS = {"ours": "differential", "base": "direct"}
+"""How each learned control's output becomes the command (measured on 10 oracle episodes per task, seeds 1000-1009):
+``ours`` (Z_t an input: fed its own pose back, m's bias at "stay" drifts the arm) differential 0.80 push / 0.30 clear
+against direct 0.10 / 0.00; ``base`` (no Z_t input, nothing fed back) direct 1.00 / 0.30 against differential
+0.90 / 0.00. Each gets the form it does best with."""
 
 
 @dataclass(frozen=True)
@@ -34,8 +41,9 @@ class EpisodeSettings:
     ``image_size``: robot-camera frames (W, H); ``delta``: Δ, frames ahead of the predicted location; ``alpha``:
     low-pass of the commanded pose per step (:mod:`ego_lightning.sim.episode`); ``servo_gain``: control
     ``ours``/``base`` image-space integral correction (:class:`~ego_lightning.sim.policies.NetworkControl`; 0:
-    off); ``control_form``: ``differential`` or ``direct`` (how m's output becomes the command, the same
-    class); ``perception_every``: run the perception every n control steps; ``ik_plane_height``: control ``ik``'s
+    off); ``control_form``: {``ours``|``base``: ``differential`` or ``direct``}, how each learned control's output
+    becomes the command (:class:`~ego_lightning.sim.policies.NetworkControl`; one word sets both);
+    ``perception_every``: run the perception every n control steps; ``ik_plane_height``: control ``ik``'s
     plane above the table (m); ``frames``: episode length (control steps at 30 Hz) per task; ``box_offset_px``:
     perception ``ours``/``no_motion``, {arm: (x, y)} the drawn gripper's box centre minus its palm (1280x720 px),
     a calibration constant (``rollout diagnose=true`` measures it)."""
@@ -44,7 +52,7 @@ class EpisodeSettings:
     delta: int = 30
     alpha: float = 0.1
     servo_gain: float = 0.0
-    control_form: str = "differential"
+    control_form: Mapping[str, str] | str = field(default_factory=lambda: dict(CONTROL_FORMS))
     perception_every: int = 1
     ik_plane_height: float = 0.06
     frames: Mapping[str, int] = field(default_factory=lambda: dict(DEFAULT_FRAMES))
@@ -56,7 +64,13 @@ class EpisodeSettings:
         set_(self, "delta", int(self.delta))
         set_(self, "alpha", float(self.alpha))
         set_(self, "servo_gain", float(self.servo_gain))
-        set_(self, "control_form", str(self.control_form))
+        forms = self.control_form
+        forms = {v: str(forms) for v in CONTROL_FORMS} if isinstance(forms, str) else {
+            **CONTROL_FORMS, **{str(k): str(v) for k, v in dict(forms or {}).items()}}
+        if set(forms) != set(CONTROL_FORMS) or not set(forms.values()) <= set(NetworkControl.FORMS):
+            raise ValueError(f"sim.control_form: expected {{ours: F, base: F}} or one F, F in {NetworkControl.FORMS}; "
+                             f"got {self.control_form}")
+        set_(self, "control_form", forms)
         set_(self, "perception_every", int(self.perception_every))
         set_(self, "ik_plane_height", float(self.ik_plane_height))
         set_(self, "frames", {**DEFAULT_FRAMES, **{str(k): int(v) for k, v in dict(self.frames or {}).items()}})
@@ -84,7 +98,7 @@ class EpisodeSettings:
 
     def as_dict(self) -> dict:
         return {"image_size": list(self.image_size), "delta": self.delta, "alpha": self.alpha,
-                "servo_gain": self.servo_gain, "control_form": self.control_form,
+                "servo_gain": self.servo_gain, "control_form": dict(self.control_form),
                 "perception_every": self.perception_every,
                 "ik_plane_height": self.ik_plane_height, "frames": dict(self.frames),
                 "box_offset_px": {k: list(v) for k, v in self.box_offset_px.items()}}
@@ -98,7 +112,8 @@ def make_combination(perception: str, control: str, settings: EpisodeSettings | 
     :class:`~ego_lightning.sim.policies.NotYet` for a component not built or not given."""
     s = EpisodeSettings.of(settings)
     return (make_perception(perception, s.delta, predictor, box_offset_px=s.box_offset_px),
-            make_control(control, policy, s.ik_plane_height, s.servo_gain, s.delta, s.control_form))
+            make_control(control, policy, s.ik_plane_height, s.servo_gain, s.delta,
+                         s.control_form.get(control, "direct")))
 
 
 def evaluate(perception, control, tasks: Sequence[str], episodes: int, seed: int,

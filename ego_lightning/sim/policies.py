@@ -167,8 +167,9 @@ class NetworkControl:
     small m trained on operator logs answers "stay" with a pose a few tens of pixels off, and fed its own pose
     back every step that bias becomes a drift (the right gripper climbs ~100 px up the image within 3 s of an
     oracle target that does not move); the difference keeps m's direction and size of motion and cancels its
-    bias at the current pose. ``base`` (no Z_t input) becomes ``Z_t + m(Ŷ) - m(Y_t)`` alike: the same control
-    law, so neither is weakened by it.
+    bias at the current pose. For ``base`` (no Z_t input) it is ``Z_t + m(Ŷ) - m(Y_t)``; base, whose output does
+    not depend on the pose it is in, has no such drift and does best ``direct`` (the episode settings' default,
+    :data:`ego_lightning.sim.evaluate.CONTROL_FORMS`).
     """
     FORMS = ("direct", "differential")
 
