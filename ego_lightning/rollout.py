@@ -41,7 +41,9 @@ def resolve_checkpoints(cfg: DictConfig) -> dict:
 
     view = OmegaConf.merge(cfg, {"seed": int(cfg.get("stage_seed", 0))})  # the stages' seed, not the episodes'
     out = {}
-    if cfg.perception in ("ours", "no_motion"):
+    from ego_lightning.sim.policies import PREDICTOR_PERCEPTIONS
+
+    if cfg.perception in PREDICTOR_PERCEPTIONS:
         out["perception"] = resolve_stage_ckpt(view, cfg.get("perception_ckpt"), PERCEPTION_EXPERIMENT,
                                                expect_stage="regressor")
     if cfg.control in ("ours", "base"):

@@ -384,3 +384,20 @@ def test_each_learned_control_gets_its_form_and_a_bad_one_is_refused():
     assert make_combination("oracle", "base", {"control_form": "differential"}, policy=policy)[1].form == "differential"
     with pytest.raises(ValueError, match="sim.control_form"):
         EpisodeSettings(control_form={"ours": "sideways"})
+
+
+def test_callback_scores_the_no_motion_row_with_its_perception_checkpoint(tiny_pipeline, tmp_path):
+    """table4's "No-motion perception + Our control" row runs the regressor checkpoint's hand network (it used to
+    say "not yet": the callback handed a predictor to perception `ours` only)."""
+    from ego_lightning.callbacks import SimRollout
+    from ego_lightning.modules.manipulation import ManipulationModule
+
+    cb = SimRollout(combinations=[{"name": "No-motion perception + Our control", "perception": "no_motion",
+                                   "control": "ours"}],
+                    episodes=1, tasks=["push_trivet"], seed=1000, videos=0, out_dir=str(tmp_path),
+                    perception_ckpt=tiny_pipeline.regressor_ckpt,
+                    settings={"image_size": [128, 72], "frames": {"push_trivet": 30}})
+    got = cb.rollout(None, ManipulationModule().eval(), final=False)
+    row = got[next(iter(got))]
+    assert "status" not in row, row
+    assert row["metrics"]["push_trivet/success_rate"]["n"] == 1

@@ -114,7 +114,7 @@ class SimRollout(Callback):
     def rollout(self, trainer: L.Trainer | None, pl_module: L.LightningModule, final: bool = True) -> dict:
         """Run every combination; log and (final) report. Returns ``{key: result or {"status": "not yet: ..."}}``."""
         from ego_lightning.sim.evaluate import evaluate, make_combination
-        from ego_lightning.sim.policies import NotYet
+        from ego_lightning.sim.policies import PREDICTOR_PERCEPTIONS, NotYet
 
         policy = getattr(pl_module, "policy", None)
         was_training = pl_module.training
@@ -127,7 +127,7 @@ class SimRollout(Callback):
             for combo in self.combinations:
                 key = combination_key(combo.get("name", ""), combo["perception"], combo["control"])
                 try:
-                    predictor = self._future_predictor() if combo["perception"] == "ours" else None
+                    predictor = self._future_predictor() if combo["perception"] in PREDICTOR_PERCEPTIONS else None
                     perception, control = make_combination(combo["perception"], combo["control"], self.settings,
                                                            policy=policy, predictor=predictor)
                 except NotYet as e:

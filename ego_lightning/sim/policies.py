@@ -32,6 +32,8 @@ from ego_lightning.utils.run import UserError
 
 REF_W, REF_H = float(REFERENCE_SIZE[0]), float(REFERENCE_SIZE[1])
 PERCEPTIONS = ("oracle", "ours", "no_motion", "ssd_future")
+PREDICTOR_PERCEPTIONS = ("ours", "no_motion")
+"""The perceptions that run a :class:`~ego_lightning.models.future.FutureHandPredictor` (a regressor checkpoint)."""
 CONTROLS = ("ours", "base", "ik", "hold")
 
 
@@ -139,7 +141,7 @@ def make_perception(name: str, delta: int = 30, predictor=None, score_threshold:
     (:class:`NotYet`)."""
     if name == "oracle":
         return OraclePerception(delta)
-    if name in ("ours", "no_motion"):
+    if name in PREDICTOR_PERCEPTIONS:
         if predictor is None:
             raise NotYet(f"perception={name} needs a future-regressor checkpoint: perception_ckpt=PATH")
         cls = FuturePerception if name == "ours" else NoMotionPerception
