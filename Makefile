@@ -26,8 +26,9 @@ test: install
 lint: install
 	$(VENV)/bin/ruff check ego_lightning tests benchmarks
 
+# one report: outputs/bench/bench.json and bench.md (printed too); the bench_*.py scripts give each part in detail
 bench: install
-	@for b in benchmarks/bench_*.py; do echo "== $$b"; $(PY) $$b || exit 1; done
+	$(PY) benchmarks/report.py
 
 tables: install
 	$(PY) -m ego_lightning.tables

@@ -16,27 +16,15 @@ from __future__ import annotations
 
 import argparse
 import json
-import statistics
-import time
 
 import torch
 from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
+from report import median_ms as _median_ms  # benchmarks/report.py, beside this script
 
 from ego_lightning.config import CONF_DIR
 from ego_lightning.models.hand_net import HandNet
 from ego_lightning.models.regressor import build_regressor, squared_l2
-
-
-def _median_ms(fn, reps: int, warmup: int = 2) -> float:
-    for _ in range(warmup):
-        fn()
-    ts = []
-    for _ in range(reps):
-        t = time.perf_counter()
-        fn()
-        ts.append(time.perf_counter() - t)
-    return 1000 * statistics.median(ts)
 
 
 def main() -> None:

@@ -73,6 +73,29 @@ def read(path: str | Path, expect_stage: str | None = None) -> dict[str, Any]:
     return ckpt
 
 
+def in_run(path: str | Path) -> Path:
+    """The checkpoint a path names: a ``.ckpt`` file as it is; a run directory's tested checkpoint
+    (``results.json`` ``extra.checkpoint``), else its ``checkpoints/last.ckpt``."""
+    import json
+
+    path = Path(path).expanduser()
+    if not path.is_dir():
+        return path
+    results = path / "results.json"
+    if results.is_file():
+        try:
+            named = (json.loads(results.read_text()).get("extra") or {}).get("checkpoint")
+        except json.JSONDecodeError:
+            named = None
+        if named and Path(named).is_file():
+            return Path(named)
+    last = path / "checkpoints" / "last.ckpt"
+    if last.is_file():
+        return last
+    raise CheckpointError(f"{path}: a directory without a checkpoint (no results.json naming one, no "
+                          "checkpoints/last.ckpt); give a .ckpt file or a run directory of `ego_lightning.train`")
+
+
 def meta_of(ckpt: dict) -> dict:
     """The ``ego_lightning`` metadata of a loaded checkpoint (``stage``, ``run_config``, ``path``, ...)."""
     return ckpt.get("ego_lightning") or {}

@@ -28,6 +28,10 @@ RULES: dict[str, tuple[str, ...]] = {
     "checkpoints": ("modules", "callbacks", "pipeline", "train", "eval", "rollout", "tables"),
     "modules": ("callbacks", "pipeline", "train", "eval", "rollout", "tables"),
     "callbacks": ("pipeline", "train", "eval", "rollout", "tables"),
+    # the deployed perception (ONNX Runtime + numpy): the ground floor only, so a robot without torch can run it
+    "deploy": ("world", "sim", "data", "models", "modules", "callbacks", "evaluation", "checkpoints", "pipeline",
+               "train", "eval", "rollout", "tables", "stages", "export", "predict", "utils.run", "utils.hashing",
+               "utils.stages"),
 }
 
 
@@ -124,8 +128,8 @@ def broken_rules(graph: dict[str, set[str]]) -> list[str]:
                 continue
             if src == "utils" and dst not in GROUND:
                 bad.append(f"{mod} -> {dep} (utils/ imports only classes, config and utils)")
-            elif dst in RULES.get(src, ()):
-                bad.append(f"{mod} -> {dep} ({src}/ must not import {dst})")
+            elif any(dep == f"{PKG}.{r}" or dep.startswith(f"{PKG}.{r}.") for r in RULES.get(src, ())):
+                bad.append(f"{mod} -> {dep} ({src}/ must not import {dep[len(PKG) + 1:]})")
     return bad
 
 

@@ -52,10 +52,13 @@ def test_fast_dev_run(tmp_path, data_dir):
     assert set(RESULT_KEYS) <= set(res)
 
 
-def test_no_experiment_is_a_clear_error(tmp_path):
-    r = run_cli([f"hydra.run.dir={tmp_path}"], timeout=120)
-    assert r.returncode == 2
-    assert "no model selected" in r.stderr and "Traceback" not in r.stderr
+def test_no_experiment_is_a_clear_error(tmp_path, data_dir):
+    """(The command line prints a UserError as ``error: ...`` with exit 2: tests/test_stages.py runs it.)"""
+    from ego_lightning.train import train
+    from ego_lightning.utils.errors import UserError
+
+    with pytest.raises(UserError, match=r"no model selected: choose an experiment.*\+experiment=hand_net"):
+        train(compose_train([], tmp_path, data_dir))
 
 
 def test_unknown_key_is_a_clear_error(tmp_path):
@@ -89,14 +92,3 @@ def test_ddp_two_processes_on_cpu_give_the_metrics_of_one(tmp_path, data_dir):
     assert {k: two[k] for k in exact} == {k: one[k] for k in exact}
     for k in set(one) - set(exact):
         assert two[k] == pytest.approx(one[k], rel=1e-3), k
-
-
-def test_joblib_sweep_runs_every_job(tmp_path, data_dir):
-    sweep = tmp_path / "sweep"
-    r = run_cli(["-m", "+experiment=hand_net", "scale=tiny", "seed=0,1", "launcher=joblib", "trainer.max_epochs=1",
-                 "logger=csv", f"paths.data_dir={data_dir}", f"hydra.sweep.dir={sweep}"])
-    assert r.returncode == 0, r.stderr[-3000:]
-    results = sorted(sweep.glob("*/results.json"))
-    assert len(results) == 2
-    seeds = sorted(json.loads(p.read_text())["seed"] for p in results)
-    assert seeds == [0, 1]

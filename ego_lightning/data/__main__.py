@@ -1,4 +1,4 @@
-"""``python -m ego_lightning.data generate|stats|show`` — see ``--help``."""
+"""``python -m ego_lightning.data generate|stats|show|index`` — see ``--help``."""
 
 from __future__ import annotations
 
@@ -36,6 +36,12 @@ def main(argv: list[str] | None = None) -> int:
     v.add_argument("--out", type=Path, required=True)
     v.add_argument("-n", type=int, default=16, help="tiles")
     v.add_argument("--seed", type=int, default=0)
+    x = sub.add_parser("index", help="write index.csv (SPEC §2.2) for a folder of your own clips under ROOT/clips/")
+    x.add_argument("--root", type=Path, required=True)
+    x.add_argument("--task-from", default=None, help="a regex on each file name: its first group (or the match) "
+                                                     "is the task")
+    x.add_argument("--task", default=None, help="one task for every clip")
+    x.add_argument("--fps", type=float, default=30.0, help="the frame folders' rate (videos give their own)")
     a = p.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
 
@@ -52,6 +58,14 @@ def main(argv: list[str] | None = None) -> int:
             else:
                 synthetic.generate(a.kind, a.scale, a.seed, a.out, **kwargs)
             print(f"wrote {a.kind} (scale {a.scale}, seed {a.seed}) to {a.out} in {time.perf_counter() - t0:.1f} s")
+        elif a.cmd == "index":
+            from ego_lightning.data.formats.videos import scan_clips, write_index
+
+            clips = scan_clips(a.root, a.task_from, a.task, a.fps)
+            write_index(a.root, clips)
+            tasks = {t: sum(c.task == t for c in clips) for t in sorted({c.task for c in clips})}
+            print(f"wrote {a.root / 'index.csv'}: {len(clips)} clips, {sum(c.num_frames for c in clips)} frames, "
+                  f"tasks {tasks}")
         elif a.cmd == "stats":
             fn = inspect.STATS[LAYOUT_OF.get(a.kind, a.kind)]
             out = fn(a.root, a.k, a.delta) if a.kind == "videos" else fn(a.root)

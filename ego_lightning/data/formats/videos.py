@@ -87,6 +87,78 @@ def write_index(root: Path, clips: Sequence[ClipInfo]) -> None:
             w.writerow([c.clip_id, c.task, f"{c.fps:g}", c.num_frames])
 
 
+VIDEO_SUFFIXES = (".mp4", ".avi", ".mov", ".mkv", ".webm")
+
+
+def _task_of(name: str, pattern, task: str | None, where: Path) -> str:
+    import re
+
+    if pattern is not None:
+        m = re.search(pattern, name)
+        if not m:
+            raise DataFormatError(where, f"--task-from {pattern!r} does not match the file name {name!r}")
+        got = m.group(1) if m.groups() else m.group(0)
+    elif task is not None:
+        got = task
+    else:
+        found = [t for t in TASKS if t in name]
+        if len(found) != 1:
+            raise DataFormatError(where, f"no task in the name {name!r}: give --task-from REGEX (its first group, "
+                                         f"or the match, one of {TASKS}) or --task")
+        got = found[0]
+    if got not in TASKS:
+        raise DataFormatError(where, f"task {got!r} (from the name {name!r}) is not one of {TASKS}", "task")
+    return got
+
+
+def scan_clips(root: str | Path, task_from: str | None = None, task: str | None = None,
+               folder_fps: float = 30.0) -> list[ClipInfo]:
+    """The :class:`ClipInfo` of every clip under ``ROOT/clips/``: videos (fps from the file, frames counted by
+    decoding, so the count is what the loader will read) and frame folders (``frame_%06d.jpg`` from 0, their fps
+    ``folder_fps``). The task comes from each name: ``task_from``'s first group (or its match), else ``task``, else
+    the one task name the file name holds. Files that do not decode raise the loader's errors."""
+    root = Path(root).expanduser()
+    clips_dir = root / "clips"
+    if not clips_dir.is_dir():
+        loose = [p.name for p in root.iterdir() if p.suffix.lower() in VIDEO_SUFFIXES] if root.is_dir() else []
+        hint = f" ({len(loose)} videos lie in {root} itself: move them there)" if loose else ""
+        raise DataFormatError(clips_dir, "missing: the clips go in ROOT/clips/ as <clip_id>.mp4 or "
+                                         f"<clip_id>/frame_%06d.jpg (SPEC §2.2){hint}")
+    out = []
+    for p in sorted(clips_dir.iterdir()):
+        if p.is_dir():
+            n = 0
+            while (p / CLIP_FRAME_NAME.format(n)).is_file():
+                n += 1
+            if n == 0:
+                raise DataFormatError(p / CLIP_FRAME_NAME.format(0), "a frame folder must count from "
+                                                                     "frame_000000.jpg (SPEC §2.2)")
+            if cv2.imread(str(p / CLIP_FRAME_NAME.format(0)), cv2.IMREAD_COLOR) is None:
+                raise DataFormatError(p / CLIP_FRAME_NAME.format(0), "frame missing or does not decode")
+            out.append(ClipInfo(p.name, _task_of(p.name, task_from, task, p), float(folder_fps), n))
+        elif p.suffix.lower() in VIDEO_SUFFIXES:
+            cap = cv2.VideoCapture(str(p))
+            if not cap.isOpened():
+                raise DataFormatError(p, "video does not open with OpenCV (unknown codec or corrupt file)")
+            fps = float(cap.get(cv2.CAP_PROP_FPS) or 0.0)
+            n = 0
+            while cap.grab():
+                n += 1
+            cap.release()
+            if n == 0:
+                raise DataFormatError(p, "video decodes to zero frames")
+            if not fps > 0:
+                raise DataFormatError(p, "the video gives no frame rate", "fps")
+            out.append(ClipInfo(p.stem, _task_of(p.name, task_from, task, p), fps, n))
+    if not out:
+        raise DataFormatError(clips_dir, f"no videos ({', '.join(VIDEO_SUFFIXES)}) or frame folders")
+    ids = [c.clip_id for c in out]
+    dup = sorted({i for i in ids if ids.count(i) > 1})
+    if dup:
+        raise DataFormatError(clips_dir, f"two clips share an id (file name without its suffix): {dup}", "clip_id")
+    return out
+
+
 def _box_row(row: dict, path: Path, row_no: int, ints: Sequence[str]) -> tuple[list[float], list[int]]:
     """The ``x1, y1, x2, y2`` floats and the ``ints`` columns of one CSV row, or a DataFormatError naming the row."""
     try:
