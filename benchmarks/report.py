@@ -33,6 +33,7 @@ import tempfile
 import time
 from pathlib import Path
 
+import numpy as np
 import torch
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -133,6 +134,27 @@ def networks(pred, reps: int, gemm: dict, warmup: int = 2) -> dict:
     return out
 
 
+def onnx_networks(folder: Path, eager: dict, reps: int, threads: int) -> dict:
+    """ONNX Runtime's g and r+h (and h's top boxes in numpy) on the export of the same networks, with the FLOPs
+    counted on the eager ones."""
+    from ego_lightning.deploy.runtime import OnnxFutureHandPredictor
+
+    p = OnnxFutureHandPredictor(folder, threads=threads)
+    w, h = p.image_size
+    frame = (np.random.default_rng(0).random((h, w, 3)) * 255).astype(np.uint8)
+    f = p.features(frame)
+    window = np.ascontiguousarray(np.repeat(f[:, None], p.k, axis=1))
+    head = p.head_of_window(window)
+    out = {}
+    for name, fn, gflop in (("g", lambda: p.features(frame), eager["g"]["gflop"]),
+                            ("rh", lambda: p.head_of_window(window), eager["r"]["gflop"] + eager["h_head"]["gflop"])):
+        ms = median_ms(fn, reps)
+        out[name] = {"ms": ms, "gflop": gflop, "gflops": gflop / (ms / 1000)}
+    out["top_per_class"] = {"ms": median_ms(lambda: p.top(head), reps), "how": "numpy: softmax, argmax, 4 decodes"}
+    out["how"] = f"ONNX Runtime CPU, {threads} intra-op threads, batch 1, median of {reps} after 2 warm-ups"
+    return out
+
+
 def _clip_video(path: Path, size, frames: int) -> Path:
     import cv2
 
@@ -160,11 +182,25 @@ def streaming(pred, video: Path, tmp: Path, backend: str, threads: int) -> dict:
         be = OnnxBackend(folder, threads=threads)
     pred.reset()
     s = run_stream(be, open_stream(video), tmp / f"stream_{backend}_{pred.k}", quiet=True)
+    # the networks alone: the same frames, decoded beforehand, through the backend's step (g, r, h's top boxes)
+    frames = [f.image for f in open_stream(video)]
+    be.predictor.reset()
+    for f in frames[:pred.k - 1]:
+        be.step(f)
+    alone = []
+    for f in frames[pred.k - 1:]:
+        t = time.perf_counter()
+        be.step(f)
+        alone.append(1000.0 * (time.perf_counter() - t))
     return {"backend": backend, "k": pred.k, "frames": s["frames"], "p50_ms": s["latency_ms"]["p50"],
             "p95_ms": s["latency_ms"]["p95"], "fps_at_p50": 1000.0 / s["latency_ms"]["p50"],
+            "networks_p50_ms": float(np.percentile(alone, 50)), "networks_p95_ms": float(np.percentile(alone, 95)),
+            "networks_fps_at_p50": 1000.0 / float(np.percentile(alone, 50)),
             "wall_frames_per_s": s["frames_per_s"], "threads": threads,
             "how": "ego_lightning.predict.run_stream on an mp4 of the synthetic world: per predicted frame, "
-                   "decode + resize + g + r + h + drawing + mp4/JSONL writing; wall frames/s includes the warm-up"}
+                   "decode + resize + g + r + h + drawing + mp4/JSONL writing; wall frames/s includes the warm-up; "
+                   "networks_*: the backend's step alone (g on the newest frame, r, h's top box per class) on the "
+                   "same frames, decoded beforehand"}
 
 
 @torch.no_grad()
@@ -254,7 +290,7 @@ def world(size, frames: int) -> dict:
             "how": f"Episode.frame over {frames} frames of one clip, 1 process"}
 
 
-def simulator(scale: str, steps: int) -> dict:
+def simulator(scale: str, steps: int, onnx_folder: Path | None = None) -> dict:
     from ego_lightning.classes import ARMS
     from ego_lightning.models.manipulation import ManipulationPolicy
     from ego_lightning.sim.baxter import Baxter
@@ -276,14 +312,24 @@ def simulator(scale: str, steps: int) -> dict:
         scene.gripper_px()
     physics = steps / (time.perf_counter() - t)
     scene.close()
-    timings: dict = {}
-    res = run_episode(robot, "push_trivet", 0, FuturePerception(pred), NetworkControl(ManipulationPolicy().eval(),
-                      "ours"), num_frames=steps, image_size=size, timings=timings)
+    out = {"physics_steps_per_s": physics}
+    backends = {"torch": pred}
+    if onnx_folder is not None:
+        from ego_lightning.deploy.runtime import OnnxFutureHandPredictor
+
+        backends["onnx"] = OnnxFutureHandPredictor(onnx_folder, threads=torch.get_num_threads())
+    for name, p in backends.items():
+        timings: dict = {}
+        res = run_episode(robot, "push_trivet", 0, FuturePerception(p), NetworkControl(ManipulationPolicy().eval(),
+                          "ours"), num_frames=steps, image_size=size, timings=timings)
+        key = "closed_loop" if name == "torch" else f"closed_loop_{name}"
+        out[f"{key}_steps_per_s"] = res.steps_per_s
+        out[f"{key}_ms_per_step"] = {k: 1000 * v / steps for k, v in timings.items()}
     robot.close()
-    return {"physics_steps_per_s": physics, "closed_loop_steps_per_s": res.steps_per_s,
-            "closed_loop_ms_per_step": {k: 1000 * v / steps for k, v in timings.items()},
+    return {**out,
             "how": f"{steps} control steps of push_trivet (8 physics steps of 1/240 s each); closed loop: robot-camera "
-                   f"frame {size[0]}x{size[1]}, cpu perception K=10 every step, m; {torch.get_num_threads()} threads"}
+                   f"frame {size[0]}x{size[1]}, cpu perception K=10 every step (eager; closed_loop_onnx: its ONNX "
+                   f"export through ONNX Runtime), m; {torch.get_num_threads()} threads"}
 
 
 def markdown(rep: dict) -> str:
@@ -293,11 +339,14 @@ def markdown(rep: dict) -> str:
              f"{m['threads']} threads; scale `{rep['scale']}`; {rep['date']}.", "",
              f"sgemm: {rep['sgemm']['gflops']:.1f} GFLOP/s ({rep['sgemm']['how']})", "",
              "## Streaming prediction (per frame: decode, resize, g, r, h, drawing, writing)", "",
-             "| preset | K | backend | threads | p50 ms | p95 ms | frames/s at p50 |", "|---|---|---|---|---|---|---|"]
+             "| preset | K | backend | threads | p50 ms | p95 ms | frames/s at p50 | networks alone: p50 ms | "
+             "p95 ms | frames/s |", "|---|---|---|---|---|---|---|---|---|---|"]
     for s in rep["streaming"]:
         lines.append(f"| {s['preset']} | {s['k']} | {s['backend']} | {s['threads']} | {s['p50_ms']:.1f} | "
-                     f"{s['p95_ms']:.1f} | {s['fps_at_p50']:.1f} |")
-    lines += ["", "## Networks (batch 1)", "", "| preset | K | part | ms | GFLOP | GFLOP/s | share of sgemm |",
+                     f"{s['p95_ms']:.1f} | {s['fps_at_p50']:.1f} | {s['networks_p50_ms']:.1f} | "
+                     f"{s['networks_p95_ms']:.1f} | {s['networks_fps_at_p50']:.1f} |")
+    lines += ["", "## Networks (batch 1; eager PyTorch unless marked)", "",
+              "| preset | K | part | ms | GFLOP | GFLOP/s | share of sgemm |",
               "|---|---|---|---|---|---|---|"]
     for key, n in rep["networks"].items():
         for part in ("g", "r", "h_head"):
@@ -306,6 +355,12 @@ def markdown(rep: dict) -> str:
                          f"{100 * p['share_of_sgemm']:.0f} % |")
         lines.append(f"| {key} | | h post-processing | {n['h_postprocess']['ms']:.2f} | | | |")
         lines.append(f"| {key} | | h top box per class | {n['h_top_per_class']['ms']:.2f} | | | |")
+        for part, p in (n.get("onnx") or {}).items():
+            if isinstance(p, dict) and "gflops" in p:
+                lines.append(f"| {key} | | {part} (ONNX Runtime) | {p['ms']:.2f} | {p['gflop']:.3f} | "
+                             f"{p['gflops']:.1f} | {100 * p['share_of_sgemm']:.0f} % |")
+        if n.get("onnx"):
+            lines.append(f"| {key} | | h top box per class (numpy) | {n['onnx']['top_per_class']['ms']:.2f} | | | |")
     rb = rep["ring_buffer"]
     lines += ["", f"Ring buffer at K={rb['k']}: {rb['ring_buffer_ms']:.1f} ms a frame against {rb['recompute_ms']:.1f} "
               f"ms recomputing the K encodings ({rb['speedup']:.1f}x).", "", "## Training throughput", "",
@@ -316,9 +371,12 @@ def markdown(rep: dict) -> str:
     s = rep["simulator"]
     lines += ["", f"World generator: {rep['world']['frames_per_s']:.1f} frames/s at "
               f"{rep['world']['size'][0]}x{rep['world']['size'][1]}.",
-              f"Simulator: physics {s['physics_steps_per_s']:.0f} steps/s; closed loop "
+              f"Simulator: physics {s['physics_steps_per_s']:.0f} steps/s; closed loop, eager perception "
               f"{s['closed_loop_steps_per_s']:.1f} control steps/s (" +
-              ", ".join(f"{k} {v:.1f} ms" for k, v in s["closed_loop_ms_per_step"].items()) + ").", ""]
+              ", ".join(f"{k} {v:.1f} ms" for k, v in s["closed_loop_ms_per_step"].items()) + ")" +
+              (f"; ONNX Runtime perception {s['closed_loop_onnx_steps_per_s']:.1f} control steps/s (" +
+               ", ".join(f"{k} {v:.1f} ms" for k, v in s["closed_loop_onnx_ms_per_step"].items()) + ")"
+               if "closed_loop_onnx_steps_per_s" in s else "") + ".", ""]
     return "\n".join(lines)
 
 
@@ -371,12 +429,16 @@ def main(argv=None) -> dict:
             rep["streaming"].append({"preset": "paper", **streaming(pred, video, tmp, "torch", a.threads)})
             rep["networks"]["paper K=10"] = networks(pred, a.paper_frames, rep["sgemm"], warmup=1)
             lap("paper_k10")
+        net = rep["networks"]["cpu K=10"]
+        net["onnx"] = onnx_networks(tmp / "onnx_k10", net, a.reps, a.threads)
+        for part in ("g", "rh"):
+            net["onnx"][part]["share_of_sgemm"] = net["onnx"][part]["gflops"] / rep["sgemm"]["gflops"]
+        rep["simulator"] = simulator(a.scale, a.sim_steps, tmp / "onnx_k10")
+        lap("simulator")
     rep["training"] = training(a.scale, a.reps)
     lap("training")
     rep["world"] = world(build_predictor("cpu", a.scale, 1)[0].image_size, min(60, a.frames))
     lap("world")
-    rep["simulator"] = simulator(a.scale, a.sim_steps)
-    lap("simulator")
     a.out.mkdir(parents=True, exist_ok=True)
     atomic_write_json(a.out / "bench.json", rep)
     md = markdown(rep)

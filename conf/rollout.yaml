@@ -25,6 +25,7 @@ episodes: 20
 control_ckpt: null          # a manipulation checkpoint (+experiment=manipulation, base_control or table4)
 perception_ckpt: null       # a future-regressor checkpoint (+experiment=k10)
 stage_seed: 0               # the training seed of the stored stages
+perception_backend: torch   # torch | onnx: ours/no_motion run by ONNX Runtime (exported once, beside the checkpoint)
 videos: 2                   # first episodes per task written as mp4 under <run dir>/videos/
 
 # `diagnose=true`: where the closed loop breaks (ego_lightning.sim.diagnose), link by link, instead of one

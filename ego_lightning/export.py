@@ -216,6 +216,25 @@ def export_onnx(predictor, output: str | Path, *, opset: int = 17, parity: dict 
     return manifest
 
 
+def cached_export(predictor, ckpt_path: str | Path) -> Path:
+    """The export folder of a regressor checkpoint, beside it (``<ckpt>.onnx/``): reused when its manifest names
+    this checkpoint and is newer than it, else exported (and checked) again."""
+    import json
+
+    ckpt = Path(ckpt_path).resolve()
+    folder = ckpt.with_suffix(".onnx")
+    man = folder / MANIFEST
+    if man.is_file() and man.stat().st_mtime >= ckpt.stat().st_mtime:
+        try:
+            if json.loads(man.read_text()).get("source") == str(ckpt):
+                return folder
+        except json.JSONDecodeError:
+            pass
+    log.info("exporting %s to ONNX: %s", ckpt, folder)
+    export_onnx(predictor, folder, source=str(ckpt))
+    return folder
+
+
 def run(cfg: DictConfig) -> dict:
     fmt = str(cfg.format)
     if fmt not in FORMATS:

@@ -72,6 +72,9 @@ class TorchBackend:
         source = checkpoints.in_run(path)
         return cls(checkpoints.regressor_from(checkpoints.read(source, expect_stage="regressor")), str(source))
 
+    def reset(self) -> None:
+        self.predictor.reset()
+
     def step(self, frame: np.ndarray):
         return self.predictor.step_top(frame)
 
@@ -93,6 +96,9 @@ class OnnxBackend:
         self.predictor = OnnxFutureHandPredictor(path, threads=threads)
         p = self.predictor
         self.k, self.delta, self.image_size, self.score_threshold = p.k, p.delta, p.image_size, p.score_threshold
+
+    def reset(self) -> None:
+        self.predictor.reset()
 
     def step(self, frame: np.ndarray):
         return self.predictor.step_top(frame)
@@ -139,6 +145,7 @@ def run_stream(backend, stream, output, *, score_threshold: float | None = None,
     returns the summary."""
     out = Path(str(output)).expanduser()
     out.mkdir(parents=True, exist_ok=True)
+    backend.reset()  # a new stream: a new warm-up, never a window spanning two inputs
     w, h = stream.size
     net = tuple(backend.image_size)
     thr = float(backend.score_threshold if score_threshold is None else score_threshold)

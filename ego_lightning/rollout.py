@@ -157,6 +157,7 @@ def rollout(cfg: DictConfig) -> dict:
         if "perception" in ckpts:
             predictor = regressor_from(ckpts["perception"]["checkpoint"])
             upstream["regressor"] = ckpts["perception"]["info"]
+            predictor = _perception_backend(cfg, predictor, ckpts["perception"]["ckpt"], extra)
     try:
         perception, control = make_combination(cfg.perception, cfg.control, cfg.sim, policy=policy,
                                                 predictor=predictor)
@@ -181,6 +182,26 @@ def rollout(cfg: DictConfig) -> dict:
         print(extra["status"])
     log.info("results: %s", out_dir / "results.json")
     return res
+
+
+def _perception_backend(cfg: DictConfig, predictor, ckpt_path, extra: dict):
+    """``perception_backend``: ``torch`` (the predictor as it is) or ``onnx`` (its export, beside the checkpoint,
+    run by ONNX Runtime: the deployed robot's perception, ~2x faster a step on this CPU)."""
+    backend = str(cfg.get("perception_backend", "torch"))
+    extra["perception_backend"] = backend
+    if backend == "torch":
+        return predictor
+    if backend != "onnx":
+        raise UserError(f"perception_backend must be torch or onnx, got {backend!r}")
+    from ego_lightning.deploy.runtime import OnnxFutureHandPredictor
+    from ego_lightning.export import cached_export
+
+    folder = cached_export(predictor, ckpt_path)
+    extra["perception_onnx"] = str(folder)
+    print(f"perception: ONNX Runtime on {folder}")
+    import torch
+
+    return OnnxFutureHandPredictor(folder, threads=torch.get_num_threads())
 
 
 @hydra.main(version_base="1.3", config_path="../conf", config_name="rollout")

@@ -25,12 +25,14 @@ def test_the_bench_report_writes_every_figure_with_how_it_was_measured(tmp_path)
     # the paper preset's rows come from the same functions (skipped here: ~1 min of VGG at 640x360 on 2 cores)
     want = {("cpu", k, b) for k in (1, 5, 10) for b in ("torch", "onnx")}
     assert set(rows) == want
-    assert all(s["p50_ms"] > 0 and s["p95_ms"] >= s["p50_ms"] and s["how"] for s in rows.values())
+    assert all(s["p50_ms"] > 0 and s["p95_ms"] >= s["p50_ms"] and s["networks_p50_ms"] > 0 and s["how"]
+               for s in rows.values())
     assert len({s["threads"] for s in rows.values()}) == 1  # eager and ONNX Runtime at the same thread count
     for part in ("g", "r", "h_head"):
         assert rep["networks"]["cpu K=10"][part]["gflop"] > 0 and rep["networks"]["cpu K=10"][part]["gflops"] > 0
     assert {"hand_net", "regressor_k1", "regressor_k5", "regressor_k10", "manipulation"} <= set(rep["training"])
-    assert rep["simulator"]["closed_loop_steps_per_s"] > 0 and rep["world"]["frames_per_s"] > 0
+    assert rep["simulator"]["closed_loop_steps_per_s"] > 0 and rep["simulator"]["closed_loop_onnx_steps_per_s"] > 0
+    assert rep["world"]["frames_per_s"] > 0
     md = (out / "bench.md").read_text()
     assert "Streaming prediction" in md and "sgemm" in md and "| cpu | 10 | onnx |" in md
 

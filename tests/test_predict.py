@@ -108,8 +108,8 @@ def test_predict_writes_a_line_and_a_frame_per_input_frame_in_the_inputs_pixels(
 
 def test_a_stream_shorter_than_k_and_bad_inputs(predictor, frames, tiny_pipeline, tmp_path):
     """Fewer than K frames: every frame written, warming up, exit 0. A folder whose images differ in size, a file
-    that is not a video, a missing input, an empty video, a checkpoint of another stage: a clear error naming the
-    file (exit 2 from the command line, no traceback)."""
+    that is not a video, a missing input, an empty or a truncated video, a checkpoint of another stage: a clear
+    error naming the file (exit 2 from the command line, no traceback)."""
     from ego_lightning.data.errors import DataFormatError
     from ego_lightning.data.stream import open_stream
     from ego_lightning.predict import OnnxBackend, TorchBackend, run_stream
@@ -139,6 +139,18 @@ def test_a_stream_shorter_than_k_and_bad_inputs(predictor, frames, tiny_pipeline
         with pytest.raises(DataFormatError, match=says):
             for _ in open_stream(bad):
                 pass
+    # a truncated video: what decodes is written, then the error says how many frames of how many
+    avi = tmp_path / "cut.avi"
+    wr = cv2.VideoWriter(str(avi), cv2.VideoWriter_fourcc(*"MJPG"), 30.0, tuple(predictor.image_size))
+    for f in frames:
+        wr.write(cv2.cvtColor(f, cv2.COLOR_RGB2BGR))
+    wr.release()
+    data = avi.read_bytes()
+    avi.write_bytes(data[: int(len(data) * 0.6)])
+    with pytest.raises(UserError, match=rf"cut.avi: decodes to \d+ frames but its header says {len(frames)}"):
+        run_stream(TorchBackend(predictor), open_stream(avi), tmp_path / "cut_out", video=False, quiet=True)
+    n_cut = len((tmp_path / "cut_out" / "predictions.jsonl").read_text().splitlines())
+    assert 0 < n_cut < len(frames)
     with pytest.raises(UserError, match="stage 'hand_net'.*regressor"):
         TorchBackend.from_path(tiny_pipeline.hand_net_ckpt)
     with pytest.raises(UserError, match="ego_lightning.export"):

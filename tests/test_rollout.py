@@ -4,6 +4,7 @@ point and the sim-rollout callback (both through ``ego_lightning.sim.evaluate.ev
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import lightning as L
 import numpy as np
@@ -327,11 +328,15 @@ def test_diagnose_measures_each_link_and_rollout_finds_its_stages_in_the_store(t
     assert all(set(row["tasks"]) == {"push_trivet", "clear_table"} for row in rep["closed_loop"])
 
     run = tiny_pipeline.root / "ours"
-    r = run_cli("rollout", ["perception=ours", "control=ours", *short, "videos=0",
+    r = run_cli("rollout", ["perception=ours", "control=ours", *short, "videos=0", "perception_backend=onnx",
                             f"perception_ckpt={tiny_pipeline.regressor_ckpt}", f"hydra.run.dir={run}"],
                 tiny_pipeline.root)
     assert "(stage_store)" in r.stdout and "(trained)" not in r.stdout  # the same control, nothing trained
     res = json.loads((run / "results.json").read_text())
+    # the perception ran through its ONNX export, written beside the checkpoint and checked against eager PyTorch
+    onnx = Path(tiny_pipeline.regressor_ckpt).with_suffix(".onnx")
+    assert res["extra"]["perception_backend"] == "onnx" and res["extra"]["perception_onnx"] == str(onnx.resolve())
+    assert json.loads((onnx / "perception.json").read_text())["parity"]["windows_compared"] > 0
     for key in ("push_trivet/success_rate", "push_trivet/trivet_progress_cm", "push_trivet/hand_path_error_px",
                 "clear_table/success_rate", "clear_table/cleared_fraction"):
         assert key in res["metrics"], key

@@ -200,7 +200,8 @@ def open_stream(source: str | int | Path, live: bool | None = None, fps: float |
         raise DataFormatError(path, "one image is not a stream: give a video file, a folder of images or a camera")
     cap = cv2.VideoCapture(str(path))
     if not cap.isOpened():
-        raise DataFormatError(path, "not a video OpenCV can open (nor a folder of images, nor a camera index)")
+        raise DataFormatError(path, "not a video OpenCV can open (an unknown codec, a truncated or corrupt file; "
+                                    "nor a folder of images, nor a camera index)")
     return _capture_stream(str(path), cap, "video", bool(live))
 
 

@@ -58,6 +58,9 @@ def session(path: Path, threads: int | None = None):
     import onnxruntime as ort
 
     opts = ort.SessionOptions()
+    # idle pool threads sleep instead of spinning: they would take the CPU from decoding, drawing, rendering
+    # (the same reason the package sets OMP_WAIT_POLICY=PASSIVE for torch)
+    opts.add_session_config_entry("session.intra_op.allow_spinning", "0")
     if threads:
         opts.intra_op_num_threads = int(threads)
         opts.inter_op_num_threads = 1

@@ -10,9 +10,11 @@
                                                                       ``None`` until K frames have been seen
     step_top : the same                                           →  the top box per class only (the robot's use)
 
-:meth:`FutureHandPredictor.rescale` is the project's only mapping of boxes between the network's plane and an
-image's own pixels. The regressor's training module, the feature cache, the robot's perception and (later) the
-streaming predictor all go through this class, so the data path exists once.
+:meth:`FutureHandPredictor.rescale` (and :meth:`~FutureHandPredictor.rescale_top` for the top box per class) is the
+torch side's only mapping of boxes between the network's plane and an image's own pixels (``ego_lightning.deploy``
+has its numpy twin, for a robot without torch). The regressor's training module, the feature cache, the robot's
+perception and the streaming predictor (``ego_lightning.predict``) all go through this class, so the data path
+exists once.
 """
 
 from __future__ import annotations
@@ -75,10 +77,7 @@ class FutureHandPredictor(nn.Module):
     def detect_top(self, features: Tensor, image_size: Sequence[int]) -> dict[str, tuple[list[float], float]]:
         """The top box of each class of one map ``[1, C_F, H_F, W_F]``, in pixels of ``image_size`` (W, H): what
         ``top_per_class(detect(features, [image_size])[0])`` gives, found without decoding every default box."""
-        (w, h), (nw, nh) = image_size, self.image_size
-        top = self.hand_net.top_per_class(features)[0]
-        s = (w / nw, h / nh, w / nw, h / nh)
-        return {name: ([v * f for v, f in zip(box, s)], score) for name, (box, score) in top.items()}
+        return self.rescale_top(self.hand_net.top_per_class(features)[0], self.image_size, image_size)
 
     def predict(self, window: Tensor, image_sizes: Sequence[Sequence[int]] | None = None) -> list[dict[str, Tensor]]:
         """detect(regress(window)): the boxes of frame t+Δ from the features of t-K+1 … t."""
@@ -183,6 +182,14 @@ class FutureHandPredictor(nn.Module):
             return det
         s = torch.tensor([tw / fw, th / fh, tw / fw, th / fh], dtype=det["boxes"].dtype, device=det["boxes"].device)
         return {**det, "boxes": det["boxes"] * s}
+
+    @staticmethod
+    def rescale_top(top: dict[str, tuple[list[float], float]], from_size: Sequence[int], to_size: Sequence[int]
+                    ) -> dict[str, tuple[list[float], float]]:
+        """:meth:`rescale` for ``{class name: (xyxy box, score)}`` (the top box per class)."""
+        (fw, fh), (tw, th) = from_size, to_size
+        f = (tw / fw, th / fh, tw / fw, th / fh)
+        return {name: ([v * k for v, k in zip(box, f)], score) for name, (box, score) in top.items()}
 
     @staticmethod
     def top_per_class(det: dict[str, Tensor]) -> dict[str, tuple[list[float], float]]:
