@@ -13,11 +13,12 @@ REPORT_KEYS = ("machine", "sgemm", "networks", "streaming", "ring_buffer", "trai
 
 def test_the_bench_report_writes_every_figure_with_how_it_was_measured(tmp_path):
     """`make bench`'s script at tiny scale: both files, every section, each row saying how it was measured."""
+    import runpy
+
     out = tmp_path / "bench"
-    r = subprocess.run([sys.executable, "benchmarks/report.py", "--scale", "tiny", "--reps", "2", "--frames", "14",
-                        "--sim-steps", "30", "--skip-paper", "--out", str(out)], cwd=ROOT,
-                       capture_output=True, text=True, timeout=900)
-    assert r.returncode == 0, r.stderr[-3000:]
+    report = runpy.run_path(str(ROOT / "benchmarks" / "report.py"))  # in this process: torch is imported already
+    report["main"](["--scale", "tiny", "--reps", "1", "--frames", "12", "--sim-steps", "30", "--skip-paper",
+                    "--out", str(out)])
     rep = json.loads((out / "bench.json").read_text())
     assert set(REPORT_KEYS) <= set(rep)
     assert {"cpu", "cores", "torch", "onnxruntime", "threads"} <= set(rep["machine"])

@@ -13,8 +13,7 @@ import sys
 def test_a_multirun_sweep_runs_from_the_working_directory(tmp_path):
     env = {k: v for k, v in os.environ.items() if k != "PROJECT_ROOT"}
     env["OMP_WAIT_POLICY"] = "PASSIVE"
-    args = ["-m", "+experiment=hand_net", "seed=0,1", "launcher=joblib", "scale=tiny", "scale.hand_net.epochs=1",
-            "scale.hand_net.bypass_epochs=0", "scale.hand_net.recon_epochs=0", "logger=csv"]
+    args = ["-m", "+experiment=hand_net", "seed=0,1", "launcher=joblib", "scale=tiny", "debug=fdr", "logger=csv"]
     r = subprocess.run([sys.executable, "-m", "ego_lightning.train", *args], cwd=tmp_path, env=env, check=False,
                        capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stderr[-4000:]

@@ -303,7 +303,7 @@ def test_episode_reports_where_the_time_goes(robot):
     assert timings["physics"] > 0 and sum(timings.values()) <= res.steps / res.steps_per_s + 1e-3
 
 
-def test_diagnose_measures_each_link_and_rollout_finds_its_stages_in_the_store(tiny_pipeline):
+def test_diagnose_measures_each_link_and_rollout_finds_its_stages_in_the_store(tiny_pipeline, capsys):
     """`rollout diagnose=true` on the trained tiny perception (the real path: the hand network on rendered robot
     frames, the ring buffer, r and h): its three tables are written; the control it needs is trained into the stage
     store once (and said so); a plain rollout with the learned perception then reuses it, runs both tasks and
@@ -328,10 +328,14 @@ def test_diagnose_measures_each_link_and_rollout_finds_its_stages_in_the_store(t
     assert all(set(row["tasks"]) == {"push_trivet", "clear_table"} for row in rep["closed_loop"])
 
     run = tiny_pipeline.root / "ours"
-    r = run_cli("rollout", ["perception=ours", "control=ours", *short, "videos=0", "perception_backend=onnx",
-                            f"perception_ckpt={tiny_pipeline.regressor_ckpt}", f"hydra.run.dir={run}"],
-                tiny_pipeline.root)
-    assert "(stage_store)" in r.stdout and "(trained)" not in r.stdout  # the same control, nothing trained
+    from ego_lightning.rollout import rollout  # in this process: the command line was run just above
+
+    capsys.readouterr()
+    rollout(_rollout_cfg(run, ["perception=ours", "control=ours", *short, "videos=0", "perception_backend=onnx",
+                               f"perception_ckpt={tiny_pipeline.regressor_ckpt}",
+                               f"paths.root_dir={tiny_pipeline.root}"]))
+    said = capsys.readouterr().out
+    assert "(stage_store)" in said and "(trained)" not in said  # the same control, nothing trained
     res = json.loads((run / "results.json").read_text())
     # the perception ran through its ONNX export, written beside the checkpoint and checked against eager PyTorch
     onnx = Path(tiny_pipeline.regressor_ckpt).with_suffix(".onnx")
