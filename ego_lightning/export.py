@@ -130,11 +130,12 @@ def check_parity(predictor, folder: Path, frames: np.ndarray, tolerance: float =
         if t + 1 < k:
             continue
         window = feats[t + 1 - k:t + 1][None]
-        head = predictor.hand_net.head_outputs(predictor.regress(window))
+        fhat = predictor.regress(window)
+        head = predictor.hand_net.head_outputs(fhat)
         raw = onnx.head_of_window(window.numpy())
         diff["rh"] = max(diff["rh"], max(float(np.abs(raw[n] - head[n].numpy()).max()) for n in raw))
         windows += 1
-        eager = {k: v.numpy() for k, v in predictor.predict(window)[0].items()}
+        eager = {k: v.numpy() for k, v in predictor.detect(fhat)[0].items()}  # predict(window), r run once
         mine = onnx.boxes(raw)
         n = min(untied_prefix(eager["scores"]), untied_prefix(mine["scores"]))
         if n == 0:

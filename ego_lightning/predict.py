@@ -49,16 +49,36 @@ log = logging.getLogger("ego_lightning.predict")
 BACKENDS = ("torch", "onnx")
 
 
-class TorchBackend:
+class _Backend:
+    """A streaming predictor (its ``step_top`` / ``current_top`` / ``reset``, ``k``, ``delta``, ``image_size``,
+    ``score_threshold``) and where it came from; the top box of each class out (``{class: (xyxy, score)}`` in the
+    network's plane)."""
+
+    name = "?"
+
+    def __init__(self, predictor, source):
+        self.predictor, self.source = predictor, source
+        p = predictor
+        self.k, self.delta, self.image_size, self.score_threshold = p.k, p.delta, p.image_size, p.score_threshold
+
+    def reset(self) -> None:
+        self.predictor.reset()
+
+    def step(self, frame: np.ndarray):
+        return self.predictor.step_top(frame)
+
+    def current(self):
+        return self.predictor.current_top()
+
+
+class TorchBackend(_Backend):
     """A :class:`~ego_lightning.models.future.FutureHandPredictor` from a regressor checkpoint; the top box of each
     class out (``{class: (xyxy, score)}`` in the network's plane)."""
 
     name = "torch"
 
     def __init__(self, predictor, source: str = "in memory"):
-        self.predictor, self.source = predictor.eval(), source
-        p = self.predictor
-        self.k, self.delta, self.image_size, self.score_threshold = p.k, p.delta, p.image_size, p.score_threshold
+        super().__init__(predictor.eval(), source)
 
     @classmethod
     def from_path(cls, ckpt_path, threads: int | None = None) -> TorchBackend:
@@ -72,17 +92,8 @@ class TorchBackend:
         source = checkpoints.in_run(path)
         return cls(checkpoints.regressor_from(checkpoints.read(source, expect_stage="regressor")), str(source))
 
-    def reset(self) -> None:
-        self.predictor.reset()
 
-    def step(self, frame: np.ndarray):
-        return self.predictor.step_top(frame)
-
-    def current(self):
-        return self.predictor.current_top()
-
-
-class OnnxBackend:
+class OnnxBackend(_Backend):
     """:class:`~ego_lightning.deploy.runtime.OnnxFutureHandPredictor` on an export folder."""
 
     name = "onnx"
@@ -92,19 +103,7 @@ class OnnxBackend:
         if not path.is_dir():
             raise UserError(f"backend=onnx needs an export folder, got {path}; write one with "
                             f"`python -m ego_lightning.export ckpt_path={path} output=DIR`")
-        self.source = path
-        self.predictor = OnnxFutureHandPredictor(path, threads=threads)
-        p = self.predictor
-        self.k, self.delta, self.image_size, self.score_threshold = p.k, p.delta, p.image_size, p.score_threshold
-
-    def reset(self) -> None:
-        self.predictor.reset()
-
-    def step(self, frame: np.ndarray):
-        return self.predictor.step_top(frame)
-
-    def current(self):
-        return self.predictor.current_top()
+        super().__init__(OnnxFutureHandPredictor(path, threads=threads), path)
 
 
 def make_backend(name: str, ckpt_path, threads: int | None = None):
