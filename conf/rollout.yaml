@@ -15,7 +15,7 @@ experiment: rollout_${perception}_${control}
 seed: 1000                  # episode seeds are seed, seed+1, ..., seed+episodes-1
 data_seed: 0
 
-perception: oracle          # oracle | ours | no_motion (the present as the future) | ssd_future (not yet)
+perception: oracle          # oracle | ours | no_motion (the present as the future) | ssd_future (Base SSD)
 control: ours               # ours | base (control_ckpt: a manipulation checkpoint) | ik | hold
 task: push_trivet           # push_trivet | clear_table | both
 episodes: 20
@@ -23,7 +23,7 @@ episodes: 20
 # perception ours|no_motion: `+experiment=k10` (and its hand network); control ours|base: `+experiment=manipulation
 # model.variants=[ours,base]`. Each is printed with where it came from.
 control_ckpt: null          # a manipulation checkpoint (+experiment=manipulation, base_control or table4)
-perception_ckpt: null       # a future-regressor checkpoint (+experiment=k10)
+perception_ckpt: null       # a future-regressor checkpoint (+experiment=k10); ssd_future: +experiment=hand_net_future1
 stage_seed: 0               # the training seed of the stored stages
 perception_backend: torch   # torch | onnx: ours/no_motion run by ONNX Runtime (exported once, beside the checkpoint)
 videos: 2                   # first episodes per task written as mp4 under <run dir>/videos/

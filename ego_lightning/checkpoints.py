@@ -163,6 +163,17 @@ def regressor_from(ckpt: dict):
     return predictor.eval()
 
 
+def future_ssd_from(ckpt: dict, delta: int = 30):
+    """A hand network trained on future annotations (``+experiment=hand_net_future1`` / ``hand_net_future2``) as a
+    :class:`FutureHandPredictor` with K=1 and no regression (:class:`~ego_lightning.models.future.NewestMap`): its
+    detections of the present frame are its prediction of t+Δ (Table IV's "Base SSD"), at its validation threshold."""
+    from ego_lightning.models.future import FutureHandPredictor, NewestMap
+
+    net = hand_net_from(ckpt)
+    thr = float(meta_of(ckpt).get("score_threshold", 0.5))
+    return FutureHandPredictor(net, NewestMap(), 1, int(delta), thr).eval()
+
+
 def manipulation_from(ckpt: dict):
     """The :class:`ManipulationPolicy` (every trained variant and arm, its normalisation and the logs' camera) of
     a loaded manipulation checkpoint, in eval mode."""
@@ -213,5 +224,6 @@ def stamp(checkpoint: dict, stage: str, **meta: Any) -> None:
     entry["format"] = FORMAT
 
 
-__all__ = ["FORMAT", "CheckpointError", "hand_net_config_of", "hand_net_from", "manipulation_from", "meta_of",
+__all__ = ["FORMAT", "CheckpointError", "future_ssd_from", "hand_net_config_of", "hand_net_from", "manipulation_from",
+           "meta_of",
            "read", "regressor_from", "stamp"]

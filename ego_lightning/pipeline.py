@@ -43,7 +43,8 @@ log = logging.getLogger(__name__)
 
 IGNORED_KEYS = frozenset({"cache_dir", "data_dir", "num_workers", "persistent_workers", "pin_memory", "log_images",
                           "output_dir", "log_dir", "root_dir", "default_root_dir", "enable_progress_bar",
-                          "synthetic", "features_dir", "hand_net_ckpt"})
+                          "synthetic", "features_dir", "hand_net_ckpt", "logs_dir", "method_logs_dir",
+                          "future_hand_net_ckpt"})
 """Key names dropped (at any depth) before hashing: where things are written or read from, not what is computed
 (the data a stage reads counts through its version and scale subtree, the upstream through its key)."""
 COMMON_SCALE_KEYS = ("name", "image_size", "batch_size", "limit_batches")
@@ -52,9 +53,10 @@ TRAINER_SCHEDULE_KEYS = ("max_epochs", "min_epochs", "max_steps", "precision", "
                          "devices", "num_nodes", "limit_val_batches", "check_val_every_n_epoch", "val_check_interval")
 """The trainer keys that change what is trained: the schedule, the number of processes (global batch, steps) and
 when validation picks the best checkpoint."""
-UPSTREAM_STAGES = ("hand_net", "regressor")
-"""What ``pipeline.upstream`` may name: a hand network (the regressor's g and h) and a future regressor (the
-closed loop's perception, ``+experiment=table4``)."""
+UPSTREAM_STAGES = ("hand_net", "regressor", "future_hand_net")
+"""What ``pipeline.upstream`` may name: a hand network (the regressor's g and h), a future regressor (the
+closed loop's perception, ``+experiment=table4``) and a hand network trained on future annotations (the SSD-future
+baselines: its detections of frame t are its prediction of t+Δ)."""
 CHOICE_GROUPS = ("trainer", "callbacks", "logger")
 
 
@@ -260,11 +262,81 @@ def uses_features(cfg: DictConfig) -> bool:
 
 
 def attach_features(cfg: DictConfig, hand_net) -> dict:
-    """Run :func:`feature_step` for ``cfg.data`` and point ``cfg.data.features_dir`` at the result."""
+    """Run :func:`feature_step` for ``cfg.data`` and point ``cfg.data.features_dir`` at the result; for data that
+    reads detection logs (``data.logs_dir``), build the hand network's logs from the cache too."""
     step = feature_step(cfg.data, hand_net)
     with open_dict(cfg):
         cfg.data.features_dir = str(step["cache"].folder)
+    if "logs_dir" in cfg.data:
+        logs, secs, _ = logs_from_features(step["cache"], hand_net)
+        step["seconds"] += secs
+        with open_dict(cfg):
+            cfg.data.logs_dir = str(logs.folder)
     return step
+
+
+def _clip_sizes(videos: InteractionVideos, clip_ids) -> dict:
+    from ego_lightning.data.features import native_size
+
+    return {c: native_size(videos.sources[c]) for c in clip_ids}
+
+
+def logs_from_features(cache: FeatureCache, hand_net, batch_size: int = 64):
+    """The detection logs of every clip of a feature cache: h on the cached F of each frame (the cache's key covers
+    the whole hand network, so the logs live inside it). Returns :func:`ensure_detection_logs`' triple."""
+    import numpy as np
+    import torch
+
+    from ego_lightning.data.detections import ensure_detection_logs
+
+    videos = InteractionVideos(cache.meta["data_root"], None, None, skip_bad=True)
+
+    def batches(clip_id):
+        f = cache.features(clip_id)
+        for i in range(0, len(f), batch_size):
+            yield torch.from_numpy(np.asarray(f[i : i + batch_size], dtype=np.float32))
+
+    clips = sorted(cache.clips)
+    return ensure_detection_logs(cache.folder / "detections", clips, batches, hand_net.top_per_class,
+                                 hand_net.image_size, _clip_sizes(videos, clips),
+                                 {"source": "features", "feature_cache": cache.key,
+                                  "data_sha1": cache.meta["data_sha1"]})
+
+
+def logs_from_frames(data: DictConfig, hand_net, splits=("val", "test"), batch_size: int = 32):
+    """The detection logs of a whole hand network run on the decoded frames of ``data``'s ``splits`` clips (the
+    seeded split of ``data.n_test`` / ``n_val`` / ``split_seed``), kept under ``data.cache_dir``'s sibling
+    ``detections/<key>``. Returns :func:`ensure_detection_logs`' triple."""
+    import hashlib
+    import json
+
+    import numpy as np
+    import torch
+
+    from ego_lightning.data.detections import ensure_detection_logs
+    from ego_lightning.data.features import data_fingerprint
+    from ego_lightning.data.videos import split_clips
+
+    root, _ = videos_root(data)
+    videos = InteractionVideos(root, None, None, bool(data.get("skip_bad", False)))
+    split = split_clips(list(videos.clips), int(data.n_test), int(data.n_val), int(data.split_seed))
+    clips = sorted(c for s in splits for c in split[s])
+    sha1 = data_fingerprint(videos)
+    digest = state_digest(hand_net.state_dict())
+    key = hashlib.sha1(json.dumps({"net": digest, "data": sha1, "clips": clips}).encode()).hexdigest()[:16]
+    cache_dir = Path(str(data.cache_dir)) if data.get("cache_dir") else root.parent / ".features"
+    size = tuple(int(v) for v in hand_net.image_size)
+    reader = InteractionVideos(root, size, None, skip_bad=True)
+
+    def batches(clip_id):
+        frames = reader.frames(clip_id)
+        for i in range(0, len(frames), batch_size):
+            x = np.stack([frames[t] for t in range(i, min(i + batch_size, len(frames)))])
+            yield torch.from_numpy(x).permute(0, 3, 1, 2).contiguous()
+
+    return ensure_detection_logs(cache_dir.parent / "detections" / key, clips, batches,
+                                 lambda x: hand_net.top_per_class(hand_net.g(x)), size, _clip_sizes(videos, clips),
+                                 {"source": "frames", "net_digest": digest, "data_sha1": sha1})
 
 
 def _check_resume(cfg: DictConfig, hand_net) -> None:
@@ -303,6 +375,20 @@ def prepare(cfg: DictConfig, upstream: Mapping[str, Mapping] | None = None,
             if OmegaConf.select(cfg, "callbacks.sim_rollout") is not None:
                 with open_dict(cfg):
                     cfg.callbacks.sim_rollout.perception_ckpt = got["ckpt"]
+            continue
+        if name == "future_hand_net":  # the SSD-future baselines: its detections of t are the method's t+Δ
+            got = resolve_stage_ckpt(cfg, cfg.get("future_hand_net_ckpt"), spec.get("experiment", "hand_net_future1"),
+                                     list(spec.get("overrides") or []), expect_stage="hand_net")
+            infos[name], up_keys[name], timing[name] = got["info"], got["key"], got["seconds"]
+            if "method_logs_dir" in cfg.data:  # ssd_future1/2: its detections of the validation and test clips
+                logs, secs, reused = logs_from_frames(cfg.data, checkpoints.hand_net_from(got["checkpoint"]))
+                infos["method_logs"] = {"dir": str(logs.folder), "reused": reused}
+                timing["method_logs"] = secs
+                with open_dict(cfg):
+                    cfg.data.method_logs_dir = str(logs.folder)
+            if OmegaConf.select(cfg, "callbacks.sim_rollout") is not None:  # table4: the "Base SSD" rows
+                with open_dict(cfg):
+                    cfg.callbacks.sim_rollout.ssd_future_ckpt = got["ckpt"]
             continue
         got = resolve_hand_net(cfg, spec.get("experiment", "hand_net"), list(spec.get("overrides") or []))
         hand_net = got["hand_net"]

@@ -8,8 +8,8 @@ shared episode settings ``sim.*`` of ``conf/sim/default.yaml``); checkpoints are
 ``metrics["<task>/success_rate" | "<task>/hand_path_error_px" | "push_trivet/trivet_progress_cm" |
 "clear_table/cleared_fraction" | "<task>/steps_per_s"]`` as ``{"mean", "std", "n"}`` over episodes, the
 per-episode records in ``extra.episodes``, and ``extra.videos`` (mp4 paths of the first ``videos`` episodes).
-A combination whose component is not built yet (``ssd_future``) writes ``extra.status = "not yet: ..."`` and
-no numbers.
+Perception ``ssd_future`` (Table IV's "Base SSD") is the SSD of ``+experiment=hand_net_future1`` (the
+store's, or ``perception_ckpt`` = a hand-network checkpoint trained on future annotations).
 """
 
 from __future__ import annotations
@@ -29,6 +29,8 @@ STAGE = "rollout"
 
 
 PERCEPTION_EXPERIMENT = "k10"
+SSD_FUTURE_EXPERIMENT = "hand_net_future1"
+"""Table IV's "Base SSD" is SSD with future annotations¹ (the better of the two in the paper's Tables I-III)."""
 CONTROL_EXPERIMENT, CONTROL_OVERRIDES = "manipulation", ("model.variants=[ours,base]", "callbacks=default")
 
 
@@ -46,6 +48,9 @@ def resolve_checkpoints(cfg: DictConfig) -> dict:
     if cfg.perception in PREDICTOR_PERCEPTIONS:
         out["perception"] = resolve_stage_ckpt(view, cfg.get("perception_ckpt"), PERCEPTION_EXPERIMENT,
                                                expect_stage="regressor")
+    elif cfg.perception == "ssd_future":
+        out["perception"] = resolve_stage_ckpt(view, cfg.get("perception_ckpt"), SSD_FUTURE_EXPERIMENT,
+                                               expect_stage="hand_net")
     if cfg.control in ("ours", "base"):
         out["control"] = resolve_stage_ckpt(view, cfg.get("control_ckpt"), CONTROL_EXPERIMENT,
                                             list(CONTROL_OVERRIDES), expect_stage="manipulation")
@@ -148,13 +153,18 @@ def rollout(cfg: DictConfig) -> dict:
     metrics: dict = {}
     policy = predictor = None
     with timer("load"):
-        from ego_lightning.checkpoints import manipulation_from, regressor_from
+        from ego_lightning.checkpoints import future_ssd_from, manipulation_from, regressor_from
 
         ckpts = resolve_checkpoints(cfg)
         if "control" in ckpts:
             policy = manipulation_from(ckpts["control"]["checkpoint"])
             upstream["manipulation"] = ckpts["control"]["info"]
-        if "perception" in ckpts:
+        if "perception" in ckpts and cfg.perception == "ssd_future":
+            predictor = future_ssd_from(ckpts["perception"]["checkpoint"], int(cfg.sim.delta))
+            upstream["future_hand_net"] = ckpts["perception"]["info"]
+            if str(cfg.get("perception_backend", "torch")) != "torch":
+                log.warning("perception=ssd_future runs on torch (perception_backend is for the regressor)")
+        elif "perception" in ckpts:
             predictor = regressor_from(ckpts["perception"]["checkpoint"])
             upstream["regressor"] = ckpts["perception"]["info"]
             predictor = _perception_backend(cfg, predictor, ckpts["perception"]["ckpt"], extra)

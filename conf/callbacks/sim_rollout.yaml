@@ -14,6 +14,7 @@ sim_rollout:
   settings: ${sim}
   videos: 2                   # first episodes per task written as mp4 (+ TensorBoard video) at the final rollout
   perception_ckpt: null       # a future-regressor checkpoint for perception=ours rows
+  ssd_future_ckpt: null       # a future-annotation SSD (hand_net_future1) for perception=ssd_future rows
   out_dir: ${paths.output_dir}   # mp4 files and final.json go to <out_dir>/sim_rollout/
   combinations:               # control "ours"/"base" = the module being trained
     - {name: "Oracle perception + Our control", perception: oracle, control: ours}

@@ -1,7 +1,7 @@
 # @package _global_
 # Table IV in the simulator: trains our manipulation network and the base control together (one network per arm
 # each) and, at the end of training, scores the paper's four combinations plus the oracle upper bound on
-# >= 20 seeded episodes per task. Rows whose perception is not built (ssd_future) say "not yet". The perception is
+# >= 20 seeded episodes per task. "Base SSD" is the SSD of hand_net_future1 (SSD with future annotations¹). The perception is
 # the K=10 regressor of the same scale and seeds from the stage store (trained first if missing, its hand network
 # too); callbacks.sim_rollout.perception_ckpt=PATH overrides it.
 #   python -m ego_lightning.train +experiment=table4 [callbacks.sim_rollout.perception_ckpt=.../regressor.ckpt]
@@ -16,6 +16,9 @@ pipeline:
   upstream:
     regressor:
       experiment: k10
+      overrides: [callbacks=default]
+    future_hand_net:          # "Base SSD": SSD with future annotations¹
+      experiment: hand_net_future1
       overrides: [callbacks=default]
 optimized_metric: val/joint_rmse
 optimized_mode: min

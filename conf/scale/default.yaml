@@ -26,6 +26,15 @@ regressor:
   train_stride: 2              # every 2nd K-window per epoch: neighbours are near-copies, so half the time
   val_clips: 12
   test_clips: 24
+hands_only:                    # baselines (paper §IV-B); their clip split is the regressor's
+  epochs: 30
+hand_crafted:
+  epochs: 30
+  train_stride: 1              # every window (KAZE runs on every kaze_every-th frame only)
+  kaze_upscale: 2               # KAZE works at 2x the frame (benchmarks/kaze_recall.py)
+  kaze_every: 10               # KAZE on every 10th frame of a clip, the latest find held in between (~0.2-0.6 s a pass)
+ssd_future:
+  finetune_epochs: 4           # hand_net_future1/2: fine-tuning on future annotations
 manipulation:
   epochs: 30
 rollout:

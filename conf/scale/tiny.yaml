@@ -25,6 +25,15 @@ regressor:
   train_stride: 1
   val_clips: 2
   test_clips: 4
+hands_only:                    # baselines (paper §IV-B); their clip split is the regressor's
+  epochs: 2
+hand_crafted:
+  epochs: 2
+  train_stride: 1              # every window (KAZE runs on every kaze_every-th frame only)
+  kaze_upscale: 4               # KAZE works at 4x the frame (benchmarks/kaze_recall.py)
+  kaze_every: 5
+ssd_future:
+  finetune_epochs: 1           # hand_net_future1/2: fine-tuning on future annotations
 manipulation:
   epochs: 5
 rollout:

@@ -6,7 +6,8 @@ control through :func:`ego_lightning.sim.evaluate.evaluate` (the loop ``python -
 with the same shared episode settings, the ``sim`` config node). Control ``ours`` / ``base`` is the
 :class:`~ego_lightning.models.manipulation.ManipulationPolicy` of the module being trained (``pl_module.policy``);
 perception ``ours`` needs ``perception_ckpt`` (a future-regressor checkpoint, read once with
-:mod:`ego_lightning.checkpoints`); ``ik`` and ``hold`` need no network. Per combination ``<c>`` (its
+:mod:`ego_lightning.checkpoints`), ``ssd_future`` needs ``ssd_future_ckpt`` (a future-annotation SSD); ``ik`` and
+``hold`` need no network. Per combination ``<c>`` (its
 perception and control made a key: ``oracle_ours``) and task:
 
 - the means of ``success_rate``, ``push_trivet/trivet_progress_cm``, ``clear_table/cleared_fraction`` and
@@ -53,7 +54,8 @@ class SimRollout(Callback):
 
     def __init__(self, combinations: Sequence[dict] | None = None, every_n_epochs: int = 10, episodes: int = 4,
                  tasks: Sequence[str] = TASKS, seed: int = 1000, settings: Mapping | Any | None = None,
-                 videos: int = 2, perception_ckpt: str | None = None, out_dir: str | None = None):
+                 videos: int = 2, perception_ckpt: str | None = None, out_dir: str | None = None,
+                 ssd_future_ckpt: str | None = None):
         super().__init__()
         from ego_lightning.sim.evaluate import EpisodeSettings
 
@@ -65,8 +67,10 @@ class SimRollout(Callback):
         self.every_n_epochs, self.episodes, self.tasks = int(every_n_epochs), int(episodes), list(tasks)
         self.seed, self.settings = int(seed), EpisodeSettings.of(settings)
         self.videos, self.perception_ckpt, self.out_dir = int(videos), perception_ckpt, out_dir
+        self.ssd_future_ckpt = ssd_future_ckpt
         self._robot = None
         self._predictor = None
+        self._ssd_predictor = None
         self.last: dict[str, Any] = {}
         self._report: dict[str, Any] = {}
 
@@ -107,6 +111,15 @@ class SimRollout(Callback):
             self._predictor = regressor_from(read(self.perception_ckpt, expect_stage="regressor"))
         return self._predictor
 
+    def _future_ssd(self):
+        """The perception-``ssd_future`` predictor of ``ssd_future_ckpt`` (a future-annotation SSD), or None."""
+        if self._ssd_predictor is None and self.ssd_future_ckpt:
+            from ego_lightning.checkpoints import future_ssd_from, read
+
+            self._ssd_predictor = future_ssd_from(read(self.ssd_future_ckpt, expect_stage="hand_net"),
+                                                  self.settings.delta)
+        return self._ssd_predictor
+
     def _root(self, trainer) -> Path:
         return Path(self.out_dir
                     or (trainer.log_dir if trainer is not None and trainer.log_dir else ".")) / "sim_rollout"
@@ -127,7 +140,8 @@ class SimRollout(Callback):
             for combo in self.combinations:
                 key = combination_key(combo.get("name", ""), combo["perception"], combo["control"])
                 try:
-                    predictor = self._future_predictor() if combo["perception"] in PREDICTOR_PERCEPTIONS else None
+                    predictor = (self._future_predictor() if combo["perception"] in PREDICTOR_PERCEPTIONS
+                                 else self._future_ssd() if combo["perception"] == "ssd_future" else None)
                     perception, control = make_combination(combo["perception"], combo["control"], self.settings,
                                                            policy=policy, predictor=predictor)
                 except NotYet as e:

@@ -36,7 +36,6 @@ from typing import Any
 
 import numpy as np
 import torch
-from torchvision.ops import box_iou
 
 from ego_lightning.classes import HAND_CLASSES, REFERENCE_SIZE
 
@@ -143,6 +142,19 @@ def _boxes(items: Sequence[dict]) -> np.ndarray:
     return np.array([d["box"] for d in items], dtype=np.float64).reshape(-1, 4)
 
 
+def _iou(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Pairwise IoU ``(P, G)`` of xyxy boxes, as ``torchvision.ops.box_iou`` computes it, in numpy: a frame has a
+    box or two per class, and a torch call per (frame, class) cost ~20x more than the arithmetic (threshold
+    choice on ~1,700 validation windows took 30 s on a busy CPU)."""
+    lt = np.maximum(a[:, None, :2], b[None, :, :2])
+    rb = np.minimum(a[:, None, 2:], b[None, :, 2:])
+    inter = np.clip(rb - lt, 0, None).prod(-1)
+    area_a = (a[:, 2] - a[:, 0]) * (a[:, 3] - a[:, 1])
+    area_b = (b[:, 2] - b[:, 0]) * (b[:, 3] - b[:, 1])
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.nan_to_num(inter / (area_a[:, None] + area_b[None, :] - inter))  # two empty boxes: 0
+
+
 def _match_class(pred: Sequence[dict], gt: Sequence[dict], iou_threshold: float) -> tuple[np.ndarray, np.ndarray]:
     """Greedy one-to-one matching of one class in one frame.
 
@@ -153,7 +165,7 @@ def _match_class(pred: Sequence[dict], gt: Sequence[dict], iou_threshold: float)
     is_tp = np.zeros(len(order), dtype=bool)
     if not order or not gt:
         return scores, is_tp
-    iou = box_iou(torch.from_numpy(_boxes([pred[i] for i in order])), torch.from_numpy(_boxes(gt))).numpy()
+    iou = _iou(_boxes([pred[i] for i in order]), _boxes(gt))
     free = np.ones(len(gt), dtype=bool)
     for k in range(len(order)):
         cand = np.where(free, iou[k], -1.0)

@@ -30,6 +30,14 @@ from ego_lightning.models.hand_net import HandNet
 from ego_lightning.models.regressor import FutureRegressor
 
 
+class NewestMap(nn.Module):
+    """The "regressor" of a detector trained on future annotations (the SSD-future baselines): it returns the
+    newest map ``[B, K, C, H, W] → [B, C, H, W]``, so h detects on the present frame and its boxes are the future."""
+
+    def forward(self, window: Tensor) -> Tensor:
+        return window[:, -1]
+
+
 class FutureHandPredictor(nn.Module):
     """h ∘ r ∘ g with a K-slot ring buffer of feature maps for frame-by-frame use.
 
@@ -207,4 +215,4 @@ class FutureHandPredictor(nn.Module):
         return self
 
 
-__all__ = ["FutureHandPredictor"]
+__all__ = ["FutureHandPredictor", "NewestMap"]

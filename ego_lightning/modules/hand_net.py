@@ -75,6 +75,8 @@ class HandNetModule(L.LightningModule):
             reconstruct the trunk map, and the rest train everything on the detection loss plus
             ``recon_weight`` × the reconstruction loss. Validation and test always run the full f = h∘g, so the
             best checkpoint is one with the auto-encoder. All zeros: plain end-to-end training.
+        hand_net, hand_net_ckpt: a trained network to start from (``pipeline.upstream.hand_net`` of a fine-tuning
+            experiment, e.g. ``hand_net_future1``); null trains from scratch.
     """
 
     stage = STAGE
@@ -91,17 +93,25 @@ class HandNetModule(L.LightningModule):
         threshold_candidates: Sequence[float] | None = None,
         log_images: int = 4,
         warm_start: Mapping[str, Any] | None = None,
+        hand_net: HandNet | None = None,
+        hand_net_ckpt: str | None = None,
     ):
         super().__init__()
         backbone, autoencoder, detector = _plain(backbone), _plain(autoencoder), _plain(detector)
         image_size, optimizer, scheduler = _plain(image_size), _plain(optimizer), _plain(scheduler)
         threshold_candidates, warm_start = _plain(threshold_candidates), _plain(warm_start)
-        self.save_hyperparameters()
+        self.save_hyperparameters(ignore=["hand_net"])
         ws = dict(warm_start or {})
         self.bypass_epochs = int(ws.get("bypass_epochs", 0))
         self.recon_epochs = int(ws.get("recon_epochs", 0))
         self.recon_weight = float(ws.get("recon_weight", 0.0))
         self.net = HandNet.from_config(backbone, autoencoder, detector, image_size)
+        if hand_net is not None:  # fine-tuning (the SSD-future baselines): start from the upstream's weights
+            try:
+                self.net.load_state_dict(hand_net.state_dict())
+            except RuntimeError as e:
+                raise ValueError(f"the upstream hand network {hand_net_ckpt} does not fit this architecture: "
+                                 f"{str(e)[:300]}") from None
         self.optimizer_cfg = dict(optimizer or {"lr": 2e-3, "weight_decay": 5e-4})
         self.scheduler_cfg = dict(scheduler or {"name": "onecycle", "pct_start": 0.15})
         self.fixed_threshold = score_threshold

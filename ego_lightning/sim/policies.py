@@ -10,7 +10,8 @@ pixels of the 1280x720 plane), ``{arm: (2,) array or None}`` (None: nothing pred
   ``rollout diagnose=true``: nothing of the scene's state is read).
 - :class:`NoMotionPerception` (``no_motion``): the present as the future, the hand network's ``my_*`` box on the
   current frame (the reference that shows whether predicting the future helps).
-- ``ssd_future`` (Base SSD): a later baseline issue; :func:`make_perception` raises :class:`NotYet`.
+- :class:`SSDFuturePerception` (``ssd_future``, Table IV's "Base SSD"): the SSD trained on future annotations
+  (``+experiment=hand_net_future1``) on the current frame; its ``my_*`` boxes are the future.
 
 Control: ``act(arm, z_t (7,), y_t (2,), y_future (2,), t=step) -> (7,)`` joint targets (radians, before clipping),
 or None to keep the previous target (``t``: the control step, for controls that keep a history).
@@ -33,7 +34,8 @@ from ego_lightning.utils.run import UserError
 REF_W, REF_H = float(REFERENCE_SIZE[0]), float(REFERENCE_SIZE[1])
 PERCEPTIONS = ("oracle", "ours", "no_motion", "ssd_future")
 PREDICTOR_PERCEPTIONS = ("ours", "no_motion")
-"""The perceptions that run a :class:`~ego_lightning.models.future.FutureHandPredictor` (a regressor checkpoint)."""
+"""The perceptions that run the :class:`~ego_lightning.models.future.FutureHandPredictor` of a regressor
+checkpoint; ``ssd_future`` runs one made of a future-annotation SSD (``checkpoints.future_ssd_from``)."""
 CONTROLS = ("ours", "base", "ik", "hold")
 
 
@@ -132,13 +134,21 @@ class NoMotionPerception(FuturePerception):
         return self.predictor.current_top()
 
 
+class SSDFuturePerception(FuturePerception):
+    """``ssd_future`` (Base SSD): :class:`FuturePerception` on a predictor with K=1 and no regression (an SSD
+    trained on future annotations, :func:`ego_lightning.checkpoints.future_ssd_from`): one g pass and h per frame,
+    its ``my_*`` boxes of the present frame taken as the future, at the SSD's validation threshold."""
+
+    name = "ssd_future"
+
+
 def make_perception(name: str, delta: int = 30, predictor=None, score_threshold: float | None = None,
                     box_offset_px: dict | None = None) -> Perception:
     """``oracle`` | ``ours`` / ``no_motion`` (need ``predictor``: a
     :class:`~ego_lightning.models.future.FutureHandPredictor`, e.g.
     ``ego_lightning.checkpoints.regressor_from(read(path, expect_stage="regressor"))``; ``score_threshold``
     defaults to the predictor's own; ``box_offset_px``: {arm: (2,)} box centre minus palm) | ``ssd_future``
-    (:class:`NotYet`)."""
+    (``predictor``: :func:`ego_lightning.checkpoints.future_ssd_from` of a future-annotation SSD)."""
     if name == "oracle":
         return OraclePerception(delta)
     if name in PREDICTOR_PERCEPTIONS:
@@ -147,7 +157,13 @@ def make_perception(name: str, delta: int = 30, predictor=None, score_threshold:
         cls = FuturePerception if name == "ours" else NoMotionPerception
         return cls(predictor, score_threshold, box_offset_px)
     if name == "ssd_future":
-        raise NotYet("perception=ssd_future (Base SSD, SSD with future annotations) is a later baseline issue")
+        if predictor is None:
+            raise NotYet("perception=ssd_future needs the SSD trained on future annotations: perception_ckpt=PATH "
+                         "(+experiment=hand_net_future1)")
+        if int(predictor.k) != 1:
+            raise UserError(f"perception=ssd_future takes a future-annotation SSD (K=1), got a predictor with "
+                            f"K={predictor.k}: use perception=ours for a regressor")
+        return SSDFuturePerception(predictor, score_threshold, box_offset_px)
     raise UserError(f"perception must be one of {PERCEPTIONS}, got {name!r}")
 
 

@@ -35,6 +35,7 @@ log = logging.getLogger(__name__)
 INDEX_COLUMNS = ("clip_id", "task", "fps", "num_frames")
 BOX_COLUMNS = ("frame", "hand", "x1", "y1", "x2", "y2")
 OBJECT_COLUMNS = ("frame", "object_id", "kind", "x1", "y1", "x2", "y2")
+DETECTION_COLUMNS = ("frame", "hand", "x1", "y1", "x2", "y2", "score")
 CLIP_FRAME_NAME = "frame_{:06d}.jpg"
 
 
@@ -197,6 +198,37 @@ def _write_box_rows(path: Path, columns: Sequence[str], per_frame: dict[int, lis
 
 def write_boxes(path: Path, per_frame: dict[int, list[dict]]) -> None:
     _write_box_rows(path, BOX_COLUMNS, per_frame, ("hand",))
+
+
+def read_detections(path: str | Path) -> dict[int, list[dict]]:
+    """A detection log (the hand network run on every frame of a clip, as the paper logged its hands for the
+    hands-only baseline): ``frame,hand,x1,y1,x2,y2,score`` -> {frame: [{"hand", "box", "score"}]}."""
+    path = Path(path)
+    out: dict[int, list[dict]] = {}
+    with open(path, newline="") as f:
+        reader = _checked_reader(f, path, DETECTION_COLUMNS)
+        for row_no, row in enumerate(reader, start=2):
+            if row["hand"] not in HAND_CLASSES:
+                raise DataFormatError(path, f"hand {row['hand']!r} is not one of {HAND_CLASSES}", f"row {row_no}")
+            box, (frame,) = _box_row(row, path, row_no, ("frame",))
+            try:
+                score = float(row["score"])
+            except (TypeError, ValueError):
+                raise DataFormatError(path, f"non-numeric score {row['score']!r}", f"row {row_no}") from None
+            if not 0.0 <= score <= 1.0:
+                raise DataFormatError(path, f"score {score} outside [0, 1]", f"row {row_no}")
+            out.setdefault(frame, []).append({"hand": row["hand"], "box": box, "score": score})
+    return out
+
+
+def write_detections(path: Path, per_frame: dict[int, list[dict]]) -> None:
+    """Write a detection log atomically (boxes to 2 decimals, scores to 5)."""
+    with atomic_path(path) as tmp, open(tmp, "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(DETECTION_COLUMNS)
+        for frame in sorted(per_frame):
+            for d in per_frame[frame]:
+                w.writerow([frame, d["hand"], *(f"{v:.2f}" for v in d["box"]), f"{d['score']:.5f}"])
 
 
 def read_objects(path: str | Path) -> dict[int, list[dict]]:
