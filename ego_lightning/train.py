@@ -17,10 +17,10 @@ import hydra
 import lightning as L
 from omegaconf import DictConfig, OmegaConf
 
+from ego_lightning.callbacks.run_config import RunConfigInCheckpoint
 from ego_lightning.config import set_project_root
 from ego_lightning.utils import stages as store
 from ego_lightning.utils.run import (
-    RunConfigInCheckpoint,
     Timer,
     UserError,
     exit_on_user_error,

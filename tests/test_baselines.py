@@ -138,8 +138,9 @@ def test_every_baseline_trains_and_writes_the_regressors_keys(tiny_pipeline):
     root = tiny_pipeline.root
     k10 = tiny_pipeline.results
     runs = {}
-    for exp, extra in (("hands_only", ["scale.hands_only.epochs=2"]),
-                       ("hand_crafted", ["model.fit_clips=4", "scale.hand_crafted.kaze_every=15"]),
+    for exp, extra in (("hands_only", ["scale.hands_only.epochs=1"]),
+                       ("hand_crafted", ["scale.hand_crafted.epochs=1", "model.fit_clips=2", "model.fit_every=15",
+                                         "scale.hand_crafted.kaze_every=30"]),
                        ("ssd_future1", ["scale.ssd_future.finetune_epochs=1"])):
         run = root / f"{exp}_run"
         res = _train(root, run, [f"+experiment={exp}", *extra])

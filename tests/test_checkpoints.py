@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 import torch
-from _pipeline import TINY, run_cli
+from _pipeline import TINY, run_cli, run_main
 from hydra import compose, initialize_config_dir
 from hydra.core.global_hydra import GlobalHydra
 
@@ -82,7 +82,13 @@ def test_a_chained_run_opens_each_checkpoint_once(tiny_pipeline, monkeypatch):
 
 
 def _validate(ckpt, root, out, *trainer):
-    run_cli("eval", [f"ckpt_path={ckpt}", "split=val", f"hydra.run.dir={out}", *trainer], root, timeout=400)
+    """``eval split=val``: under DDP from the command line (Lightning's launcher re-runs it per process), else in
+    this process."""
+    args = [f"ckpt_path={ckpt}", "split=val", f"hydra.run.dir={out}", *trainer]
+    if trainer:
+        run_cli("eval", args, root, timeout=400)
+    else:
+        run_main("eval", args, root)
     return json.loads((out / "results.json").read_text())["metrics"]
 
 

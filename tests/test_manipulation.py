@@ -171,7 +171,7 @@ def test_offline_report_and_checkpoint_round_trip(log_root, tmp_path):
 def test_checkpoint_keeps_the_run_config_and_refuses_other_stages(log_root, tmp_path):
     from omegaconf import OmegaConf
 
-    from ego_lightning.utils.run import RunConfigInCheckpoint
+    from ego_lightning.callbacks.run_config import RunConfigInCheckpoint
 
     L.seed_everything(0)
     trainer = L.Trainer(max_epochs=1, accelerator="cpu", logger=False, enable_progress_bar=False,

@@ -78,13 +78,14 @@ def _moving_blobs(n: int, k: int, delta: int, seed: int):
 @pytest.mark.parametrize("options", [{}, {"motion": True, "frame_channels": 2, "history_init": "zero"}])
 def test_r_uses_the_older_frames_to_tell_the_speed(options):
     """A blob's speed is seen only over the window: with K=3, r (residual) learns where it will be far better than
-    with K=1, with or without the motion input and the shared per-frame conv."""
+    with K=1, with or without the motion input and the shared per-frame conv. (80 steps: K=3's held-out loss is
+    0.03x and 0.13x K=1's; at 150 steps 0.003x and 0.02x.)"""
     losses = {}
     for k in (1, 3):
         torch.manual_seed(0)
         r = FutureRegressor(1, k, hidden=32, num_convs=2, wide=32, width=1.0, residual=True, **options)
         opt = torch.optim.Adam(r.parameters(), lr=3e-3)
-        for step in range(150):
+        for step in range(80):
             x, y = _moving_blobs(32, k, 2, step)
             loss = squared_l2(r(x), y)
             opt.zero_grad()

@@ -8,7 +8,7 @@ import json
 import shutil
 from pathlib import Path
 
-from _pipeline import TINY, run_cli
+from _pipeline import TINY, run_main
 
 from ego_lightning.classes import HAND_CLASSES
 from ego_lightning.evaluation.metrics import METRIC_KEYS
@@ -54,8 +54,8 @@ def test_k1_reuses_the_hand_network_and_the_feature_cache(tiny_pipeline):
     """... and trains with the optional head loss through the real path (logged beside the paper's loss)."""
     res, root = tiny_pipeline.results, tiny_pipeline.root
     run1 = root / "k1"
-    run_cli("train", ["+experiment=k1", *TINY, "logger=csv", "model.head_loss_weight=1.0", f"hydra.run.dir={run1}"],
-            root)
+    run_main("train", ["+experiment=k1", *TINY, "logger=csv", "model.head_loss_weight=1.0", f"hydra.run.dir={run1}"],
+             root)
     res1 = json.loads((run1 / "results.json").read_text())
     assert res1["upstream"]["hand_net"]["source"] == "stage_store"
     assert res1["upstream"]["hand_net"]["ckpt"] == tiny_pipeline.hand_net_ckpt
@@ -84,7 +84,7 @@ def test_eval_reproduces_the_test_metrics_from_the_checkpoint_alone(tiny_pipelin
     shutil.move(features, moved)
     shutil.move(hand_net, tmp_path / "hand_net_moved.ckpt")
     try:
-        r = run_cli("eval", [f"ckpt_path={ckpt}", f"hydra.run.dir={out}"], root)
+        r = run_main("eval", [f"ckpt_path={ckpt}", f"hydra.run.dir={out}"], root)
     finally:
         shutil.move(tmp_path / "hand_net_moved.ckpt", hand_net)
     res = json.loads((out / "results.json").read_text())
@@ -98,7 +98,7 @@ def test_eval_reproduces_the_test_metrics_from_the_checkpoint_alone(tiny_pipelin
 
 def test_eval_of_a_hand_network_checkpoint(tiny_pipeline, tmp_path):
     out = tmp_path / "eval_hn"
-    run_cli("eval", [f"ckpt_path={tiny_pipeline.hand_net_ckpt}", f"hydra.run.dir={out}"], tiny_pipeline.root)
+    run_main("eval", [f"ckpt_path={tiny_pipeline.hand_net_ckpt}", f"hydra.run.dir={out}"], tiny_pipeline.root)
     res = json.loads((out / "results.json").read_text())
     trained = json.loads((Path(tiny_pipeline.hand_net_run) / "results.json").read_text())
     assert res["stage"] == "hand_net"
@@ -106,6 +106,8 @@ def test_eval_of_a_hand_network_checkpoint(tiny_pipeline, tmp_path):
 
 
 def test_k_larger_than_every_clip_is_a_clear_error(tiny_pipeline, tmp_path):
-    r = run_cli("train", ["+experiment=k10", *TINY, "data.k=500", "logger=csv", f"hydra.run.dir={tmp_path / 'k500'}"],
-                tiny_pipeline.root, expect_rc=2)
+    """The entry point's ``main`` in this process: exit 2 and the message on stderr (``exit_on_user_error``; the
+    command line's own error contract is run in tests/test_stages.py and test_train.py)."""
+    r = run_main("train", ["+experiment=k10", *TINY, "data.k=500", "logger=csv", f"hydra.run.dir={tmp_path / 'k500'}"],
+                 tiny_pipeline.root, expect_rc=2)
     assert "data.k=500" in r.stderr and "long enough" in r.stderr and "Traceback" not in r.stderr

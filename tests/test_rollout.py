@@ -167,7 +167,7 @@ def test_not_yet_and_wrong_checkpoints(tmp_path):
     from ego_lightning.checkpoints import FORMAT, CheckpointError
     from ego_lightning.rollout import rollout
 
-    with pytest.raises(NotYet, match="later baseline"):
+    with pytest.raises(NotYet, match="SSD trained on future annotations: perception_ckpt"):
         make_perception("ssd_future")
     with pytest.raises(NotYet, match="perception_ckpt"):
         make_perception("ours")
@@ -203,9 +203,6 @@ def test_rollout_entry_writes_results(tmp_path):
     assert saved["stage"] == "rollout" and saved["metrics"]["push_trivet/success_rate"]["mean"] == 0.0
     assert {"push_trivet/trivet_progress_cm", "push_trivet/hand_path_error_px"} <= set(res["metrics"])
     assert len(saved["extra"]["videos"]) == 1 and (tmp_path / "hold" / "videos").is_dir()
-    cfg = _rollout_cfg(tmp_path / "ssd", ["perception=ssd_future", "control=ik", "episodes=1"])
-    saved = rollout(cfg)
-    assert saved["metrics"] == {} and saved["extra"]["status"].startswith("not yet")
 
 
 def _random_logs(root, n: int = 3, frames: int = 60) -> None:

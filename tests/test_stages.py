@@ -118,7 +118,9 @@ def test_table4_finds_its_perception_through_the_regressors_own_upstream(tmp_pat
     hn = key("hand_net")
     table4 = _cfg("table4", root=str(tmp_path))
     keys = pipeline.upstream_keys(table4)
-    assert keys == {"regressor": pipeline.store_key(_cfg("k10"), upstream_keys={"hand_net": hn})["key"]}
+    assert keys == {"regressor": pipeline.store_key(_cfg("k10"), upstream_keys={"hand_net": hn})["key"],
+                    "future_hand_net": pipeline.store_key(_cfg("hand_net_future1"), upstream_keys={"hand_net": hn})[
+                        "key"]}  # the "Base SSD" rows' SSD, fine-tuned from the same hand network
     calls = []
 
     def fake_train(cfg):  # what train() would do: its own prepare() first (so the hand network is resolved), then fit
@@ -136,12 +138,15 @@ def test_table4_finds_its_perception_through_the_regressors_own_upstream(tmp_pat
     monkeypatch.setattr(pipeline, "attach_features", lambda cfg, net: {"cache": _StubCache(), "seconds": 0.0,
                                                                          "reused": True, "generation_s": 0.0})
     got = pipeline.prepare(table4, table4.pipeline.upstream)
-    assert calls == [("hand_net", False), ("k10", False)]  # the hand network, then r; no rollouts in either
+    # the hand network, then r, then the future-annotation SSD from that hand network; no rollouts in any
+    assert calls == [("hand_net", False), ("k10", False), ("hand_net_future1", False)]
     assert got["upstream"]["regressor"]["key"] == keys["regressor"]
+    assert got["upstream"]["future_hand_net"]["key"] == keys["future_hand_net"]
     assert table4.callbacks.sim_rollout.perception_ckpt == got["upstream"]["regressor"]["ckpt"]
+    assert table4.callbacks.sim_rollout.ssd_future_ckpt == got["upstream"]["future_hand_net"]["ckpt"]
     again = _cfg("table4", root=str(tmp_path))
     assert pipeline.prepare(again, again.pipeline.upstream)["upstream"]["regressor"]["source"] == "stage_store"
-    assert len(calls) == 2
+    assert len(calls) == 3
     given = _cfg("table4", f"callbacks.sim_rollout.perception_ckpt={tmp_path / 'mine.ckpt'}", root=str(tmp_path))
     assert pipeline.prepare(given, given.pipeline.upstream)["upstream"]["regressor"]["source"] == "given"
 

@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from _pipeline import run_main
 from omegaconf import OmegaConf
 
 from ego_lightning.classes import HAND_CLASSES
@@ -241,12 +242,14 @@ def cli(*args):
 
 
 def test_cli_stats_and_show(tiny_data, tmp_path):
-    for kind in ("egohands", "videos", "robot_logs"):
-        r = cli("stats", "--kind", kind, "--root", str(tiny_data / kind))
+    """The first command as a command line, the others the same ``__main__`` in this process (no imports to pay)."""
+    for i, kind in enumerate(("egohands", "videos", "robot_logs")):
+        run = cli if i == 0 else (lambda *a: run_main("data", list(a), expect_rc=None))
+        r = run("stats", "--kind", kind, "--root", str(tiny_data / kind))
         assert r.returncode == 0, r.stderr
         assert json.loads(r.stdout)["kind"] == kind
         sheet = tmp_path / f"{kind}.png"
-        r = cli("show", "--kind", kind, "--root", str(tiny_data / kind), "--out", str(sheet), "-n", "4")
+        r = run("show", "--kind", kind, "--root", str(tiny_data / kind), "--out", str(sheet), "-n", "4")
         assert r.returncode == 0, r.stderr
         import cv2
 
@@ -267,13 +270,14 @@ def test_show_draws_the_paper_colours(tiny_data, tmp_path):
     assert tuple(out[5, 10]) == HAND_COLORS_RGB["my_right"] == (0, 0, 255)
 
 
-def test_videos_hold_the_objects_boxes_the_probe_reads(tmp_path, capsys):
+def test_videos_hold_the_objects_boxes_the_probe_reads(tiny_data, capsys):
     """``objects/<clip_id>.csv`` (SPEC §3) gives each table object's box per frame, as the world draws it; the
-    probe's in-memory labels (:func:`ego_lightning.data.probe.world_labels`) are the same rows."""
+    probe's in-memory labels (:func:`ego_lightning.data.probe.world_labels`) are the same rows. (The session's
+    ``tiny_data``: ``generate("all", "tiny", 3)`` writes the same ``videos`` folder as ``generate("videos", ...)``.)"""
     from ego_lightning.data.probe import labels_from_rows, world_labels
     from ego_lightning.world import make_interaction_clip
 
-    root = synthetic.generate("videos", "tiny", 3, tmp_path)
+    root = tiny_data / "videos"
     sc = synthetic._scale_dict("tiny", "videos")
     clip_id, task, n, clip_seed = synthetic.clip_specs(sc, 3)[1]
     objects = vd.read_objects(root / "objects" / f"{clip_id}.csv")

@@ -7,6 +7,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from _pipeline import run_main
 from hydra import compose, initialize_config_dir
 from hydra.core.global_hydra import GlobalHydra
 from hydra.core.hydra_config import HydraConfig
@@ -62,7 +63,9 @@ def test_no_experiment_is_a_clear_error(tmp_path, data_dir):
 
 
 def test_unknown_key_is_a_clear_error(tmp_path):
-    r = run_cli(["+experiment=hand_net", "data.not_a_key=3", f"hydra.run.dir={tmp_path}"], timeout=120)
+    """The entry point's own ``hydra.main`` with these arguments, in this process (the exit status and stderr are
+    its own; a command line pays only the imports more)."""
+    r = run_main("train", ["+experiment=hand_net", "data.not_a_key=3", f"hydra.run.dir={tmp_path}"], expect_rc=None)
     assert r.returncode != 0 and "not_a_key" in r.stderr and "Traceback" not in r.stderr
 
 
@@ -70,9 +73,11 @@ def test_ddp_two_processes_on_cpu_give_the_metrics_of_one(tmp_path, data_dir):
     """`trainer=ddp` (CPU, gloo, two processes) trains the hand network; each process validates and tests half the
     split and the records are gathered, so the threshold chosen on validation and the test metrics are those that
     one process gives on the same checkpoint (`eval`). The loss is a mean of per-batch losses (SSD's is normalised
-    by each batch's positives), and the batches differ, so it only agrees to 1e-3."""
+    by each batch's positives), and the batches differ, so it only agrees to 1e-3. Two training batches per process:
+    what is compared is the gathering of validation and test, whatever the weights."""
     out = tmp_path / "ddp"
-    r = run_cli(["+experiment=hand_net", "scale=tiny", "trainer=ddp", "trainer.max_epochs=1", "logger=csv",
+    r = run_cli(["+experiment=hand_net", "scale=tiny", "trainer=ddp", "trainer.max_epochs=1",
+                 "trainer.limit_train_batches=2", "logger=csv",
                  f"paths.data_dir={data_dir}", f"hydra.run.dir={out}"])
     assert r.returncode == 0, r.stderr[-3000:]
     res = json.loads((out / "results.json").read_text())
@@ -81,10 +86,8 @@ def test_ddp_two_processes_on_cpu_give_the_metrics_of_one(tmp_path, data_dir):
     assert (out / "checkpoints" / "last.ckpt").is_file()
     (best,) = (out / "checkpoints").glob("epoch_*.ckpt")
     one = tmp_path / "one"
-    r = subprocess.run([sys.executable, "-m", "ego_lightning.eval", f"ckpt_path={best}", "split=test",
-                        f"paths.data_dir={data_dir}", f"hydra.run.dir={one}"], cwd=ROOT, capture_output=True,
-                       text=True, timeout=600, env=dict(os.environ, PYTHONUNBUFFERED="1"))
-    assert r.returncode == 0, r.stderr[-3000:]
+    # one process: `python -m ego_lightning.eval` in this one (no DDP here)
+    run_main("eval", [f"ckpt_path={best}", "split=test", f"paths.data_dir={data_dir}", f"hydra.run.dir={one}"])
     two, one = res["metrics"], json.loads((one / "results.json").read_text())["metrics"]
     assert set(one) == set(two)
     exact = [k for k in one if "loss" not in k]  # the test's F at the threshold that validation chose

@@ -32,7 +32,7 @@ hand_crafted:
   epochs: 30
   train_stride: 1              # every window (KAZE runs on every kaze_every-th frame only)
   kaze_upscale: 2               # KAZE works at 2x the frame (benchmarks/kaze_recall.py)
-  kaze_every: 10               # KAZE on every 10th frame of a clip, the latest find held in between (~0.2-0.6 s a pass)
+  kaze_every: 30               # KAZE once a second of a clip, the latest find held in between (a pass: 0.4-1.3 s)
 ssd_future:
   finetune_epochs: 4           # hand_net_future1/2: fine-tuning on future annotations
 manipulation:

@@ -1,4 +1,8 @@
-"""Run bookkeeping: instantiating what the config names, the git commit, timing, and ``results.json`` (SPEC §8)."""
+"""Run bookkeeping: instantiating what the config names, the git commit, timing, and ``results.json`` (SPEC §8).
+
+No Lightning here: the callback that stores the run config in checkpoints is
+:class:`ego_lightning.callbacks.run_config.RunConfigInCheckpoint`, so entry points that do not train stay light.
+"""
 
 from __future__ import annotations
 
@@ -12,7 +16,6 @@ from pathlib import Path
 from typing import Any
 
 import hydra
-from lightning.pytorch.callbacks import Callback
 from omegaconf import DictConfig, OmegaConf
 
 from ego_lightning.utils.errors import UserError
@@ -129,20 +132,3 @@ def write_results(path: str | Path, cfg: DictConfig, *, stage: str, metrics: dic
     res = json_safe(res)
     atomic_write_json(path, res)
     return res
-
-
-class RunConfigInCheckpoint(Callback):
-    """Store the resolved run config and the stage in every checkpoint.
-
-    ``checkpoint["ego_lightning"] = {"stage", "run_config"}`` lets ``ego_lightning.eval`` and chained stages rebuild
-    the module and its data from the checkpoint alone, and refuse a checkpoint of the wrong kind.
-    """
-
-    def __init__(self, cfg: DictConfig, stage: str):
-        self.run_cfg = run_config_dict(cfg)
-        self.stage = stage
-
-    def on_save_checkpoint(self, trainer, pl_module, checkpoint) -> None:
-        meta = checkpoint.setdefault("ego_lightning", {})
-        meta.setdefault("stage", self.stage)
-        meta["run_config"] = self.run_cfg
