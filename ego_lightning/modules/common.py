@@ -3,6 +3,7 @@ over every process (DDP), so each rank chooses the same threshold from the whole
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from typing import Any
 
@@ -28,6 +29,26 @@ def configure_adamw(module: L.LightningModule, params: Iterable[torch.nn.Paramet
     sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=lr, total_steps=total,
                                                 pct_start=float(scheduler.get("pct_start", default_pct_start)))
     return {"optimizer": opt, "lr_scheduler": {"scheduler": sched, "interval": "step"}}
+
+
+def plain(obj: Any) -> Any:
+    """DictConfig / ListConfig → plain containers (so hyper-parameters pickle and print simply)."""
+    from omegaconf import DictConfig, ListConfig, OmegaConf
+
+    if isinstance(obj, (DictConfig, ListConfig)):
+        return OmegaConf.to_container(obj, resolve=True)
+    return obj
+
+
+FUTURE_METRICS = ("precision", "recall", "f_measure", "dist_all", "dist_right")
+
+
+def log_future_metrics(module: L.LightningModule, prefix: str, metrics: Mapping[str, Mapping]) -> None:
+    """Log each SPEC §5 metric's mean as ``<prefix>/<key>`` (undefined ones skipped; val F on the progress bar)."""
+    for key in FUTURE_METRICS:
+        v = (metrics.get(key) or {}).get("mean")
+        if v is not None and math.isfinite(v):
+            module.log(f"{prefix}/{key}", float(v), prog_bar=key == "f_measure" and prefix == "val")
 
 
 def _key(r: FrameRecord) -> tuple:

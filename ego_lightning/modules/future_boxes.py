@@ -21,7 +21,6 @@ Fig. 5-like figure and the same ``results.json`` keys (:attr:`FutureBoxesModule.
 from __future__ import annotations
 
 import logging
-import math
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -44,17 +43,12 @@ from ego_lightning.evaluation.metrics import (
 )
 from ego_lightning.evaluation.predictions import write_predictions
 from ego_lightning.models.future_boxes import STATE_DIM, BoxMLP, box_loss, hand_object_state, pick_objects, to_scores
-from ego_lightning.modules.common import configure_adamw, gather_records
+from ego_lightning.modules.common import configure_adamw, gather_records, log_future_metrics
+from ego_lightning.modules.common import plain as _plain
 
 log = logging.getLogger(__name__)
 
 METHOD, NO_MOTION = "method", "no_motion"
-
-
-def _plain(obj: Any) -> Any:
-    from omegaconf import DictConfig, ListConfig, OmegaConf
-
-    return OmegaConf.to_container(obj, resolve=True) if isinstance(obj, (DictConfig, ListConfig)) else obj
 
 
 def hand_net_threshold(hand_net_ckpt: str | None, default: float = 0.5) -> float:
@@ -152,14 +146,8 @@ class FutureBoxesModule(L.LightningModule):
             self.score_threshold.fill_(choose_score_threshold(method, self.threshold_candidates))
             self.thresholds_chosen.fill_(True)
         m = evaluate(apply_threshold(method, float(self.score_threshold)))["metrics"]
-        self._log_metrics("val", m)
+        log_future_metrics(self, "val", m)
         self.log("val/score_threshold", float(self.score_threshold))
-
-    def _log_metrics(self, prefix: str, metrics: Mapping[str, Mapping]) -> None:
-        for key in ("precision", "recall", "f_measure", "dist_all", "dist_right"):
-            v = (metrics.get(key) or {}).get("mean")
-            if v is not None and math.isfinite(v):
-                self.log(f"{prefix}/{key}", float(v), prog_bar=key == "f_measure" and prefix == "val")
 
     def on_test_epoch_end(self) -> None:
         rec = self._records.get("test") or {}
@@ -172,8 +160,8 @@ class FutureBoxesModule(L.LightningModule):
         thr_m, thr_nm = float(self.score_threshold), float(self.no_motion_threshold)
         method, no_motion = apply_threshold(rec[METHOD], thr_m), apply_threshold(rec[NO_MOTION], thr_nm)
         rep_m, rep_nm = evaluate(method), evaluate(no_motion)
-        self._log_metrics("test", rep_m["metrics"])
-        self._log_metrics("test/no_motion", rep_nm["metrics"])
+        log_future_metrics(self, "test", rep_m["metrics"])
+        log_future_metrics(self, "test/no_motion", rep_nm["metrics"])
         out_dir = Path(self.output_dir or (self.trainer.default_root_dir if self._trainer is not None else "."))
         pred_path = write_predictions(out_dir / "predictions" / "test.jsonl", method, no_motion)
         fig_path = self._figure(out_dir, rec["items"], method)

@@ -38,22 +38,11 @@ from ego_lightning.evaluation.metrics import (
 )
 from ego_lightning.models.hand_net import HandNet
 from ego_lightning.modules.common import configure_adamw, gather_records
+from ego_lightning.modules.common import plain as _plain
 
 log = logging.getLogger(__name__)
 
 STAGE = "hand_net"
-
-
-def _plain(obj: Any) -> Any:
-    """DictConfig / ListConfig → plain containers (so hyper-parameters pickle and print simply)."""
-    try:
-        from omegaconf import DictConfig, ListConfig, OmegaConf
-
-        if isinstance(obj, (DictConfig, ListConfig)):
-            return OmegaConf.to_container(obj, resolve=True)
-    except ImportError:  # pragma: no cover
-        pass
-    return obj
 
 
 class HandNetModule(L.LightningModule):

@@ -47,21 +47,14 @@ from ego_lightning.evaluation.predictions import write_predictions
 from ego_lightning.models.future import FutureHandPredictor
 from ego_lightning.models.hand_net import HandNet
 from ego_lightning.models.regressor import FutureRegressor, build_regressor, squared_l2
-from ego_lightning.modules.common import configure_adamw, gather_records, gather_unique
+from ego_lightning.modules.common import configure_adamw, gather_records, gather_unique, log_future_metrics
+from ego_lightning.modules.common import plain as _plain
 
 log = logging.getLogger(__name__)
 
 STAGE = "regressor"
 METHOD = "method"
 NO_MOTION = "no_motion"
-
-
-def _plain(obj: Any) -> Any:
-    from omegaconf import DictConfig, ListConfig, OmegaConf
-
-    if isinstance(obj, (DictConfig, ListConfig)):
-        return OmegaConf.to_container(obj, resolve=True)
-    return obj
 
 
 class FutureRegressorModule(L.LightningModule):
@@ -235,15 +228,9 @@ class FutureRegressorModule(L.LightningModule):
             self.no_motion_threshold.fill_(choose_score_threshold(self._nm_val, self.threshold_candidates))
             self.thresholds_chosen.fill_(True)
         m = evaluate(apply_threshold(method, float(self.score_threshold)))["metrics"]
-        self._log_metrics("val", m)
+        log_future_metrics(self, "val", m)
         self.log("val/score_threshold", float(self.score_threshold))
         self.log("val/no_motion_score_threshold", float(self.no_motion_threshold))
-
-    def _log_metrics(self, prefix: str, metrics: Mapping[str, Mapping]) -> None:
-        for key in ("precision", "recall", "f_measure", "dist_all", "dist_right"):
-            v = (metrics.get(key) or {}).get("mean")
-            if v is not None and math.isfinite(v):
-                self.log(f"{prefix}/{key}", float(v), prog_bar=key == "f_measure" and prefix == "val")
 
     def on_test_epoch_end(self) -> None:
         rec = self._records.get("test") or {}
@@ -257,8 +244,8 @@ class FutureRegressorModule(L.LightningModule):
         method = apply_threshold(rec[METHOD], thr_m)
         no_motion = apply_threshold(rec[NO_MOTION], thr_nm)
         rep_m, rep_nm = evaluate(method), evaluate(no_motion)
-        self._log_metrics("test", rep_m["metrics"])
-        self._log_metrics("test/no_motion", rep_nm["metrics"])
+        log_future_metrics(self, "test", rep_m["metrics"])
+        log_future_metrics(self, "test/no_motion", rep_nm["metrics"])
         out_dir = Path(self.hparams.output_dir or (self.trainer.default_root_dir if self.trainer else "."))
         pred_path = write_predictions(out_dir / "predictions" / "test.jsonl", method, no_motion)
         fig_path = self._figure(out_dir, rec["items"], method)

@@ -172,28 +172,37 @@ def _box_row(row: dict, path: Path, row_no: int, ints: Sequence[str]) -> tuple[l
     return box, whole
 
 
-def read_boxes(path: str | Path) -> dict[int, list[dict]]:
-    """``boxes/<clip_id>.csv`` -> {frame: [{"hand", "box": [x1, y1, x2, y2]}]}."""
+def _read_hand_rows(path: str | Path, columns: Sequence[str], extra=None) -> dict[int, list[dict]]:
+    """{frame: [{"hand", "box", **extra(row, row_no)}]} of a CSV with ``columns`` (a hand class, a frame, a box)."""
     path = Path(path)
     out: dict[int, list[dict]] = {}
     with open(path, newline="") as f:
-        reader = _checked_reader(f, path, BOX_COLUMNS)
+        reader = _checked_reader(f, path, columns)
         for row_no, row in enumerate(reader, start=2):
             if row["hand"] not in HAND_CLASSES:
                 raise DataFormatError(path, f"hand {row['hand']!r} is not one of {HAND_CLASSES}", f"row {row_no}")
             box, (frame,) = _box_row(row, path, row_no, ("frame",))
-            out.setdefault(frame, []).append({"hand": row["hand"], "box": box})
+            out.setdefault(frame, []).append({"hand": row["hand"], "box": box,
+                                              **(extra(row, row_no) if extra else {})})
     return out
 
 
-def _write_box_rows(path: Path, columns: Sequence[str], per_frame: dict[int, list[dict]], fields: Sequence[str]):
-    """Write ``columns`` atomically: per frame and item, the frame, the item's ``fields`` and its box (2 decimals)."""
+def read_boxes(path: str | Path) -> dict[int, list[dict]]:
+    """``boxes/<clip_id>.csv`` -> {frame: [{"hand", "box": [x1, y1, x2, y2]}]}."""
+    return _read_hand_rows(path, BOX_COLUMNS)
+
+
+def _write_box_rows(path: Path, columns: Sequence[str], per_frame: dict[int, list[dict]], fields: Sequence[str],
+                    tail=()):
+    """Write ``columns`` atomically: per frame and item, the frame, the item's ``fields``, its box (2 decimals) and
+    its ``tail`` fields (``(key, format)`` pairs)."""
     with atomic_path(path) as tmp, open(tmp, "w", newline="") as f:
         w = csv.writer(f)
         w.writerow(columns)
         for frame in sorted(per_frame):
             for item in per_frame[frame]:
-                w.writerow([frame, *(item[k] for k in fields), *(f"{v:.2f}" for v in item["box"])])
+                w.writerow([frame, *(item[k] for k in fields), *(f"{v:.2f}" for v in item["box"]),
+                            *(format(item[k], fmt) for k, fmt in tail)])
 
 
 def write_boxes(path: Path, per_frame: dict[int, list[dict]]) -> None:
@@ -203,32 +212,21 @@ def write_boxes(path: Path, per_frame: dict[int, list[dict]]) -> None:
 def read_detections(path: str | Path) -> dict[int, list[dict]]:
     """A detection log (the hand network run on every frame of a clip, as the paper logged its hands for the
     hands-only baseline): ``frame,hand,x1,y1,x2,y2,score`` -> {frame: [{"hand", "box", "score"}]}."""
-    path = Path(path)
-    out: dict[int, list[dict]] = {}
-    with open(path, newline="") as f:
-        reader = _checked_reader(f, path, DETECTION_COLUMNS)
-        for row_no, row in enumerate(reader, start=2):
-            if row["hand"] not in HAND_CLASSES:
-                raise DataFormatError(path, f"hand {row['hand']!r} is not one of {HAND_CLASSES}", f"row {row_no}")
-            box, (frame,) = _box_row(row, path, row_no, ("frame",))
-            try:
-                score = float(row["score"])
-            except (TypeError, ValueError):
-                raise DataFormatError(path, f"non-numeric score {row['score']!r}", f"row {row_no}") from None
-            if not 0.0 <= score <= 1.0:
-                raise DataFormatError(path, f"score {score} outside [0, 1]", f"row {row_no}")
-            out.setdefault(frame, []).append({"hand": row["hand"], "box": box, "score": score})
-    return out
+    def score_of(row: dict, row_no: int) -> dict:
+        try:
+            score = float(row["score"])
+        except (TypeError, ValueError):
+            raise DataFormatError(path, f"non-numeric score {row['score']!r}", f"row {row_no}") from None
+        if not 0.0 <= score <= 1.0:
+            raise DataFormatError(path, f"score {score} outside [0, 1]", f"row {row_no}")
+        return {"score": score}
+
+    return _read_hand_rows(path, DETECTION_COLUMNS, score_of)
 
 
 def write_detections(path: Path, per_frame: dict[int, list[dict]]) -> None:
     """Write a detection log atomically (boxes to 2 decimals, scores to 5)."""
-    with atomic_path(path) as tmp, open(tmp, "w", newline="") as f:
-        w = csv.writer(f)
-        w.writerow(DETECTION_COLUMNS)
-        for frame in sorted(per_frame):
-            for d in per_frame[frame]:
-                w.writerow([frame, d["hand"], *(f"{v:.2f}" for v in d["box"]), f"{d['score']:.5f}"])
+    _write_box_rows(path, DETECTION_COLUMNS, per_frame, ("hand",), tail=(("score", ".5f"),))
 
 
 def read_objects(path: str | Path) -> dict[int, list[dict]]:
