@@ -26,6 +26,15 @@ run: true
 # Extra overrides given to every run (and, through the pipeline, its scale to the upstream stages), e.g.
 # "overrides=['scale.hand_net.epochs=1','scale.regressor.epochs=1']" or overrides=[trainer=gpu].
 overrides: []
+# Shares of a from-nothing `make tables` (default scale, 3 seeds; minutes): compute.md sums the recorded wall time of
+# each share's runs and of the upstream stages they trained first (the stage-1 hand networks are in the K sweep's).
+budgets:
+  K sweep: {minutes: 60, experiments: [hand_net, k1, k5, k10]}
+  Hands only: {minutes: 20, experiments: [hands_only]}
+  Hand-crafted: {minutes: 15, experiments: [hand_crafted]}
+  SSD future 1: {minutes: 15, experiments: [hand_net_future1, ssd_future1]}
+  SSD future 2: {minutes: 40, experiments: [hand_net_future2_scratch, hand_net_future2, ssd_future2]}
+  Table IV: {minutes: 35, experiments: [table4]}
 # Folder of runs that run=false reads (every results.json below it).
 outputs: ${paths.outputs_dir}
 # Where table{1,2,3,4}.{md,csv,tex,png} and tables.json are written; runs that train nothing (train=false) go to

@@ -44,7 +44,7 @@ log = logging.getLogger(__name__)
 IGNORED_KEYS = frozenset({"cache_dir", "data_dir", "num_workers", "persistent_workers", "pin_memory", "log_images",
                           "output_dir", "log_dir", "root_dir", "default_root_dir", "enable_progress_bar",
                           "synthetic", "features_dir", "hand_net_ckpt", "logs_dir", "method_logs_dir",
-                          "future_hand_net_ckpt"})
+                          "future_hand_net_ckpt", "kaze_cache"})
 """Key names dropped (at any depth) before hashing: where things are written or read from, not what is computed
 (the data a stage reads counts through its version and scale subtree, the upstream through its key)."""
 COMMON_SCALE_KEYS = ("name", "image_size", "batch_size", "limit_batches")

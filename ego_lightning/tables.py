@@ -233,6 +233,79 @@ def collect(results: Sequence[Mapping], specs: Mapping[str, Mapping],
     return {e: sorted(rs, key=lambda r: str(r.get("seed"))) for e, rs in runs.items()}, warnings
 
 
+# ----------------------------------------------------------------------------------------------- compute
+def own_seconds(res: Mapping) -> float | None:
+    """A run's recorded wall time without the upstream stages it trained first (``timing.<name>_s`` of each
+    ``upstream.<name>`` whose source is "trained"; they count as runs of their own). Shared work done on the way
+    (a feature cache, detection logs) stays with the run that did it. None without ``timing.wall_s``."""
+    timing = res.get("timing") or {}
+    wall = timing.get("wall_s")
+    if not _finite(wall):
+        return None
+    trained = [name for name, up in (res.get("upstream") or {}).items()
+               if isinstance(up, Mapping) and up.get("source") == "trained"]
+    return max(0.0, float(wall) - sum(float(timing.get(f"{name}_s") or 0.0) for name in trained))
+
+
+def _upstream_results(res: Mapping) -> Iterator[dict]:
+    for up in (res.get("upstream") or {}).values():
+        path = up.get("results") if isinstance(up, Mapping) else None
+        if path and Path(str(path)).is_file():
+            got, _ = read_result(path)
+            if got is not None:
+                yield got
+
+
+def compute(runs: Mapping[str, Sequence[Mapping]], budgets: Mapping[str, Mapping] | None = None) -> dict:
+    """The recorded compute of the tables' runs and of every upstream stage behind them (each once, by path):
+    ``{"experiments": exp -> {"runs", "seeds", "seconds"}, "shares": share -> {"minutes", "budget_minutes",
+    "experiments", "runs"}}``. ``budgets``: share name -> ``{"minutes", "experiments"}`` (``conf/tables.yaml``).
+    The times are as recorded by each run (``timing.wall_s``), on whatever machine and load it ran."""
+    seen: dict[str, dict] = {}
+    todo = [r for rs in runs.values() for r in rs]
+    while todo:
+        res = todo.pop()
+        path = str(Path(str(res.get("_path", ""))).resolve())
+        if path in seen:
+            continue
+        seen[path] = res
+        todo.extend(_upstream_results(res))
+    exps: dict[str, dict] = {}
+    for res in sorted(seen.values(), key=lambda r: (str(r.get("experiment")), str(r.get("seed")))):
+        sec = own_seconds(res)
+        e = exps.setdefault(str(res.get("experiment")), {"runs": 0, "seeds": [], "seconds": 0.0, "untimed": 0})
+        e["runs"] += 1
+        e["seeds"].append(res.get("seed"))
+        if sec is None:
+            e["untimed"] += 1
+        else:
+            e["seconds"] += sec
+    shares = {}
+    for name, b in (budgets or {}).items():
+        members = [str(x) for x in b.get("experiments", [])]
+        shares[str(name)] = {"minutes": sum(exps[m]["seconds"] for m in members if m in exps) / 60.0,
+                             "budget_minutes": b.get("minutes"), "experiments": members,
+                             "runs": sum(exps[m]["runs"] for m in members if m in exps)}
+    return {"experiments": exps, "shares": shares}
+
+
+def render_compute_md(comp: Mapping) -> str:
+    lines = ["## Compute: recorded wall time of each run, without the upstream stages it trained first",
+             "", "| experiment | runs | seeds | minutes | per run |", "|---|---|---|---|---|"]
+    for exp, e in comp["experiments"].items():
+        per = e["seconds"] / 60.0 / max(1, e["runs"] - e["untimed"])
+        note = f" ({e['untimed']} untimed)" if e["untimed"] else ""
+        lines.append(f"| {exp} | {e['runs']}{note} | {' '.join(str(s) for s in e['seeds'])} | "
+                     f"{e['seconds'] / 60.0:.1f} | {per:.1f} |")
+    if comp.get("shares"):
+        lines += ["", "| share | experiments | runs | minutes | budget |", "|---|---|---|---|---|"]
+        for name, sh in comp["shares"].items():
+            budget = "" if sh["budget_minutes"] is None else f"{sh['budget_minutes']:g}"
+            lines.append(f"| {name} | {', '.join(sh['experiments'])} | {sh['runs']} | {sh['minutes']:.1f} | "
+                         f"{budget} |")
+    return "\n".join(lines) + "\n"
+
+
 # ----------------------------------------------------------------------------------------------- cells
 def _finite(v: Any) -> bool:
     return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
@@ -744,6 +817,9 @@ def write_tables(built: Mapping, folder: str | Path, spec: Mapping) -> list[Path
         written.append(folder / f"table4.{ext}")
     chart_table4(t4, folder / "table4.png")
     written.append(folder / "table4.png")
+    if built.get("compute"):
+        atomic_write_text(folder / "compute.md", render_compute_md(built["compute"]))
+        written.append(folder / "compute.md")
     atomic_write_json(folder / "tables.json", {"spec": dict(spec), **built})
     written.append(folder / "tables.json")
     return written
@@ -782,6 +858,8 @@ def format_tables(built: Mapping, spec: Mapping | None = None) -> str:
                 seeds = " ".join(f"{v:+.2f}" for v in c["per_seed"].values())
                 cells.append(f"{c['mean']:+.2f}{spread} [{c['wins']}/{c['seeds']}] ({seeds})")
             lines.append(f"{label:32s} | " + " | ".join(f"{c:>40s}" for c in cells))
+    if (built.get("compute") or {}).get("experiments"):
+        lines += ["", render_compute_md(built["compute"])]
     frames = built.get("paired_frames") or {}
     if frames:
         lines += ["", "Paired frames (each seed's two runs on the (frame, class) pairs both predict): first / second "
@@ -1002,6 +1080,8 @@ def make_tables(cfg: DictConfig, say: Callable[[str], None] = print) -> dict:
     warnings += left_out
     t4_runs = runs.pop(t4_exp, []) if cfg.table4.get("run", True) else []
     built = build_tables(runs, len(seeds), t4_runs, len(t4_seeds))
+    budgets = OmegaConf.to_container(cfg.budgets, resolve=True) if cfg.get("budgets") else {}
+    built["compute"] = compute({**runs, **({t4_exp: t4_runs} if t4_runs else {})}, budgets)
     spec = {"scale": _scale(cfg), "data_seed": cfg.data_seed, "seeds": seeds, "methods": methods,
             "table4_seeds": t4_seeds, "overrides": [str(o) for o in cfg.overrides or []], "run": bool(cfg.run)}
     files = write_tables(built, Path(str(cfg.tables_dir)), spec)

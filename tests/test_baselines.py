@@ -149,6 +149,13 @@ def test_every_baseline_trains_and_writes_the_regressors_keys(tiny_pipeline):
         runs[exp] = res
     assert "ridge" in runs["hands_only"]["extra"] and runs["hands_only"]["extra"]["ridge"]["alpha"] > 0
     assert runs["hand_crafted"]["extra"]["kaze"]["test"]["frames"] > 0
+    # another training seed reuses the fitted finder and every find (KazeCache): no KAZE pass, the same finder
+    hc = ["+experiment=hand_crafted", "scale.hand_crafted.epochs=1", "model.fit_clips=2", "model.fit_every=15",
+          "scale.hand_crafted.kaze_every=30"]
+    seed1 = _train(root, root / "hand_crafted_seed1", [*hc, "seed=1", f"hand_net_ckpt={tiny_pipeline.hand_net_ckpt}"])
+    seed1 = seed1["extra"]["kaze"]
+    assert "cached" in seed1["fit"] and seed1["finder"] == runs["hand_crafted"]["extra"]["kaze"]["finder"]
+    assert all(seed1[s]["kaze_passes"] == 0 and seed1[s]["cached_finds"] > 0 for s in ("train", "val", "test"))
     assert runs["ssd_future1"]["upstream"]["future_hand_net"]["source"] == "trained"  # hand_net_future1, once
     # the same test clips as the regressor's
     assert {r["extra"]["n_clips"] for r in runs.values()} == {k10["extra"]["n_clips"]}

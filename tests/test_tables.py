@@ -59,7 +59,7 @@ def test_cells_are_means_over_seeds_with_both_spreads_and_the_papers_numbers(tmp
     assert ref["mean"] == (3 * 5.0 + 50.0) / 4 and ref["paper"] is None
     d = Path(tmp_path / "outputs" / "tables")
     assert {p.name for p in d.iterdir() if p.is_file()} == {f"table{i}.{e}" for i in range(1, 5)
-                                                            for e in ("md", "csv", "tex", "png")} | {"tables.json"}
+                                                            for e in ("md", "csv", "tex", "png")} | {"tables.json", "compute.md"}
     md = (d / "table1.md").read_text()
     assert "| Deep regressor K=10 | 20.00 ± 10.00 (± 2.00) / paper 36.58 | 20.00 ± 10.00 (± 2.00) / paper 28.78 | " \
            "20.00 ± 10.00 (± 2.00) / paper 30.90 |" in md
@@ -332,3 +332,23 @@ def test_a_method_outside_the_papers_rows_gets_its_own_row(tmp_path):
     assert list(out["tables"]["rows"])[-2:] == ["hand_net_future2_scratch", tables.NO_MOTION]
     md = (tmp_path / "outputs" / "tables" / "table1.md").read_text()
     assert "| hand_net_future2_scratch | 12.00 (± 1.00) |" in md
+
+
+def test_compute_counts_each_stage_once_without_the_upstream_it_trained(tmp_path):
+    """compute.md: a run's own time is its wall time less the upstream stages it trained on the way (those count as
+    runs of their own, each once however many runs share them), and the shares sum their experiments."""
+    runs = tmp_path / "runs"
+    hand = put(tmp_path / "stages", "hand_net0", {"experiment": "hand_net", "seed": 0,
+                                                  "timing": {"wall_s": 600.0}})
+    # k1 trained the hand network first (its 600 s are inside its wall time); k10 reused it
+    put(runs, "k1_0", {**result("k1", 0, 1.0), "timing": {"wall_s": 900.0, "hand_net_s": 600.0},
+                       "upstream": {"hand_net": {"source": "trained", "results": hand}}})
+    put(runs, "k10_0", {**result("k10", 0, 2.0, out="k10"), "timing": {"wall_s": 420.0, "hand_net_s": 0.0},
+                        "upstream": {"hand_net": {"source": "stage_store", "results": hand}}})
+    out = run_false(tmp_path, "methods=[k1,k10]", "seeds=[0]")
+    comp = out["tables"]["compute"]
+    assert {e: (c["runs"], c["seconds"]) for e, c in comp["experiments"].items()} == {
+        "hand_net": (1, 600.0), "k1": (1, 300.0), "k10": (1, 420.0)}
+    assert comp["shares"]["K sweep"]["minutes"] == pytest.approx((600 + 300 + 420) / 60)
+    assert comp["shares"]["K sweep"]["budget_minutes"] == 60
+    assert "| K sweep | hand_net, k1, k5, k10 | 3 | 22.0 | 60 |" in (tmp_path / "outputs/tables/compute.md").read_text()

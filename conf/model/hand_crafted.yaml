@@ -8,6 +8,7 @@ widths: [64, 64, 32, 32]           # + the 20-wide output layer = 5 layers
 kaze:                              # KazeObjectFinder keyword arguments (defaults measured: see its docstring)
   upscale: ${scale.hand_crafted.kaze_upscale}   # KAZE's working size: flat objects at 256x144 give few keypoints
 kaze_every: ${scale.hand_crafted.kaze_every}    # KAZE on every n-th frame, the latest find held in between
+kaze_cache: ${paths.data_dir}/cache/kaze     # the fitted finder and its finds, reused by every seed (null: off)
 fit_every: 10                      # every 10th frame of the first fit_clips training clips teaches KAZE the looks
 fit_clips: 40
 presence_threshold: null

@@ -251,6 +251,17 @@ class KazeObjectFinder:
         return self.cluster(self.votes(rgb))
 
     # ------------------------------------------------------------------------------------------------ state
+    def digest(self) -> str:
+        """sha1 of :meth:`state_dict` (settings and exemplars): two finders with one digest find the same objects."""
+        import hashlib
+
+        h = hashlib.sha1(f"opencv {cv2.__version__}".encode())
+        for name, v in sorted(self.state_dict().items()):
+            a = np.ascontiguousarray(v)
+            h.update(f"{name}|{a.shape}|{a.dtype}".encode())
+            h.update(a.tobytes())
+        return h.hexdigest()
+
     def state_dict(self, as_tensors: bool = False) -> dict[str, Any]:
         """Everything :meth:`from_state` needs, as numpy arrays (for ``np.savez``), or with ``as_tensors`` as
         torch tensors and lists of str, which ``torch.load(weights_only=True)`` reads back (numpy arrays it

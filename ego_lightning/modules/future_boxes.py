@@ -363,6 +363,8 @@ class HandCraftedModule(_CodeNetModule):
         fit_every / fit_clips: every n-th frame of the first ``fit_clips`` training clips teaches the finder the
             objects' looks.
         kaze_every: the finder runs on every n-th frame of a clip; the frames between take the latest find.
+        kaze_cache: a folder for :class:`KazeCache` (the fitted finder and its finds, reused by every training
+            seed of the same data and settings); ``None``: nothing is cached.
         presence_threshold, hand_net_ckpt, hand_net: as :class:`HandsOnlyModule`.
     """
 
@@ -371,7 +373,8 @@ class HandCraftedModule(_CodeNetModule):
 
     def __init__(self, k: int = 1, delta: int = 30, widths: Sequence[int] = (64, 64, 32, 32),
                  kaze: Mapping[str, Any] | None = None, fit_every: int = 10, fit_clips: int = 40, kaze_every: int = 5,
-                 presence_threshold: float | None = None, optimizer: Mapping[str, Any] | None = None,
+                 kaze_cache: str | None = None, presence_threshold: float | None = None,
+                 optimizer: Mapping[str, Any] | None = None,
                  scheduler: Mapping[str, Any] | None = None, hand_net: Any = None, hand_net_ckpt: str | None = None,
                  **kwargs: Any):
         if int(k) != 1:
@@ -380,7 +383,8 @@ class HandCraftedModule(_CodeNetModule):
         super().__init__(k, delta, presence_threshold, hand_net_ckpt, optimizer, scheduler, **kwargs)
         self.save_hyperparameters({"k": self.k, "delta": self.delta, "widths": widths, "kaze": kaze,
                                    "fit_every": int(fit_every), "fit_clips": int(fit_clips),
-                                   "kaze_every": int(kaze_every), "presence_threshold": self.presence_threshold,
+                                   "kaze_every": int(kaze_every), "kaze_cache": kaze_cache,
+                                   "presence_threshold": self.presence_threshold,
                                    "optimizer": self.optimizer_cfg, "scheduler": self.scheduler_cfg,
                                    "hand_net_ckpt": hand_net_ckpt, **{k: _plain(v) for k, v in kwargs.items()}})
         from ego_lightning.models.kaze import KazeObjectFinder
@@ -408,7 +412,15 @@ class HandCraftedModule(_CodeNetModule):
             import time
 
             t0 = time.perf_counter()
-            self.finder.fit(self._fit_samples(dm))
+            cache, spec = self._cache(dm), self._fit_spec(dm)
+            cached = cache.finder(spec) if cache else None
+            if cached is not None:
+                self.finder = cached
+                self.kaze_report["fit"] = {"cached": str(cache.fit_path(spec))}
+            else:
+                self.finder.fit(self._fit_samples(dm))
+                if cache:
+                    cache.save_finder(spec, self.finder)
             self.timing["kaze_fit"] = time.perf_counter() - t0
         self._find_objects(dm, "train")
         self._find_objects(dm, "val")
@@ -416,6 +428,15 @@ class HandCraftedModule(_CodeNetModule):
     def on_test_start(self) -> None:
         super().on_test_start()
         self._find_objects(self.trainer.datamodule, "test")
+
+    def _cache(self, dm) -> KazeCache | None:
+        root, sha1 = self.hparams.get("kaze_cache"), (getattr(dm, "logs", None) and dm.logs.meta.get("data_sha1"))
+        return KazeCache(root, sha1) if root and sha1 else None
+
+    def _fit_spec(self, dm) -> dict:
+        """What decides the fitted finder: its settings and the fit frames."""
+        return {"finder": self.finder.describe(), "fit_every": int(self.hparams.fit_every),
+                "fit_clips": list(dm.split["train"][: int(self.hparams.fit_clips)])}
 
     def _fit_samples(self, dm):
         clips = dm.split["train"][: int(self.hparams.fit_clips)]
@@ -438,21 +459,32 @@ class HandCraftedModule(_CodeNetModule):
         for c, t, _ in ds.windows:
             if (c, t) not in self._objects:
                 by_clip.setdefault(c, []).append(t)
-        passes = found = 0
+        cache = self._cache(dm)
+        digest = self.finder.digest() if cache else ""
+        passes = found = cached = 0
         for c, ts in tqdm(by_clip.items(), desc=f"KAZE objects ({split})", leave=False):
-            frames, size = dm.clip_frames(c), dm.logs.sizes[c]
-            finds: dict[int, np.ndarray] = {}
+            frames, size = None, dm.logs.sizes[c]
+            raw = cache.finds(digest, every, c) if cache else {}
+            new = False
+            picked: dict[int, np.ndarray] = {}
             for t in ts:
                 key = t - t % every
-                if key not in finds:
-                    objs = self.finder.find(frames[key])
-                    passes, found = passes + 1, found + bool(objs)
-                    finds[key] = pick_objects(objs, size)
-                self._objects[(c, t)] = finds[key]
+                if key not in raw:
+                    frames = frames if frames is not None else dm.clip_frames(c)
+                    raw[key] = self.finder.find(frames[key])
+                    passes, found, new = passes + 1, found + bool(raw[key]), True
+                elif key not in picked:
+                    cached += 1
+                if key not in picked:
+                    picked[key] = pick_objects(raw[key], size)
+                self._objects[(c, t)] = picked[key]
+            if cache and new:
+                cache.save_finds(digest, every, c, raw)
         n = sum(len(v) for v in by_clip.values())
         self.timing[f"kaze_{split}"] = time.perf_counter() - t0
         if n:
-            self.kaze_report[split] = {"frames": n, "kaze_passes": passes, "passes_with_objects": found}
+            self.kaze_report[split] = {"frames": n, "kaze_passes": passes, "passes_with_objects": found,
+                                       "cached_finds": cached}
             log.info("KAZE: %d passes for %d %s frames (%.1f s); objects found in %d", passes, n, split,
                      self.timing[f"kaze_{split}"], found)
 
@@ -471,6 +503,73 @@ class HandCraftedModule(_CodeNetModule):
 
     def extra_report(self) -> dict:
         return {"kaze": {**self.kaze_report, "finder": self.finder.describe()}}
+
+
+class KazeCache:
+    """The hand-crafted baseline's KAZE work on disk, shared by its training seeds: the finder is deterministic given
+    its settings and fit frames, and its finds given the finder and the frames, so only the first seed pays.
+
+    - ``<root>/fit-<key>/finder.npz``: the fitted finder of a fit spec (settings, fit clips, every n-th frame) on
+      the videos of ``data_sha1`` (:func:`ego_lightning.data.features.data_fingerprint`);
+    - ``<root>/finds-<key>/<clip_id>.json``: ``{"frame": [objects]}``, the raw :meth:`KazeObjectFinder.find` of
+      each searched frame, keyed by the finder's :meth:`~KazeObjectFinder.digest`, ``kaze_every`` and the data.
+
+    Files are written atomically; a file that does not read is recomputed (and named in the log).
+    """
+
+    def __init__(self, root: str | Path, data_sha1: str):
+        self.root, self.data_sha1 = Path(root), str(data_sha1)
+
+    def fit_path(self, spec: Mapping) -> Path:
+        from ego_lightning.utils.hashing import config_hash
+
+        return self.root / f"fit-{config_hash({'spec': spec, 'data': self.data_sha1})}" / "finder.npz"
+
+    def finder(self, spec: Mapping):
+        from ego_lightning.models.kaze import KazeObjectFinder
+
+        path = self.fit_path(spec)
+        if not path.is_file():
+            return None
+        try:
+            with np.load(path) as z:
+                return KazeObjectFinder.from_state(dict(z))
+        except (OSError, ValueError, KeyError) as e:
+            log.warning("KAZE cache %s does not read (%s): fitting again", path, e)
+            return None
+
+    def save_finder(self, spec: Mapping, finder) -> None:
+        import io
+
+        from ego_lightning.utils.io import atomic_write_bytes
+
+        buf = io.BytesIO()
+        np.savez(buf, **finder.state_dict())
+        atomic_write_bytes(self.fit_path(spec), buf.getvalue())
+
+    def _finds_path(self, digest: str, every: int, clip_id: str) -> Path:
+        from ego_lightning.utils.hashing import config_hash
+
+        key = config_hash({"finder": digest, "every": int(every), "data": self.data_sha1})
+        return self.root / f"finds-{key}" / f"{clip_id}.json"
+
+    def finds(self, digest: str, every: int, clip_id: str) -> dict[int, list[dict]]:
+        import json
+
+        path = self._finds_path(digest, every, clip_id)
+        if not path.is_file():
+            return {}
+        try:
+            return {int(t): list(objs) for t, objs in json.loads(path.read_text())["finds"].items()}
+        except (OSError, ValueError, KeyError, TypeError) as e:
+            log.warning("KAZE cache %s does not read (%s): finding again", path, e)
+            return {}
+
+    def save_finds(self, digest: str, every: int, clip_id: str, finds: Mapping[int, list[dict]]) -> None:
+        from ego_lightning.utils.io import atomic_write_json
+
+        atomic_write_json(self._finds_path(digest, every, clip_id),
+                          {"clip_id": clip_id, "every": int(every), "finds": {str(t): finds[t] for t in sorted(finds)}})
 
 
 class FutureSSDModule(FutureBoxesModule):
@@ -506,4 +605,5 @@ class FutureSSDModule(FutureBoxesModule):
         return [list(m) for m in batch["method"]]
 
 
-__all__ = ["FutureBoxesModule", "FutureSSDModule", "HandCraftedModule", "HandsOnlyModule", "hand_net_threshold"]
+__all__ = ["FutureBoxesModule", "FutureSSDModule", "HandCraftedModule", "HandsOnlyModule", "KazeCache",
+           "hand_net_threshold"]
