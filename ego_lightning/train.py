@@ -77,6 +77,12 @@ def train(cfg: DictConfig) -> tuple[dict, dict]:
     if trainer.checkpoint_callback is not None:
         ckpt = (trainer.checkpoint_callback.best_model_path
                 or getattr(trainer.checkpoint_callback, "last_model_path", None))
+        dirpath = trainer.checkpoint_callback.dirpath
+        if not ckpt and cfg.get("train", True) and dirpath and not trainer.fast_dev_run:
+            # Nothing was optimised (a baseline that only chooses its threshold on validation): ModelCheckpoint
+            # skips saving at global step 0, so the fitted state is saved here, for `eval` and the stage store.
+            ckpt = str(Path(dirpath) / "last.ckpt")
+            trainer.save_checkpoint(ckpt)
     test_report: dict = {}
     if cfg.get("test", True) and not trainer.fast_dev_run:
         with timer("test"):

@@ -4,6 +4,7 @@ through the real entry point's ``train()`` on the session's tiny hand network, a
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import cv2
 import lightning as L
@@ -157,6 +158,8 @@ def test_every_baseline_trains_and_writes_the_regressors_keys(tiny_pipeline):
     assert "cached" in seed1["fit"] and seed1["finder"] == runs["hand_crafted"]["extra"]["kaze"]["finder"]
     assert all(seed1[s]["kaze_passes"] == 0 and seed1[s]["cached_finds"] > 0 for s in ("train", "val", "test"))
     assert runs["ssd_future1"]["upstream"]["future_hand_net"]["source"] == "trained"  # hand_net_future1, once
+    # nothing optimised, yet a checkpoint (the stage store refuses a run without one: `tables` trains it so)
+    assert Path(runs["ssd_future1"]["extra"]["checkpoint"]).is_file()
     # the same test clips as the regressor's
     assert {r["extra"]["n_clips"] for r in runs.values()} == {k10["extra"]["n_clips"]}
     # a rerun of ssd_future1 reuses the fine-tuned SSD and its logs

@@ -58,8 +58,8 @@ def test_cells_are_means_over_seeds_with_both_spreads_and_the_papers_numbers(tmp
     ref = rows[tables.NO_MOTION]["cells"]["dist_all"]
     assert ref["mean"] == (3 * 5.0 + 50.0) / 4 and ref["paper"] is None
     d = Path(tmp_path / "outputs" / "tables")
-    assert {p.name for p in d.iterdir() if p.is_file()} == {f"table{i}.{e}" for i in range(1, 5)
-                                                            for e in ("md", "csv", "tex", "png")} | {"tables.json", "compute.md"}
+    assert {p.name for p in d.iterdir() if p.is_file()} == {f"table{i}.{e}" for i in range(1, 5) for e in (
+        "md", "csv", "tex", "png")} | {"tables.json", "compute.md"}
     md = (d / "table1.md").read_text()
     assert "| Deep regressor K=10 | 20.00 ± 10.00 (± 2.00) / paper 36.58 | 20.00 ± 10.00 (± 2.00) / paper 28.78 | " \
            "20.00 ± 10.00 (± 2.00) / paper 30.90 |" in md
