@@ -210,3 +210,20 @@ def test_base_ssd_drives_the_robot(tiny_pipeline, tmp_path):
     assert res["upstream"]["future_hand_net"]["ckpt"] == tiny_pipeline.hand_net_ckpt
     with pytest.raises(CheckpointError, match="stage 'regressor'; this needs stage 'hand_net'"):
         rollout(cfg_of(tmp_path / "bad", tiny_pipeline.regressor_ckpt))
+
+
+def test_the_hand_object_state_is_offsets_from_the_two_objects():
+    """The hand-crafted state: a seen hand's offsets from each object, zeros for an unseen one; a batch gives
+    each window's state."""
+    from ego_lightning.models.future_boxes import STATE_DIM, hand_object_state
+
+    hands = np.zeros((4, 5), np.float32)
+    hands[1] = (0.5, 0.4, 0.1, 0.1, 0.9)  # seen
+    hands[2] = (0.9, 0.9, 0.1, 0.1, 0.1)  # under the presence threshold
+    objects = np.array([[0.2, 0.2], [0.6, 0.1]], np.float32)
+    state = hand_object_state(hands, objects, 0.5).reshape(4, 5)
+    np.testing.assert_allclose(state[1], [1.0, 0.3, 0.2, -0.1, 0.3], atol=1e-6)
+    assert not state[[0, 2, 3]].any()
+    batch = hand_object_state(np.stack([hands, hands[::-1]]), np.stack([objects, objects[::-1]]), 0.5)
+    assert batch.shape == (2, STATE_DIM)
+    np.testing.assert_array_equal(batch[1], hand_object_state(hands[::-1], objects[::-1], 0.5))

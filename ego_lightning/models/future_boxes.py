@@ -84,11 +84,14 @@ def pick_objects(found: Sequence[Mapping], image_size: Sequence[int]) -> np.ndar
 def hand_object_state(hands: np.ndarray, objects: np.ndarray, presence_threshold: float) -> np.ndarray:
     """The 20-d state of the hand-crafted representation: per hand class (4), whether it is seen now (score ≥
     ``presence_threshold``) and its centre's offset (dx, dy, fractions of the image) from each of the two objects
-    (``objects`` ``[2, 2]``, :func:`pick_objects`); an unseen hand's offsets are 0."""
-    seen = (hands[:, 4] >= presence_threshold).astype(np.float32)
-    d1 = (hands[:, :2] - objects[0]) * seen[:, None]
-    d2 = (hands[:, :2] - objects[1]) * seen[:, None]
-    return np.concatenate([seen[:, None], d1, d2], 1).reshape(STATE_DIM).astype(np.float32)
+    (``objects`` ``[2, 2]``, :func:`pick_objects`); an unseen hand's offsets are 0. Batched too: ``hands``
+    ``[B, 4, 5]`` and ``objects`` ``[B, 2, 2]`` give ``[B, 20]``."""
+    hands, objects = np.asarray(hands), np.asarray(objects)
+    seen = (hands[..., 4] >= presence_threshold).astype(np.float32)[..., None]
+    d1 = (hands[..., :2] - objects[..., None, 0, :]) * seen
+    d2 = (hands[..., :2] - objects[..., None, 1, :]) * seen
+    state = np.concatenate([seen, d1, d2], -1)
+    return state.reshape(*state.shape[:-2], STATE_DIM).astype(np.float32)
 
 
 __all__ = ["BOX_DIM", "NO_OBJECT", "NUM_CLASSES", "STATE_DIM", "BoxMLP", "box_loss", "hand_object_state",

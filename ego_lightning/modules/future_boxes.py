@@ -494,7 +494,7 @@ class HandCraftedModule(_CodeNetModule):
     def net_inputs(self, batch: Mapping[str, Any]) -> Tensor:
         hands = batch["inputs"][:, -1].cpu().numpy()
         objs = self._object_batch(batch)
-        state = np.stack([hand_object_state(h, o, self.presence_threshold) for h, o in zip(hands, objs)])
+        state = hand_object_state(hands, objs, self.presence_threshold)
         return torch.from_numpy(state).to(self.device)
 
     def to_code(self, out: Tensor, batch: Mapping[str, Any]) -> Tensor:
