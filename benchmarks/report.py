@@ -109,6 +109,39 @@ def _flops(fn) -> int:
 
 
 @torch.no_grad()
+def matmul_ceiling(fn, module: torch.nn.Module, reps: int, gemm: dict, warmup: int = 2) -> dict:
+    """``fn``'s convolutions (those of ``module``) as one plain matmul each, timed at the same threads: a conv
+    computed as a GEMM over its unfolded input cannot beat its GEMM, so this is the rate those layer shapes allow
+    (the unfolding itself not counted). Conv2d: ``[N·H_out·W_out, C_in/groups·k²] @ [·, C_out]``; ConvTranspose2d:
+    ``[N·H_in·W_in, C_in] @ [C_in, C_out·k²]`` (the col2im form)."""
+    shapes: list[tuple[int, int, int]] = []
+
+    def hook(m, inputs, out):
+        kh, kw = m.kernel_size
+        if isinstance(m, torch.nn.ConvTranspose2d):
+            x = inputs[0]
+            shapes.append((x.shape[0] * x.shape[2] * x.shape[3], m.in_channels, m.out_channels * kh * kw))
+        else:
+            shapes.append((out.shape[0] * out.shape[2] * out.shape[3], m.in_channels // m.groups * kh * kw,
+                           m.out_channels))
+
+    convs = [m for m in module.modules() if isinstance(m, (torch.nn.Conv2d, torch.nn.ConvTranspose2d))]
+    handles = [m.register_forward_hook(hook) for m in convs]
+    try:
+        fn()
+    finally:
+        for h in handles:
+            h.remove()
+    mats = [(torch.rand(m, k), torch.rand(k, n)) for m, k, n in shapes]
+    ms = median_ms(lambda: [a @ b for a, b in mats], reps, warmup)
+    flop = sum(2 * m * k * n for m, k, n in shapes)
+    return {"ms": ms, "gflop": flop / 1e9, "gflops": flop / 1e9 / (ms / 1000), "layers": len(shapes),
+            "share_of_sgemm": flop / 1e9 / (ms / 1000) / gemm["gflops"],
+            "how": "each conv of the part as one torch.matmul of its im2col shape (random operands), the same "
+                   "threads, median of the whole sequence"}
+
+
+@torch.no_grad()
 def networks(pred, reps: int, gemm: dict, warmup: int = 2) -> dict:
     w, h = pred.image_size
     x = torch.rand(1, 3, h, w)
@@ -123,7 +156,9 @@ def networks(pred, reps: int, gemm: dict, warmup: int = 2) -> dict:
         ms = median_ms(fn, reps, warmup)
         fl = _flops(fn)
         out[name] = {"ms": ms, "gflop": fl / 1e9, "gflops": fl / 1e9 / (ms / 1000),
-                     "share_of_sgemm": fl / 1e9 / (ms / 1000) / gemm["gflops"]}
+                     "share_of_sgemm": fl / 1e9 / (ms / 1000) / gemm["gflops"],
+                     "matmul_ceiling": matmul_ceiling(fn, net if name != "r" else pred.regressor, reps, gemm,
+                                                      warmup)}
     full = median_ms(lambda: net.h(fhat), reps, warmup)
     top = median_ms(lambda: net.top_per_class(fhat), reps, warmup)
     out["h_postprocess"] = {"ms": max(0.0, full - out["h_head"]["ms"]), "h_ms": full,
@@ -346,21 +381,26 @@ def markdown(rep: dict) -> str:
                      f"{s['p95_ms']:.1f} | {s['fps_at_p50']:.1f} | {s['networks_p50_ms']:.1f} | "
                      f"{s['networks_p95_ms']:.1f} | {s['networks_fps_at_p50']:.1f} |")
     lines += ["", "## Networks (batch 1; eager PyTorch unless marked)", "",
-              "| preset | K | part | ms | GFLOP | GFLOP/s | share of sgemm |",
-              "|---|---|---|---|---|---|---|"]
+              "The matmul ceiling: each conv of the part as one plain matmul of its im2col shape, at the same threads "
+              "(a GEMM-based conv cannot beat it).", "",
+              "| preset | K | part | ms | GFLOP | GFLOP/s | share of sgemm | matmul ceiling: ms | share of sgemm |",
+              "|---|---|---|---|---|---|---|---|---|"]
     for key, n in rep["networks"].items():
         for part in ("g", "r", "h_head"):
             p = n[part]
+            c = p.get("matmul_ceiling") or {}
+            ceil = f"{c['ms']:.2f} | {100 * c['share_of_sgemm']:.0f} %" if c else " | "
             lines.append(f"| {key} | | {part} | {p['ms']:.2f} | {p['gflop']:.3f} | {p['gflops']:.1f} | "
-                         f"{100 * p['share_of_sgemm']:.0f} % |")
-        lines.append(f"| {key} | | h post-processing | {n['h_postprocess']['ms']:.2f} | | | |")
-        lines.append(f"| {key} | | h top box per class | {n['h_top_per_class']['ms']:.2f} | | | |")
+                         f"{100 * p['share_of_sgemm']:.0f} % | {ceil} |")
+        lines.append(f"| {key} | | h post-processing | {n['h_postprocess']['ms']:.2f} | | | | | |")
+        lines.append(f"| {key} | | h top box per class | {n['h_top_per_class']['ms']:.2f} | | | | | |")
         for part, p in (n.get("onnx") or {}).items():
             if isinstance(p, dict) and "gflops" in p:
                 lines.append(f"| {key} | | {part} (ONNX Runtime) | {p['ms']:.2f} | {p['gflop']:.3f} | "
-                             f"{p['gflops']:.1f} | {100 * p['share_of_sgemm']:.0f} % |")
+                             f"{p['gflops']:.1f} | {100 * p['share_of_sgemm']:.0f} % | | |")
         if n.get("onnx"):
-            lines.append(f"| {key} | | h top box per class (numpy) | {n['onnx']['top_per_class']['ms']:.2f} | | | |")
+            lines.append(f"| {key} | | h top box per class (numpy) | {n['onnx']['top_per_class']['ms']:.2f} "
+                         "| | | | | |")
     rb = rep["ring_buffer"]
     lines += ["", f"Ring buffer at K={rb['k']}: {rb['ring_buffer_ms']:.1f} ms a frame against {rb['recompute_ms']:.1f} "
               f"ms recomputing the K encodings ({rb['speedup']:.1f}x).", "", "## Training throughput", "",

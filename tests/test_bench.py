@@ -6,6 +6,7 @@ import json
 import subprocess
 import sys
 
+import pytest
 from _pipeline import ROOT
 
 REPORT_KEYS = ("machine", "sgemm", "networks", "streaming", "ring_buffer", "training", "world", "simulator")
@@ -30,7 +31,10 @@ def test_the_bench_report_writes_every_figure_with_how_it_was_measured(tmp_path)
                for s in rows.values())
     assert len({s["threads"] for s in rows.values()}) == 1  # eager and ONNX Runtime at the same thread count
     for part in ("g", "r", "h_head"):
-        assert rep["networks"]["cpu K=10"][part]["gflop"] > 0 and rep["networks"]["cpu K=10"][part]["gflops"] > 0
+        n = rep["networks"]["cpu K=10"][part]
+        assert n["gflop"] > 0 and n["gflops"] > 0
+        # the matmul ceiling times the same arithmetic as FlopCounterMode counts, as one GEMM per conv
+        assert n["matmul_ceiling"]["gflop"] == pytest.approx(n["gflop"], rel=0.01) and n["matmul_ceiling"]["ms"] > 0
     assert {"hand_net", "regressor_k1", "regressor_k5", "regressor_k10", "manipulation"} <= set(rep["training"])
     assert rep["simulator"]["closed_loop_steps_per_s"] > 0 and rep["simulator"]["closed_loop_onnx_steps_per_s"] > 0
     assert rep["world"]["frames_per_s"] > 0
