@@ -25,6 +25,7 @@ Sections (each figure records how it was measured):
 from __future__ import annotations
 
 import argparse
+import copy
 import os
 import platform
 import statistics
@@ -149,16 +150,19 @@ def networks(pred, reps: int, gemm: dict, warmup: int = 2) -> dict:
     window = f.unsqueeze(1).expand(1, pred.k, *f.shape[1:]).contiguous()
     fhat = pred.regress(window)
     net = pred.hand_net
+    folded = copy.deepcopy(pred).fold_batch_norm()  # what predict runs (TorchBackend.from_path)
     parts = {"g": lambda: pred.features(x), "r": lambda: pred.regress(window),
-             "h_head": lambda: net.head_outputs(fhat)}
+             "h_head": lambda: net.head_outputs(fhat), "g_folded": lambda: folded.features(x),
+             "h_head_folded": lambda: folded.hand_net.head_outputs(fhat)}
     out = {}
     for name, fn in parts.items():
         ms = median_ms(fn, reps, warmup)
         fl = _flops(fn)
         out[name] = {"ms": ms, "gflop": fl / 1e9, "gflops": fl / 1e9 / (ms / 1000),
                      "share_of_sgemm": fl / 1e9 / (ms / 1000) / gemm["gflops"],
-                     "matmul_ceiling": matmul_ceiling(fn, net if name != "r" else pred.regressor, reps, gemm,
-                                                      warmup)}
+                     "matmul_ceiling": matmul_ceiling(fn, {"r": pred.regressor, "g_folded": folded.hand_net,
+                                                           "h_head_folded": folded.hand_net}.get(name, net), reps,
+                                                      gemm, warmup)}
     full = median_ms(lambda: net.h(fhat), reps, warmup)
     top = median_ms(lambda: net.top_per_class(fhat), reps, warmup)
     out["h_postprocess"] = {"ms": max(0.0, full - out["h_head"]["ms"]), "h_ms": full,
@@ -207,8 +211,8 @@ def streaming(pred, video: Path, tmp: Path, backend: str, threads: int) -> dict:
     from ego_lightning.data.stream import open_stream
     from ego_lightning.predict import OnnxBackend, TorchBackend, run_stream
 
-    if backend == "torch":
-        be = TorchBackend(pred, "presets")
+    if backend == "torch":  # as predict runs a checkpoint: BatchNorm folded into the convs
+        be = TorchBackend(copy.deepcopy(pred).fold_batch_norm(), "presets")
     else:
         from ego_lightning.export import export_onnx
 
@@ -386,7 +390,9 @@ def markdown(rep: dict) -> str:
               "| preset | K | part | ms | GFLOP | GFLOP/s | share of sgemm | matmul ceiling: ms | share of sgemm |",
               "|---|---|---|---|---|---|---|---|---|"]
     for key, n in rep["networks"].items():
-        for part in ("g", "r", "h_head"):
+        for part in ("g", "g_folded", "r", "h_head", "h_head_folded"):
+            if part not in n:
+                continue
             p = n[part]
             c = p.get("matmul_ceiling") or {}
             ceil = f"{c['ms']:.2f} | {100 * c['share_of_sgemm']:.0f} %" if c else " | "

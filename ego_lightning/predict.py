@@ -90,7 +90,8 @@ class TorchBackend(_Backend):
         if path.is_dir() and (path / MANIFEST).is_file():
             raise UserError(f"{path} is an ONNX export folder: run it with backend=onnx")
         source = checkpoints.in_run(path)
-        return cls(checkpoints.regressor_from(checkpoints.read(source, expect_stage="regressor")), str(source))
+        predictor = checkpoints.regressor_from(checkpoints.read(source, expect_stage="regressor"))
+        return cls(predictor.fold_batch_norm(), str(source))  # inference only: BatchNorm folded into the convs
 
 
 class OnnxBackend(_Backend):

@@ -67,6 +67,30 @@ def test_streaming_equals_the_full_window_prediction(predictor, frames):
                                                                                          atol=1e-5)
 
 
+def test_folding_batch_norm_keeps_the_streamed_boxes(predictor, frames):
+    """predict's torch backend folds g's and h's BatchNorms into their convs: no BatchNorm is left in the
+    network, and the streamed top boxes are the unfolded predictor's (a network in training mode is refused)."""
+    import copy
+
+    from ego_lightning.models.hand_net import fold_batch_norm
+
+    folded = copy.deepcopy(predictor).eval().fold_batch_norm()
+    assert not any(isinstance(m, torch.nn.BatchNorm2d) for m in folded.hand_net.modules())
+    assert any(isinstance(m, torch.nn.BatchNorm2d) for m in predictor.hand_net.modules())
+    predictor.reset()
+    folded.reset()
+    for f in frames:
+        want, got = predictor.step_top(f), folded.step_top(f)
+        assert (want is None) == (got is None)
+        if want is not None:
+            assert want.keys() == got.keys()
+            for c in want:
+                np.testing.assert_allclose(got[c][0], want[c][0], atol=1e-3)
+                assert abs(got[c][1] - want[c][1]) < 1e-5
+    with pytest.raises(RuntimeError, match="training mode"):
+        fold_batch_norm(copy.deepcopy(predictor.hand_net).train())
+
+
 def test_predict_writes_a_line_and_a_frame_per_input_frame_in_the_inputs_pixels(predictor, frames, tiny_pipeline,
                                                                                 tmp_path):
     """A video twice the network's size: the mp4 has every frame, the JSONL one line per frame (K-1 warming up),

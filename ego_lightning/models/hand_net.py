@@ -430,8 +430,41 @@ class HandNet(nn.Module):
         return [{**d, "boxes": d["boxes"] * s.to(d["boxes"])} for d in dets]
 
 
+def fold_batch_norm(module: nn.Module) -> int:
+    """Fold every eval-mode BatchNorm2d that directly follows a conv into the conv's weights, in place, for inference
+    (torch's ``fuse_conv_bn_eval``; the same outputs within float rounding, one op less per layer): consecutive
+    ``Conv2d`` / ``ConvTranspose2d`` then ``BatchNorm2d`` children of a ``Sequential``, the ``layer`` / ``norm``
+    pairs of the auto-encoder's residual blocks and its ``up`` / ``up_act``. The BatchNorm becomes ``Identity``.
+    Returns the number folded; refuses a module in training mode (its statistics would be frozen into the weights)."""
+    from torch.nn.utils.fusion import fuse_conv_bn_eval
+
+    if module.training:
+        raise RuntimeError("fold_batch_norm: the module is in training mode (call .eval() first)")
+    convs = (nn.Conv2d, nn.ConvTranspose2d)
+    folded = 0
+
+    def fuse(conv, bn):
+        return fuse_conv_bn_eval(conv, bn, transpose=isinstance(conv, nn.ConvTranspose2d))
+
+    for m in module.modules():
+        if isinstance(m, nn.Sequential):
+            names = list(m._modules)
+            for a, b in zip(names, names[1:]):
+                if isinstance(m._modules[a], convs) and isinstance(m._modules[b], nn.BatchNorm2d):
+                    m._modules[a], m._modules[b] = fuse(m._modules[a], m._modules[b]), nn.Identity()
+                    folded += 1
+        elif isinstance(getattr(m, "layer", None), convs) and isinstance(getattr(m, "norm", None), nn.BatchNorm2d):
+            m.layer, m.norm = fuse(m.layer, m.norm), nn.Identity()
+            folded += 1
+        elif (isinstance(getattr(m, "up", None), convs) and isinstance(getattr(m, "up_act", None), nn.Sequential)
+              and isinstance(m.up_act[0], nn.BatchNorm2d)):  # the auto-encoder's upsampling: up_act(up(x))
+            m.up, m.up_act[0] = fuse(m.up, m.up_act[0]), nn.Identity()
+            folded += 1
+    return folded
+
+
 def parameter_count(module: nn.Module) -> int:
     return int(sum(p.numel() for p in module.parameters()))
 
 
-__all__ = ["HandNet", "HandFeatureBody", "sanitize_targets", "NUM_CLASSES", "parameter_count"]
+__all__ = ["HandNet", "HandFeatureBody", "sanitize_targets", "NUM_CLASSES", "fold_batch_norm", "parameter_count"]
