@@ -248,7 +248,8 @@ def test_rerun_trains_nothing_and_an_interrupted_run_resumes(tiny_pipeline, tmp_
         c = rows[label]["cells"]["dist_all"]
         assert c["seeds"] == 1 and c["mean"] == res["metrics"]["dist_all"]["mean"]
         assert c["std_clips"] == res["metrics"]["dist_all"]["std"]
-    assert (tmp_path / "tables" / "table3.md").is_file() and len(out["files"]) == 17
+    # table{1..4}.{md,csv,tex,png}, tables.json and compute.md
+    assert (tmp_path / "tables" / "table3.md").is_file() and len(out["files"]) == 4 * 4 + 2
     assert set(out["tables"]["paired_by_seed"]) == {"k5 vs k1"} and rows["Deep regressor K=10"]["runs"] == []
 
 
