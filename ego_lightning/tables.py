@@ -359,10 +359,24 @@ def build_tables(runs: Mapping[str, Sequence[Mapping]], seeds_asked: int,
                        "cells": {k: metric_cell([r["metrics"].get(k) for r in rs], seeds_asked, p)
                                  for k, p in zip(KEYS, paper)}}
     refs = [r for _, exp, _ in (*PAPER_ROWS, *extra) for r in runs.get(exp, []) if _sel(r, "references", "no_motion")]
+    by_seed: dict[str, list[dict]] = defaultdict(list)
+    for r in refs:
+        by_seed[str(r.get("seed"))].append(r)
+
+    def seed_reference(rs: list[dict], k: str) -> dict | None:
+        """A seed's no-motion metric: the mean over its runs (the same hand network's boxes of t, each at its run's
+        validation-chosen threshold), so the row's ± is over seeds as every other row's."""
+        ms = [m for r in rs if (m := _sel(r, "references", "no_motion", "metrics", k)) and _finite(m.get("mean"))]
+        if not ms:
+            return None
+        return {"mean": _mean([m["mean"] for m in ms]),
+                "std": _mean([m["std"] for m in ms if _finite(m.get("std"))]) if any(
+                    _finite(m.get("std")) for m in ms) else None}
+
     rows[NO_MOTION] = {"experiment": None, "seeds": sorted({r.get("seed") for r in refs}, key=str),
                        "runs": [r["_path"] for r in refs],
-                       "cells": {k: metric_cell([_sel(r, "references", "no_motion", "metrics", k) for r in refs],
-                                                len(refs) or 1, None) for k in KEYS}}
+                       "cells": {k: metric_cell([seed_reference(rs, k) for rs in by_seed.values()],
+                                                seeds_asked if by_seed else 1, None) for k in KEYS}}
     by_exp = {exp: list(runs.get(exp, [])) for _, exp, _ in (*PAPER_ROWS, *extra)}
     gains = {label: _gains([r for r in by_exp[exp] if _sel(r, "references", "no_motion")])
              for label, exp, _ in (*PAPER_ROWS, *extra)}

@@ -56,7 +56,9 @@ def test_cells_are_means_over_seeds_with_both_spreads_and_the_papers_numbers(tmp
     assert rows["Hands only"]["cells"]["precision"]["status"] == "not yet" and rows["Hands only"]["runs"] == []
     assert rows["Hand-crafted representation"]["cells"]["f_measure"]["mean"] is None  # not asked: not yet either
     ref = rows[tables.NO_MOTION]["cells"]["dist_all"]
-    assert ref["mean"] == (3 * 5.0 + 50.0) / 4 and ref["paper"] is None
+    # per seed the mean over its runs' references (seed 0: k10's 5 and k1's 50), then over the seeds
+    assert ref["mean"] == pytest.approx(((5.0 + 50.0) / 2 + 5.0 + 5.0) / 3) and ref["paper"] is None
+    assert ref["seeds"] == 3 and ref["std_seeds"] == pytest.approx(12.990381, abs=1e-5)
     d = Path(tmp_path / "outputs" / "tables")
     assert {p.name for p in d.iterdir() if p.is_file()} == {f"table{i}.{e}" for i in range(1, 5) for e in (
         "md", "csv", "tex", "png")} | {"tables.json", "compute.md"}
