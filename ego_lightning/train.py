@@ -78,7 +78,7 @@ def train(cfg: DictConfig) -> tuple[dict, dict]:
         ckpt = (trainer.checkpoint_callback.best_model_path
                 or getattr(trainer.checkpoint_callback, "last_model_path", None))
         dirpath = trainer.checkpoint_callback.dirpath
-        if not ckpt and cfg.get("train", True) and dirpath and not trainer.fast_dev_run:
+        if not ckpt and cfg.get("train", True) and dirpath and not trainer.fast_dev_run and not trainer.interrupted:
             # Nothing was optimised (a baseline that only chooses its threshold on validation): ModelCheckpoint
             # skips saving at global step 0, so the fitted state is saved here, for `eval` and the stage store.
             ckpt = str(Path(dirpath) / "last.ckpt")
