@@ -436,11 +436,13 @@ class HandCraftedModule(_CodeNetModule):
     def _fit_spec(self, dm) -> dict:
         """What decides the fitted finder: its settings and the fit frames."""
         return {"finder": self.finder.describe(), "fit_every": int(self.hparams.fit_every),
-                "fit_clips": list(dm.split["train"][: int(self.hparams.fit_clips)])}
+                "fit_clips": self._fit_clips(dm)}
+
+    def _fit_clips(self, dm) -> list[str]:
+        return list(dm.split["train"][: int(self.hparams.fit_clips)])
 
     def _fit_samples(self, dm):
-        clips = dm.split["train"][: int(self.hparams.fit_clips)]
-        for c in clips:
+        for c in self._fit_clips(dm):
             frames, objects = dm.clip_frames(c), dm.objects(c)
             for t in range(0, len(frames), int(self.hparams.fit_every)):
                 yield frames[t], objects.get(t, [])
@@ -469,13 +471,13 @@ class HandCraftedModule(_CodeNetModule):
             picked: dict[int, np.ndarray] = {}
             for t in ts:
                 key = t - t % every
-                if key not in raw:
-                    frames = frames if frames is not None else dm.clip_frames(c)
-                    raw[key] = self.finder.find(frames[key])
-                    passes, found, new = passes + 1, found + bool(raw[key]), True
-                elif key not in picked:
-                    cached += 1
                 if key not in picked:
+                    if key in raw:
+                        cached += 1
+                    else:
+                        frames = frames if frames is not None else dm.clip_frames(c)
+                        raw[key] = self.finder.find(frames[key])
+                        passes, found, new = passes + 1, found + bool(raw[key]), True
                     picked[key] = pick_objects(raw[key], size)
                 self._objects[(c, t)] = picked[key]
             if cache and new:
