@@ -33,7 +33,7 @@ from omegaconf import DictConfig, OmegaConf, open_dict
 
 from ego_lightning import checkpoints
 from ego_lightning.data.features import FeatureCache, ensure_feature_cache
-from ego_lightning.data.synthetic import ensure_synthetic, kind_version
+from ego_lightning.data.synthetic import BackgroundGeneration, ensure_synthetic, is_generated, kind_version
 from ego_lightning.data.videos import InteractionVideos
 from ego_lightning.utils import stages as store
 from ego_lightning.utils.errors import UserError
@@ -257,6 +257,19 @@ def feature_step(data: DictConfig, hand_net) -> dict:
     return {"cache": cache, "seconds": secs, "reused": reused, "generation_s": gen_s}
 
 
+def prefetch_videos(cfg: DictConfig, upstream: Mapping[str, Mapping]) -> BackgroundGeneration | None:
+    """Start drawing the synthetic interaction clips that ``cfg``'s feature cache will read in a background process,
+    when they are not generated yet and a hand network is resolved first (trained, when the store lacks it): the
+    clips do not depend on it, and the hand network's training leaves the second core mostly idle. None when there
+    is nothing to overlap (a real ``data.root``, clips already generated, no hand network upstream)."""
+    if "hand_net" not in upstream or not uses_features(cfg) or cfg.data.get("root"):
+        return None
+    syn = OmegaConf.to_container(cfg.data.synthetic, resolve=True)
+    if is_generated("videos", **syn):
+        return None
+    return BackgroundGeneration("videos", **syn)
+
+
 def uses_features(cfg: DictConfig) -> bool:
     return data_kind_of(cfg) == "videos" and "features_dir" in cfg.data
 
@@ -363,6 +376,7 @@ def prepare(cfg: DictConfig, upstream: Mapping[str, Mapping] | None = None,
     model_kwargs: dict[str, Any] = {}
     timing: dict[str, float] = {}
     up_keys: dict[str, str] = {}
+    background = prefetch_videos(cfg, upstream or {})
     for name, spec in (upstream or {}).items():
         if name not in UPSTREAM_STAGES:
             raise UserError(f"pipeline.upstream.{name}: unknown upstream stage (known: {', '.join(UPSTREAM_STAGES)})")
@@ -404,6 +418,11 @@ def prepare(cfg: DictConfig, upstream: Mapping[str, Mapping] | None = None,
             cache: FeatureCache = step["cache"]
             infos["feature_cache"] = {"dir": str(cache.folder), "key": cache.key, "reused": step["reused"]}
             timing["feature_cache"], timing["data_generation"] = step["seconds"], step["generation_s"]
+            if background is not None:  # drawn beside the hand network: its seconds overlapped that training
+                timing["data_generation_background"] = background.join()
+                background = None
+    if background is not None:
+        background.join()
     key = store_key(cfg, up_keys)
     with open_dict(cfg):
         cfg.store = {k: key[k] for k in ("stage", "key", "versions", "upstream", "deciding")}
@@ -412,4 +431,4 @@ def prepare(cfg: DictConfig, upstream: Mapping[str, Mapping] | None = None,
 
 
 __all__ = ["attach_features", "compose_upstream", "data_kind_of", "data_version", "ensure_stage", "feature_step",
-           "prepare", "resolve_hand_net", "stage_of", "store_key", "uses_features", "videos_root"]
+           "prefetch_videos", "prepare", "resolve_hand_net", "stage_of", "store_key", "uses_features", "videos_root"]

@@ -32,6 +32,8 @@ def test_k10_chains_from_nothing_to_results(tiny_pipeline):
     assert set(res["upstream"]["data_versions"]) == {"videos"}
     for key in ("wall_s", "hand_net_s", "feature_cache_s", "train_s", "test_s"):
         assert res["timing"][key] > 0, key
+    # the clips were drawn in the background while the hand network trained, so the feature step waited for none
+    assert res["timing"]["data_generation_background_s"] > 0 and res["timing"]["data_generation_s"] == 0
     # the run's config names what it was built from, so its checkpoint can be evaluated on its own
     assert res["config"]["hand_net_ckpt"] == hn["ckpt"]
     assert Path(res["config"]["data"]["features_dir"]) == Path(res["upstream"]["feature_cache"]["dir"])

@@ -155,6 +155,19 @@ def test_interrupted_generation_is_redone(tmp_path, monkeypatch):
     assert out2 == out and secs2 == 0.0  # cached
 
 
+def test_background_generation_writes_the_same_folder_and_then_finds_it(tmp_path):
+    """The interaction clips drawn in a spawned process are the cached folder ensure_synthetic would write; a second
+    background run (or the caller's own ensure_synthetic) finds them and generates nothing."""
+    assert not synthetic.is_generated("videos", "tiny", 0, tmp_path)
+    bg = synthetic.BackgroundGeneration("videos", "tiny", 0, tmp_path)
+    secs = bg.join()
+    assert bg.process.exitcode == 0 and secs > 0
+    assert synthetic.is_generated("videos", "tiny", 0, tmp_path)
+    out, again = synthetic.ensure_synthetic("videos", "tiny", 0, tmp_path, return_seconds=True)
+    assert again == 0.0 and out == tmp_path / "synthetic" / synthetic.cache_key("tiny", 0, "videos") / "videos"
+    assert synthetic.BackgroundGeneration("videos", "tiny", 0, tmp_path).join() == 0.0
+
+
 def keys_of(scale, seed=0):
     return {kind: synthetic.cache_key(scale, seed, kind) for kind in synthetic.KINDS}
 

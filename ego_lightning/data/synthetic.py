@@ -17,6 +17,7 @@ from __future__ import annotations
 import hashlib
 import json
 import logging
+import os
 import time
 from collections.abc import Mapping
 from pathlib import Path
@@ -287,6 +288,55 @@ def cache_key(scale: str | Mapping, seed: int, kind: str) -> str:
     sc = _scale_dict(scale, kind)
     digest = hashlib.sha1(json.dumps({"image_size": sc["image_size"], kind: sc[kind]}, sort_keys=True).encode())
     return f"{kind}-{kind_version(kind)}-{sc['name']}-seed{seed}-{digest.hexdigest()[:8]}"
+
+
+def is_generated(kind: str, scale: str | Mapping = "default", seed: int = 0, data_dir: str | Path = "data") -> bool:
+    """Whether :func:`ensure_synthetic` would find ``kind`` already generated (and so generate nothing)."""
+    return (Path(data_dir) / "synthetic" / cache_key(scale, seed, kind) / kind / "GENERATED.json").is_file()
+
+
+def _generate_in_background(kind: str, scale: dict, seed: int, data_dir: str, done) -> None:
+    import torch
+
+    torch.set_num_threads(1)
+    cv2.setNumThreads(1)
+    logging.basicConfig(level=logging.INFO, format="[%(asctime)s][%(name)s][%(levelname)s] - %(message)s")
+    _, secs = ensure_synthetic(kind, scale, seed, data_dir, return_seconds=True)
+    done.put(secs)
+
+
+class BackgroundGeneration:
+    """:func:`ensure_synthetic` of one kind in a spawned process of one thread, so that data a later step needs is
+    drawn while this process trains on the other core (the interaction clips while the hand network trains: the
+    hand network's training gains little from a second thread). Safe beside any other caller: the kind's file lock
+    makes one of them generate and the others wait, and a failed background generation leaves nothing behind, so
+    the caller's own :func:`ensure_synthetic` generates it again and raises its error in the foreground.
+    """
+
+    def __init__(self, kind: str, scale: str | Mapping = "default", seed: int = 0, data_dir: str | Path = "data"):
+        import multiprocessing as mp
+
+        _check_kind(kind)
+        ctx = mp.get_context("spawn")
+        self.kind = kind
+        self._done = ctx.SimpleQueue()
+        self.process = ctx.Process(target=_generate_in_background, name=f"generate-{kind}", daemon=True,
+                                   args=(kind, _scale_dict(scale, kind), int(seed), str(data_dir), self._done))
+        saved = os.environ.get("TQDM_DISABLE")
+        os.environ["TQDM_DISABLE"] = "1"  # the child's progress bar would garble the training's: it logs instead
+        try:
+            self.process.start()
+        finally:
+            if saved is None:
+                del os.environ["TQDM_DISABLE"]
+            else:
+                os.environ["TQDM_DISABLE"] = saved
+        log.info("generating synthetic %s in the background (pid %d)", kind, self.process.pid)
+
+    def join(self) -> float:
+        """Wait for the process; the seconds it spent generating (0 when it found the data generated or failed)."""
+        self.process.join()
+        return float(self._done.get()) if not self._done.empty() else 0.0
 
 
 def ensure_synthetic(kind: str, scale: str | Mapping = "default", seed: int = 0, data_dir: str | Path = "data",
