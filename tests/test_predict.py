@@ -62,9 +62,22 @@ def test_streaming_equals_the_full_window_prediction(predictor, frames):
             assert got is None and predictor.warming_up
             continue
         want = predictor.predict_frames(torch.from_numpy(frames[t - k + 1:t + 1]).permute(0, 3, 1, 2))[0]
-        assert torch.equal(got["labels"], want["labels"])
-        assert torch.allclose(got["boxes"], want["boxes"], atol=1e-3) and torch.allclose(got["scores"], want["scores"],
-                                                                                         atol=1e-5)
+        _assert_same_detections(got, want)
+
+
+def _assert_same_detections(got, want, box_atol=1e-3, score_atol=1e-5):
+    """The same detections up to the order of equal scores: g on one frame and on K frames at once differs in the
+    last float bits, which can swap two boxes of one score in h's sorted output. Each detection must have its own
+    partner in the other list, of the same class and score, the box within ``box_atol`` pixels."""
+    from scipy.optimize import linear_sum_assignment
+
+    assert len(got["boxes"]) == len(want["boxes"])
+    assert torch.allclose(got["scores"], want["scores"], atol=score_atol)  # both sorted by score
+    cost = torch.cdist(got["boxes"].double(), want["boxes"].double(), p=float("inf"))
+    cost[(got["labels"][:, None] != want["labels"][None]) |
+         ((got["scores"][:, None] - want["scores"][None]).abs() > score_atol)] = 1e9
+    rows, cols = linear_sum_assignment(cost.numpy())
+    assert float(cost[rows, cols].max()) <= box_atol, "a detection has no partner of its class, score and box"
 
 
 def test_folding_batch_norm_keeps_the_streamed_boxes(predictor, frames):
