@@ -418,11 +418,8 @@ def prepare(cfg: DictConfig, upstream: Mapping[str, Mapping] | None = None,
             cache: FeatureCache = step["cache"]
             infos["feature_cache"] = {"dir": str(cache.folder), "key": cache.key, "reused": step["reused"]}
             timing["feature_cache"], timing["data_generation"] = step["seconds"], step["generation_s"]
-            if background is not None:  # drawn beside the hand network: its seconds overlapped that training
-                timing["data_generation_background"] = background.join()
-                background = None
-    if background is not None:
-        background.join()
+    if background is not None:  # drawn beside the hand network: its seconds overlapped that training
+        timing["data_generation_background"] = background.join()
     key = store_key(cfg, up_keys)
     with open_dict(cfg):
         cfg.store = {k: key[k] for k in ("stage", "key", "versions", "upstream", "deciding")}

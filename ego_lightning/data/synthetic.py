@@ -290,9 +290,14 @@ def cache_key(scale: str | Mapping, seed: int, kind: str) -> str:
     return f"{kind}-{kind_version(kind)}-{sc['name']}-seed{seed}-{digest.hexdigest()[:8]}"
 
 
+def _cached_folder(kind: str, scale: str | Mapping, seed: int, data_dir: str | Path) -> Path:
+    """Where :func:`ensure_synthetic` keeps ``kind`` (``<data_dir>/synthetic/<cache key>/<kind>``)."""
+    return Path(data_dir) / "synthetic" / cache_key(scale, seed, kind) / kind
+
+
 def is_generated(kind: str, scale: str | Mapping = "default", seed: int = 0, data_dir: str | Path = "data") -> bool:
     """Whether :func:`ensure_synthetic` would find ``kind`` already generated (and so generate nothing)."""
-    return (Path(data_dir) / "synthetic" / cache_key(scale, seed, kind) / kind / "GENERATED.json").is_file()
+    return (_cached_folder(kind, scale, seed, data_dir) / "GENERATED.json").is_file()
 
 
 def _generate_in_background(kind: str, scale: dict, seed: int, data_dir: str, done) -> None:
@@ -318,7 +323,6 @@ class BackgroundGeneration:
 
         _check_kind(kind)
         ctx = mp.get_context("spawn")
-        self.kind = kind
         self._done = ctx.SimpleQueue()
         self.process = ctx.Process(target=_generate_in_background, name=f"generate-{kind}", daemon=True,
                                    args=(kind, _scale_dict(scale, kind), int(seed), str(data_dir), self._done))
@@ -345,8 +349,8 @@ def ensure_synthetic(kind: str, scale: str | Mapping = "default", seed: int = 0,
 
     Returns the folder (and the seconds spent generating, 0 when cached, with ``return_seconds``).
     """
-    root = Path(data_dir) / "synthetic" / cache_key(scale, seed, kind)
-    target = root / kind
+    target = _cached_folder(kind, scale, seed, data_dir)
+    root = target.parent
     secs = 0.0
     if not (target / "GENERATED.json").is_file():
         root.mkdir(parents=True, exist_ok=True)
