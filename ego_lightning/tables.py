@@ -971,6 +971,10 @@ def _upstream_given(run: DictConfig, name: str) -> bool:
     return bool(OmegaConf.select(run, GIVEN_CKPT.get(name, f"{name}_ckpt")))
 
 
+class NotStored(Exception):
+    """A run that :meth:`Runner.ensure` would have to train (``reuse_only=True``)."""
+
+
 class Runner:
     """Reuses or trains runs and their upstream stages, printing one line per stage (``say``), each stage once."""
 
@@ -979,11 +983,11 @@ class Runner:
         self.done: dict[str, dict] = {}
         self.trained: list[str] = []
 
-    def ensure(self, run: DictConfig, label: str) -> dict:
+    def ensure(self, run: DictConfig, label: str, reuse_only: bool = False) -> dict:
         """The finished run of ``run``: ``{"results" (path), "run_dir", "key", "reused", "seconds"}``. Its upstream
         stages first (each composed as the pipeline composes it); its store key is the one
         :func:`ego_lightning.pipeline.ensure_stage` computes (:func:`~ego_lightning.pipeline.upstream_keys`), from
-        the upstream keys found here."""
+        the upstream keys found here. ``reuse_only``: raise :class:`NotStored` instead of training."""
         from ego_lightning.pipeline import compose_upstream, store_key, upstream_keys
         from ego_lightning.utils import stages as store
 
@@ -996,17 +1000,20 @@ class Runner:
             if _upstream_given(run, name):  # the pipeline uses the given checkpoint: nothing to ensure
                 up_keys[name] = store_key(sub, upstream_keys(sub))["key"]
             else:
-                up_keys[name] = self.ensure(sub, f"{label} <- {name} ({spec.get('experiment', name)})")["key"]["key"]
+                up_keys[name] = self.ensure(sub, f"{label} <- {name} ({spec.get('experiment', name)})",
+                                            reuse_only)["key"]["key"]
         key = store_key(run, up_keys)
         ident = f"{key['stage']}:{key['key']}"
         if ident in self.done:
             return self.done[ident]
         t0 = time.perf_counter()
         if not run.get("train", True):
-            got = self._ensure_untrained(run, key)
+            got = self._ensure_untrained(run, key, reuse_only)
         elif (rec := store.lookup(run.paths.stage_store, key["stage"], key["key"])) is not None:
             got = {"results": rec.get("results") or str(Path(rec["run_dir"]) / "results.json"),
                    "run_dir": rec["run_dir"], "key": key, "reused": True}
+        elif reuse_only:
+            raise NotStored(label)
         else:
             from ego_lightning.pipeline import ensure_stage
 
@@ -1022,8 +1029,59 @@ class Runner:
         self.done[ident] = got
         return got
 
+    def ensure_all(self, runs: Sequence[tuple[DictConfig, str]], jobs: int, log_dir: Path) -> list[dict]:
+        """:meth:`ensure` of every ``(run, label)``, ``jobs`` of them at once, each in a spawned process with
+        ``cpus // jobs`` torch threads and its output in ``log_dir/<label>.log`` (on a 2-core CPU two one-thread
+        trainings do about twice the work of one two-thread training). Returns the runs' results in the given
+        order. A stage that two runs need is trained by the first to take the stage store's lock; the other waits
+        and reuses it. After a failed run the running ones finish, the waiting ones are dropped, and the first
+        error is raised (a rerun resumes from the store)."""
+        import multiprocessing
+        import os
+        from concurrent.futures import FIRST_EXCEPTION, ProcessPoolExecutor, wait
+
+        out: list[dict | None] = [None] * len(runs)
+        todo = []
+        for i, (run, label) in enumerate(runs):  # the finished ones here, in order (no process to start)
+            said, say = [], self.say
+            self.say = said.append
+            try:
+                out[i] = self.ensure(run, label, reuse_only=True)
+            except NotStored:
+                todo.append(i)
+                continue
+            finally:
+                self.say = say
+            for line in said:
+                self.say(line)
+        if not todo:
+            return out  # type: ignore[return-value]
+        threads = max(1, len(os.sched_getaffinity(0)) // jobs)
+        log_dir.mkdir(parents=True, exist_ok=True)
+        self.say(f"tables: {len(todo)} runs to train, {jobs} at a time, {threads} torch thread(s) each; logs in "
+                 f"{log_dir}")
+        with ProcessPoolExecutor(jobs, mp_context=multiprocessing.get_context("spawn"),
+                                 initializer=_job_init, initargs=(threads,)) as pool:
+            futures = {pool.submit(_ensure_job, *runs[i], str(log_dir / f"{runs[i][1].replace(' ', '_')}.log")): i
+                       for i in todo}
+            pending = set(futures)
+            while pending:
+                finished, pending = wait(pending, return_when=FIRST_EXCEPTION)
+                for f in finished:
+                    if f.exception() is not None:
+                        for p in pending:
+                            p.cancel()
+                        wait(pending)
+                        raise f.exception()
+                    got, lines, trained = f.result()
+                    for line in lines:
+                        self.say(line)
+                    self.trained += [t for t in trained if t not in self.trained]
+                    out[futures[f]] = got
+        return out  # type: ignore[return-value]
+
     @staticmethod
-    def _ensure_untrained(run: DictConfig, key: dict) -> dict:
+    def _ensure_untrained(run: DictConfig, key: dict, reuse_only: bool = False) -> dict:
         """A run that trains nothing (``train=false``): finished when its deterministic dir's results.json holds
         its store key (results.json is written atomically, last)."""
         from ego_lightning.train import train
@@ -1032,8 +1090,42 @@ class Runner:
         res, _ = read_result(run_dir / "results.json")
         if res is not None and _sel(res, "config", "store", "key") == key["key"]:
             return {"results": res["_path"], "run_dir": str(run_dir), "key": key, "reused": True}
+        if reuse_only:
+            raise NotStored(str(run_dir))
         train(run)
         return {"results": str(run_dir / "results.json"), "run_dir": str(run_dir), "key": key, "reused": False}
+
+
+def _job_init(threads: int) -> None:
+    """A ``tables`` job process: ``threads`` torch / OpenMP threads, no progress bars (they go to its log)."""
+    import os
+
+    os.environ["OMP_NUM_THREADS"] = os.environ["MKL_NUM_THREADS"] = str(threads)
+    os.environ["TQDM_DISABLE"] = "1"
+    import torch
+
+    torch.set_num_threads(threads)
+
+
+def _ensure_job(run: DictConfig, label: str, log_path: str) -> tuple[dict, list[str], list[str]]:
+    """One run of :meth:`Runner.ensure_all` in its job process: ``(its result, the lines said, what it trained)``;
+    the process's logging and output go to ``log_path``."""
+    import contextlib
+
+    lines: list[str] = []
+    with open(log_path, "a", buffering=1) as f, contextlib.redirect_stdout(f), contextlib.redirect_stderr(f):
+        handler = logging.StreamHandler(f)
+        handler.setFormatter(logging.Formatter("[%(asctime)s][%(name)s][%(levelname)s] - %(message)s"))
+        root = logging.getLogger()
+        root.addHandler(handler)
+        root.setLevel(logging.INFO)
+        try:
+            runner = Runner(lines.append)
+            with hydra_context():
+                got = runner.ensure(run, label)
+        finally:
+            root.removeHandler(handler)
+    return got, lines, runner.trained
 
 
 def _specs(cfg: DictConfig) -> tuple[list[str], list[int], list[int], dict[str, dict]]:
@@ -1075,8 +1167,11 @@ def make_tables(cfg: DictConfig, say: Callable[[str], None] = print) -> dict:
             results: list[dict] = []
             expected: dict = {}  # each result is the store's run of its key: no second key check (a given
             # upstream checkpoint makes the run's own recorded key a "weights:" one, see pipeline.prepare)
-            for exp, seed in asked:
-                got = runner.ensure(compose_run(cfg, exp, seed), f"{exp} seed {seed}")
+            runs_asked = [(compose_run(cfg, exp, seed), f"{exp} seed {seed}") for exp, seed in asked]
+            jobs = int(cfg.get("jobs") or 1)
+            got_all = (runner.ensure_all(runs_asked, jobs, Path(str(cfg.tables_dir)) / "logs" / "jobs")
+                       if jobs > 1 else [runner.ensure(run, label) for run, label in runs_asked])
+            for got in got_all:
                 res, why = read_result(got["results"])
                 if res is None:
                     warnings.append(f"{got['results']}: left out, {why}")

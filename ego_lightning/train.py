@@ -15,6 +15,7 @@ from typing import Any
 
 import hydra
 import lightning as L
+import torch
 from omegaconf import DictConfig, OmegaConf
 
 from ego_lightning.callbacks.run_config import RunConfigInCheckpoint
@@ -112,7 +113,7 @@ def train(cfg: DictConfig) -> tuple[dict, dict]:
         metrics=test_report.get("metrics", {}),
         metrics_per_class=test_report.get("metrics_per_class"),
         references=test_report.get("references"),
-        timing=timer.as_dict(),
+        timing={**timer.as_dict(), "torch_threads": torch.get_num_threads()},  # how the wall times were measured
         upstream=upstream,
         extra={"checkpoint": ckpt, "val": train_metrics, **(test_report.get("extra") or {})},
     )

@@ -212,6 +212,24 @@ def test_base_ssd_drives_the_robot(tiny_pipeline, tmp_path):
         rollout(cfg_of(tmp_path / "bad", tiny_pipeline.regressor_ckpt))
 
 
+def test_a_kaze_find_that_another_run_holds_is_left_for_later(tmp_path):
+    """KazeCache.locked: the lock of a finds file held elsewhere (another seed's run) is reported at once with
+    wait=False (the clip is then found last, from the cache), and taken once it is released."""
+    from filelock import FileLock
+
+    from ego_lightning.modules.future_boxes import KazeCache
+
+    cache = KazeCache(tmp_path, "sha")
+    path = cache.finds_path("digest", 30, "clip_000")
+    with FileLock(str(path.parent / f".{path.name}.lock")):  # another run finding this clip
+        with cache.locked(path, wait=False) as got:
+            assert got is False
+    with cache.locked(path, wait=False) as got:
+        assert got is True
+        with cache.locked(path, wait=False) as again:  # held here now: a second taker is told so
+            assert again is False
+
+
 def test_the_hand_object_state_is_offsets_from_the_two_objects():
     """The hand-crafted state: a seen hand's offsets from each object, zeros for an unseen one; a batch gives
     each window's state."""

@@ -207,7 +207,7 @@ def test_rerun_trains_nothing_and_an_interrupted_run_resumes(tiny_pipeline, tmp_
     real = train_mod.train
     root, stages = tiny_pipeline.root, tiny_pipeline.root / "outputs" / "stages"
     cfg = tables.compose_tables([f"paths.root_dir={root}", f"tables_dir={tmp_path / 'tables'}", "scale=tiny",
-                                 "seeds=[0]", "methods=[k1,k5]", "table4.run=false", FAST_OVERRIDES])
+                                 "seeds=[0]", "methods=[k1,k5]", "table4.run=false", "jobs=1", FAST_OVERRIDES])
     lines: list[str] = []
 
     def crash_k5(run_cfg):
@@ -253,6 +253,47 @@ def test_rerun_trains_nothing_and_an_interrupted_run_resumes(tiny_pipeline, tmp_
     # table{1..4}.{md,csv,tex,png}, tables.json and compute.md
     assert (tmp_path / "tables" / "table3.md").is_file() and len(out["files"]) == 4 * 4 + 2
     assert set(out["tables"]["paired_by_seed"]) == {"k5 vs k1"} and rows["Deep regressor K=10"]["runs"] == []
+
+
+def test_two_jobs_train_two_runs_at_once_and_a_rerun_starts_no_process(tiny_pipeline, tmp_path, monkeypatch):
+    """`tables jobs=2` on the session's tiny pipeline (a learning rate of their own, so K=1 and K=5 are new runs):
+    both train in job processes of cpus // 2 threads beside each other, each reusing the stored hand network, their
+    output in the jobs' logs; the cells are their results; a rerun reuses both without starting a process."""
+    import concurrent.futures
+    import os
+
+    from ego_lightning.utils import stages as store
+
+    root, stages = tiny_pipeline.root, tiny_pipeline.root / "outputs" / "stages"
+    fast = FAST_OVERRIDES[:-1] + ",'model.optimizer.lr=0.0007']"
+    cfg = tables.compose_tables([f"paths.root_dir={root}", f"tables_dir={tmp_path / 'tables'}", "scale=tiny",
+                                 "seeds=[0]", "methods=[k1,k5]", "table4.run=false", "jobs=2", fast])
+    lines: list[str] = []
+    out = tables.make_tables(cfg, say=lines.append)
+    threads = max(1, len(os.sched_getaffinity(0)) // 2)
+    assert lines[0] == (f"tables: 2 runs to train, 2 at a time, {threads} torch thread(s) each; logs in "
+                        f"{tmp_path / 'tables' / 'logs' / 'jobs'}")
+    keys = {m: tables.expected_key(tables.compose_run(cfg, m, 0))["key"] for m in ("k1", "k5")}
+    assert sorted(out["trained"]) == sorted(f"regressor:{k}" for k in keys.values()) and out["warnings"] == []
+    assert {ln.split(":")[0] for ln in lines[1:] if ": ran in " in ln} == {"k1 seed 0", "k5 seed 0"}
+    assert sum(f"reused {tiny_pipeline.hand_net_run}" in ln for ln in lines) == 2  # each job found it stored
+    for m in ("k1", "k5"):
+        run_dir = store.stage_dir(stages, "regressor", keys[m])
+        res = json.loads((run_dir / "results.json").read_text())
+        assert res["timing"]["torch_threads"] == threads
+        cell = out["tables"]["rows"][f"Deep regressor K={m[1:]}"]["cells"]["f_measure"]
+        assert cell["seeds"] == 1 and cell["mean"] == res["metrics"]["f_measure"]["mean"]
+        log_text = (tmp_path / "tables" / "logs" / "jobs" / f"{m}_seed_0.log").read_text()
+        assert "stage store: no finished regressor run" in log_text
+
+    def no_process(*a, **k):
+        raise AssertionError("a rerun must not start a job process")
+
+    monkeypatch.setattr(concurrent.futures, "ProcessPoolExecutor", no_process)
+    lines.clear()
+    out = tables.make_tables(cfg, say=lines.append)
+    assert out["trained"] == [] and all(": reused " in ln for ln in lines)  # the hand network's line once
+    assert [ln.split(":")[0] for ln in lines] == ["k1 seed 0 <- hand_net (hand_net)", "k1 seed 0", "k5 seed 0"]
 
 
 def built_from(*results):

@@ -20,8 +20,9 @@ Fig. 5-like figure and the same ``results.json`` keys (:attr:`FutureBoxesModule.
 
 from __future__ import annotations
 
+import contextlib
 import logging
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -413,14 +414,15 @@ class HandCraftedModule(_CodeNetModule):
 
             t0 = time.perf_counter()
             cache, spec = self._cache(dm), self._fit_spec(dm)
-            cached = cache.finder(spec) if cache else None
-            if cached is not None:
-                self.finder = cached
-                self.kaze_report["fit"] = {"cached": str(cache.fit_path(spec))}
-            else:
-                self.finder.fit(self._fit_samples(dm))
-                if cache:
-                    cache.save_finder(spec, self.finder)
+            with cache.locked(cache.fit_path(spec)) if cache else contextlib.nullcontext():  # one seed fits
+                cached = cache.finder(spec) if cache else None
+                if cached is not None:
+                    self.finder = cached
+                    self.kaze_report["fit"] = {"cached": str(cache.fit_path(spec))}
+                else:
+                    self.finder.fit(self._fit_samples(dm))
+                    if cache:
+                        cache.save_finder(spec, self.finder)
             self.timing["kaze_fit"] = time.perf_counter() - t0
         self._find_objects(dm, "train")
         self._find_objects(dm, "val")
@@ -463,8 +465,9 @@ class HandCraftedModule(_CodeNetModule):
                 by_clip.setdefault(c, []).append(t)
         cache = self._cache(dm)
         digest = self.finder.digest() if cache else ""
-        passes = found = cached = 0
-        for c, ts in tqdm(by_clip.items(), desc=f"KAZE objects ({split})", leave=False):
+        counts = {"passes": 0, "found": 0, "cached": 0}
+
+        def find_clip(c: str, ts: list[int]) -> None:
             frames, size = None, dm.logs.sizes[c]
             raw = cache.finds(digest, every, c) if cache else {}
             new = False
@@ -473,15 +476,32 @@ class HandCraftedModule(_CodeNetModule):
                 key = t - t % every
                 if key not in picked:
                     if key in raw:
-                        cached += 1
+                        counts["cached"] += 1
                     else:
                         frames = frames if frames is not None else dm.clip_frames(c)
                         raw[key] = self.finder.find(frames[key])
-                        passes, found, new = passes + 1, found + bool(raw[key]), True
+                        counts["passes"] += 1
+                        counts["found"] += bool(raw[key])
+                        new = True
                     picked[key] = pick_objects(raw[key], size)
                 self._objects[(c, t)] = picked[key]
             if cache and new:
                 cache.save_finds(digest, every, c, raw)
+
+        # Each clip under its cache file's lock; a clip that another seed's run is finding is left for the end
+        # (then read from the cache), so two seeds trained at once share the KAZE passes instead of both paying.
+        later = []
+        for c, ts in tqdm(by_clip.items(), desc=f"KAZE objects ({split})", leave=False):
+            with cache.locked(cache.finds_path(digest, every, c), wait=False) if cache else contextlib.nullcontext() \
+                    as got:
+                if got is False:
+                    later.append((c, ts))
+                    continue
+                find_clip(c, ts)
+        for c, ts in later:
+            with cache.locked(cache.finds_path(digest, every, c)):
+                find_clip(c, ts)
+        passes, found, cached = counts["passes"], counts["found"], counts["cached"]
         n = sum(len(v) for v in by_clip.values())
         self.timing[f"kaze_{split}"] = time.perf_counter() - t0
         if n:
@@ -549,7 +569,26 @@ class KazeCache:
         np.savez(buf, **finder.state_dict())
         atomic_write_bytes(self.fit_path(spec), buf.getvalue())
 
-    def _finds_path(self, digest: str, every: int, clip_id: str) -> Path:
+    @staticmethod
+    @contextlib.contextmanager
+    def locked(path: Path, wait: bool = True) -> Iterator[bool]:
+        """Hold ``path``'s lock file (``.<name>.lock`` beside it) while computing it: yields True, or False at once
+        when ``wait`` is False and another process holds it."""
+        from filelock import FileLock, Timeout
+
+        path.parent.mkdir(parents=True, exist_ok=True)
+        lock = FileLock(str(path.parent / f".{path.name}.lock"))
+        try:
+            lock.acquire(timeout=-1 if wait else 0)
+        except Timeout:
+            yield False
+            return
+        try:
+            yield True
+        finally:
+            lock.release()
+
+    def finds_path(self, digest: str, every: int, clip_id: str) -> Path:
         from ego_lightning.utils.hashing import config_hash
 
         key = config_hash({"finder": digest, "every": int(every), "data": self.data_sha1})
@@ -558,7 +597,7 @@ class KazeCache:
     def finds(self, digest: str, every: int, clip_id: str) -> dict[int, list[dict]]:
         import json
 
-        path = self._finds_path(digest, every, clip_id)
+        path = self.finds_path(digest, every, clip_id)
         if not path.is_file():
             return {}
         try:
@@ -570,7 +609,7 @@ class KazeCache:
     def save_finds(self, digest: str, every: int, clip_id: str, finds: Mapping[int, list[dict]]) -> None:
         from ego_lightning.utils.io import atomic_write_json
 
-        atomic_write_json(self._finds_path(digest, every, clip_id),
+        atomic_write_json(self.finds_path(digest, every, clip_id),
                           {"clip_id": clip_id, "every": int(every), "finds": {str(t): finds[t] for t in sorted(finds)}})
 
 
