@@ -24,8 +24,8 @@ table4:
 # true: reuse the finished runs (stage store) and train the missing ones, in-process; false: only read `outputs`.
 run: true
 # Trainings at once (run=true), each in its own process with cpus // jobs torch threads, its output in
-# <tables_dir>/logs/jobs/<run>.log. 2: on a 2-core CPU two one-thread trainings do about twice the work of one
-# two-thread training (README, "The tables"); 1: one after another in this process.
+# <tables_dir>/logs/jobs/<run>.log. 2: on a 2-core CPU two one-thread jobs do more than one two-thread job, most
+# where a run is single-threaded (KAZE, the simulator) (README, "The tables"); 1: one after another in this process.
 jobs: 2
 # Extra overrides given to every run (and, through the pipeline, its scale to the upstream stages), e.g.
 # "overrides=['scale.hand_net.epochs=1','scale.regressor.epochs=1']" or overrides=[trainer=gpu].

@@ -1031,11 +1031,11 @@ class Runner:
 
     def ensure_all(self, runs: Sequence[tuple[DictConfig, str]], jobs: int, log_dir: Path) -> list[dict]:
         """:meth:`ensure` of every ``(run, label)``, ``jobs`` of them at once, each in a spawned process with
-        ``cpus // jobs`` torch threads and its output in ``log_dir/<label>.log`` (on a 2-core CPU two one-thread
-        trainings do about twice the work of one two-thread training). Returns the runs' results in the given
-        order. A stage that two runs need is trained by the first to take the stage store's lock; the other waits
-        and reuses it. After a failed run the running ones finish, the waiting ones are dropped, and the first
-        error is raised (a rerun resumes from the store)."""
+        ``cpus // jobs`` torch threads and its output in ``log_dir/<label>.log`` (what is single-threaded in a run,
+        KAZE, the simulator, data loading, then overlaps; ``benchmarks/bench_jobs.py``). Returns the runs' results
+        in the given order. A stage that two runs need is trained by the first to take the stage store's lock; the
+        other waits and reuses it. After a failed run the running ones finish, the waiting ones are dropped, and the
+        first error is raised (a rerun resumes from the store)."""
         import multiprocessing
         import os
         from concurrent.futures import FIRST_EXCEPTION, ProcessPoolExecutor, wait
