@@ -719,10 +719,18 @@ def bar_panels(path: Path, title: str, panels: Sequence[Mapping]) -> None:
 
     from ego_lightning.utils.io import atomic_path
 
-    pw, ph, top, bottom, left = 430, 440, 70, 170, 55
+    small, mid = _font(11), _font(13)
+
+    def group_label(label: Any) -> str:
+        return str(label).replace("¹", " (1)").replace("²", " (2)")[:40]  # the default font has no superscripts
+
+    measure = ImageDraw.Draw(Image.new("RGB", (1, 1)))
+    longest = max([measure.textlength(group_label(g), font=small) for p in panels for g in p["groups"]] or [0])
+    pw, top, left = 430, 70, 55
+    bottom = max(120, int(longest) + 12)  # room for the longest group label, written upwards under the axis
+    ph = top + 200 + bottom
     img = Image.new("RGB", (max(640, len(panels) * pw), ph), "white")
     draw = ImageDraw.Draw(img)
-    small, mid = _font(11), _font(13)
     draw.text((8, 6), title, font=mid, fill=(0, 0, 0))
     for p_i, panel in enumerate(panels):
         x0, plot_w, plot_h = p_i * pw + left, pw - left - 15, ph - top - bottom
@@ -761,8 +769,7 @@ def bar_panels(path: Path, title: str, panels: Sequence[Mapping]) -> None:
             note = (panel.get("notes") or {}).get(g_i)
             if note:
                 _vertical_text(img, (int(gx + bw / 2), top + plot_h - 80), note, small, fill=(120, 0, 0))
-            label = str(label).replace("¹", " (1)").replace("²", " (2)")[:32]  # the default font has no superscripts
-            _vertical_text(img, (int(x0 + g_i * gw + gw / 2), top + plot_h + 4), label, small)
+            _vertical_text(img, (int(x0 + g_i * gw + gw / 2), top + plot_h + 4), group_label(label), small)
         lx = x0 + plot_w - 110
         for s_i, s in enumerate(series):  # the legend, above the plot
             ly = top - 44 + 14 * (s_i % 3)

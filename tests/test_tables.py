@@ -396,3 +396,18 @@ def test_compute_counts_each_stage_once_without_the_upstream_it_trained(tmp_path
     assert comp["shares"]["K sweep"]["minutes"] == pytest.approx((600 + 300 + 420) / 60)
     assert comp["shares"]["K sweep"]["budget_minutes"] == 60
     assert "| K sweep | hand_net, k1, k5, k10 | 3 | 22.0 | 60 |" in (tmp_path / "outputs/tables/compute.md").read_text()
+
+
+def test_chart_labels_are_not_cut_at_the_image_edge(tmp_path):
+    """A long group label (Table IV's "No-motion perception + Our control") is written whole: the image grows to
+    hold it, so its bottom rows stay blank."""
+    from PIL import Image
+
+    groups = ["No-motion perception + Our control", "Ours"]
+    path = tmp_path / "chart.png"
+    tables.bar_panels(path, "t", [{"title": "p", "groups": groups,
+                                   "series": [{"name": "ours", "colour": (31, 119, 180), "values": [0.5, 1.0]}]}])
+    img = Image.open(path).convert("L")
+    w, h = img.size
+    assert min(img.crop((0, h - 4, w, h)).getdata()) == 255  # nothing drawn in the last rows
+    assert h > 440  # taller than the fixed 440 px that cut this label
