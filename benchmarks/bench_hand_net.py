@@ -41,6 +41,24 @@ def build(preset: str, size: tuple[int, int]):
     return HandNet.from_config(c["backbone"], c["autoencoder"], c["detector"], size)
 
 
+def joint_step(net, batch: int):
+    """One joint training step of ``net`` (multibox + reconstruction loss, backward, AdamW) on random images of its
+    size with two hand-sized boxes each, as a callable: what `report.py` and `bench_jobs.py` time."""
+    w, h = net.image_size
+    x = torch.rand(batch, 3, h, w)
+    box = torch.tensor([[0.1 * w, 0.55 * h, 0.3 * w, 0.95 * h], [0.6 * w, 0.5 * h, 0.85 * w, 0.9 * h]])
+    targets = [{"boxes": box, "labels": torch.tensor([1, 2])} for _ in range(batch)]
+    opt = torch.optim.AdamW(net.parameters(), lr=1e-4)
+
+    def step():
+        loss = sum(net.loss(x, targets).values()) + net.reconstruction_loss(x)
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        opt.step()
+
+    return step
+
+
 def _sync(device: torch.device) -> None:
     if device.type == "cuda":
         torch.cuda.synchronize()

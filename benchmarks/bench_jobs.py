@@ -18,28 +18,16 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
+sys.path[:0] = [str(ROOT), str(Path(__file__).resolve().parent)]
 
 
 def images_per_s(preset: str, threads: int, iters: int, batch: int, start=None) -> float:
     import torch
-    from bench_hand_net import DEFAULT_SIZES, build
+    from bench_hand_net import DEFAULT_SIZES, build, joint_step
 
     torch.set_num_threads(threads)
     torch.manual_seed(0)
-    w, h = DEFAULT_SIZES[preset]
-    net = build(preset, (w, h)).train()
-    x = torch.rand(batch, 3, h, w)
-    box = torch.tensor([[0.1 * w, 0.55 * h, 0.3 * w, 0.95 * h], [0.6 * w, 0.5 * h, 0.85 * w, 0.9 * h]])
-    targets = [{"boxes": box, "labels": torch.tensor([1, 2])} for _ in range(batch)]
-    opt = torch.optim.AdamW(net.parameters(), lr=1e-4)
-
-    def step():
-        loss = sum(net.loss(x, targets).values()) + net.reconstruction_loss(x)
-        opt.zero_grad(set_to_none=True)
-        loss.backward()
-        opt.step()
-
+    step = joint_step(build(preset, DEFAULT_SIZES[preset]).train(), batch)
     step()
     if start is not None:  # the processes time the same stretch
         start.wait()
@@ -50,7 +38,6 @@ def images_per_s(preset: str, threads: int, iters: int, batch: int, start=None) 
 
 
 def _job(args, start, out) -> None:
-    sys.path.insert(0, str(Path(__file__).resolve().parent))
     out.put(images_per_s(*args, start=start))
 
 
@@ -61,7 +48,6 @@ def main(argv=None) -> None:
     ap.add_argument("--iters", type=int, default=8)
     ap.add_argument("--batch", type=int, default=16)
     a = ap.parse_args(argv)
-    sys.path.insert(0, str(Path(__file__).resolve().parent))
     one = images_per_s(a.preset, 1, a.iters, a.batch)
     many = images_per_s(a.preset, a.threads, a.iters, a.batch)
     ctx = multiprocessing.get_context("spawn")

@@ -39,6 +39,7 @@ import torch
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(Path(__file__).resolve().parent))  # bench_hand_net
 
 
 def median_ms(fn, reps: int, warmup: int = 2) -> float:
@@ -261,6 +262,7 @@ def ring_buffer(pred, reps: int) -> dict:
 
 
 def training(scale: str, reps: int) -> dict:
+    from bench_hand_net import joint_step
     from omegaconf import OmegaConf
 
     from ego_lightning.models.hand_net import HandNet
@@ -271,20 +273,8 @@ def training(scale: str, reps: int) -> dict:
     pred, hcfg, rcfg = build_predictor("cpu", scale, 10)
     hm = OmegaConf.to_container(hcfg.model, resolve=True)
     net = HandNet.from_config(hm["backbone"], hm["autoencoder"], hm["detector"], hm["image_size"]).train()
-    w, h = net.image_size
     batch = int(hcfg.scale.batch_size)
-    x = torch.rand(batch, 3, h, w)
-    box = torch.tensor([[0.1 * w, 0.55 * h, 0.3 * w, 0.95 * h], [0.6 * w, 0.5 * h, 0.85 * w, 0.9 * h]])
-    targets = [{"boxes": box, "labels": torch.tensor([1, 2])} for _ in range(batch)]
-    opt = torch.optim.AdamW(net.parameters(), lr=1e-4)
-
-    def hand_step():
-        loss = sum(net.loss(x, targets).values()) + net.reconstruction_loss(x)
-        opt.zero_grad(set_to_none=True)
-        loss.backward()
-        opt.step()
-
-    ms = median_ms(hand_step, max(3, reps // 4), warmup=1)
+    ms = median_ms(joint_step(net, batch), max(3, reps // 4), warmup=1)
     out["hand_net"] = {"samples_per_s": batch / (ms / 1000), "batch": batch,
                        "how": "multibox + reconstruction loss, backward, AdamW, random images with 2 boxes"}
     c, fh, fw = net.feature_shape()
