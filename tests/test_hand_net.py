@@ -12,7 +12,7 @@ from torchvision import tv_tensors
 from torchvision.ops import box_convert, box_iou
 
 from ego_lightning.classes import FLIP_SWAP, HAND_CLASSES, label_of
-from ego_lightning.data.transforms import HorizontalFlipSwap, SSDTrainTransform
+from ego_lightning.data.transforms import HorizontalFlipSwap, IoUCrop, SSDTrainTransform
 from ego_lightning.evaluation.metrics import apply_threshold, choose_score_threshold, evaluate
 from ego_lightning.models.anchors import HandDefaultBoxes
 from ego_lightning.models.backbones import narrow_vgg_backbone, spatial_output_size
@@ -246,6 +246,35 @@ def test_train_transform_keeps_size_and_handles_empty_images():
                 assert len(b) == 0
             else:
                 assert (b[:, 2:] > b[:, :2]).all() and (b >= 0).all() and (b[:, 2] <= w).all() and (b[:, 3] <= h).all()
+
+
+def test_our_iou_crop_draws_the_same_crops_as_torchvision():
+    """IoUCrop is torchvision's RandomIoUCrop with faster checks: from the same random state it must give the same
+    crop (or none) and the same boxes kept, for hands small and large, one to four per image."""
+    from torchvision.transforms import v2
+
+    kw = {"min_scale": 0.3, "min_aspect_ratio": 0.5 * 256 / 144, "max_aspect_ratio": 2.0 * 256 / 144}
+    ours, theirs = IoUCrop(**kw), v2.RandomIoUCrop(**kw)
+    gen = torch.Generator().manual_seed(0)
+    img = tv_tensors.Image(torch.zeros(3, 144, 256, dtype=torch.uint8))
+    crops = 0
+    for i in range(120):
+        n = int(torch.randint(1, 5, (1,), generator=gen))
+        xy = torch.rand(n, 2, generator=gen) * torch.tensor([200.0, 100.0])
+        wh = 8 + torch.rand(n, 2, generator=gen) * torch.tensor([120.0, 60.0])
+        boxes = tv_tensors.BoundingBoxes(torch.cat([xy, (xy + wh).clamp(max=torch.tensor([256.0, 144.0]))], 1),
+                                         format="XYXY", canvas_size=(144, 256))
+        torch.manual_seed(i)
+        want = theirs.make_params([img, boxes])
+        after_theirs = torch.rand(1)
+        torch.manual_seed(i)
+        got = ours.make_params([img, boxes])
+        assert torch.equal(torch.rand(1), after_theirs)  # the same number of draws
+        assert got.keys() == want.keys()
+        for k, v in want.items():
+            assert torch.equal(got[k], v) if torch.is_tensor(v) else got[k] == v
+        crops += bool(want)
+    assert 40 < crops < 120  # both outcomes were exercised
 
 
 # ------------------------------------------------------------------------------------------ bad input

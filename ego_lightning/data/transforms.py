@@ -10,7 +10,10 @@
    removes the main cue for hands, which slows learning on a short CPU schedule; ``"none"`` skips it;
 2. expand (``RandomZoomOut``: the image on a canvas up to ``expand_max`` × its size, filled with the mean colour);
 3. SSD's IoU crop (``RandomIoUCrop``; skipped for an image without hands, which it cannot constrain), with
-   aspect limits relative to the image's own aspect so a 16:9 frame is not squeezed more than 2×;
+   aspect limits relative to the image's own aspect so a 16:9 frame is not squeezed more than 2×. Its sampler is
+   :class:`IoUCrop`: torchvision's, with the same random draws and the same result, but its per-trial checks on
+   plain floats (torchvision's took 75 % of a training batch's data time: a hand is small against the smallest
+   crop, so the high-IoU options fail all 40 trials, each a dozen tiny tensor ops);
 4. horizontal flip that also swaps left and right (:class:`HorizontalFlipSwap`, ``FLIP_SWAP``): a mirrored left
    hand looks like a right hand, so keeping the label would teach the wrong class;
 5. resize back to ``size`` (W, H), then ``SanitizeBoundingBoxes`` drops boxes the crop cut below 1 px.
@@ -22,6 +25,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from typing import Any
 
+import numpy as np
 import torch
 from torchvision import tv_tensors
 from torchvision.transforms import v2
@@ -61,6 +65,53 @@ class HorizontalFlipSwap:
         labels = torch.as_tensor(target["labels"]).long()
         out["labels"] = self.table[labels] if labels.numel() else labels
         return TF.horizontal_flip(image), out
+
+
+class IoUCrop(v2.RandomIoUCrop):
+    """``v2.RandomIoUCrop`` whose :meth:`make_params` draws the same random numbers in the same order and returns
+    the same crop, with each trial's checks (box centres inside, the best IoU against the option) on numpy float32
+    instead of tensors: the draws stay torchvision's, the arithmetic is the same float32 operations."""
+
+    def make_params(self, flat_inputs: list[Any]) -> dict[str, Any]:
+        from torchvision.transforms.v2._utils import get_bounding_boxes, query_size
+
+        orig_h, orig_w = query_size(flat_inputs)
+        bboxes = get_bounding_boxes(flat_inputs)
+        xyxy = TF.convert_bounding_box_format(bboxes.as_subclass(torch.Tensor), bboxes.format,
+                                              tv_tensors.BoundingBoxFormat.XYXY)
+        boxes = xyxy.reshape(-1, 4).numpy().astype(np.float32, copy=False)
+        half = np.float32(0.5)
+        cx, cy = half * (boxes[:, 0] + boxes[:, 2]), half * (boxes[:, 1] + boxes[:, 3])
+        area = (boxes[:, 2] - boxes[:, 0]) * (boxes[:, 3] - boxes[:, 1])
+        lo, span = np.float32(self.min_scale), np.float32(self.max_scale - self.min_scale)
+        w32, h32 = np.float32(orig_w), np.float32(orig_h)
+        while True:
+            idx = int(torch.randint(low=0, high=len(self.options), size=(1,)))
+            min_jaccard_overlap = self.options[idx]
+            if min_jaccard_overlap >= 1.0:  # leave the image as it is
+                return dict()
+            for _ in range(self.trials):
+                r = lo + span * torch.rand(2).numpy()
+                new_w, new_h = int(w32 * r[0]), int(h32 * r[1])
+                if not (self.min_aspect_ratio <= new_w / new_h <= self.max_aspect_ratio):
+                    continue
+                r = torch.rand(2).numpy()
+                left, top = int(np.float32(orig_w - new_w) * r[0]), int(np.float32(orig_h - new_h) * r[1])
+                right, bottom = left + new_w, top + new_h
+                if left == right or top == bottom:
+                    continue
+                inside = (left < cx) & (cx < right) & (top < cy) & (cy < bottom)
+                if not inside.any():
+                    continue
+                b = boxes[inside]
+                crop = np.array([left, top, right, bottom], dtype=np.float32)
+                wh = np.clip(np.minimum(b[:, 2:], crop[2:]) - np.maximum(b[:, :2], crop[:2]), 0, None)
+                inter = wh[:, 0] * wh[:, 1]
+                ious = inter / (area[inside] + (crop[2] - crop[0]) * (crop[3] - crop[1]) - inter)
+                if float(ious.max()) < min_jaccard_overlap:
+                    continue
+                return dict(top=top, left=left, height=new_h, width=new_w,
+                            is_within_crop_area=torch.from_numpy(inside).reshape(xyxy.shape[:-1]))
 
 
 class SSDTrainTransform:
@@ -114,7 +165,7 @@ class SSDTrainTransform:
             else None
         )
         self.crop_p = float(crop_p)
-        self.crop = v2.RandomIoUCrop(min_scale=crop_min_scale, min_aspect_ratio=0.5 * aspect,
+        self.crop = IoUCrop(min_scale=crop_min_scale, min_aspect_ratio=0.5 * aspect,
                                      max_aspect_ratio=2.0 * aspect)
         self.flip = HorizontalFlipSwap(flip_p)
         self.resize = v2.Resize((self.size[1], self.size[0]), antialias=True)
