@@ -26,7 +26,7 @@ control_ckpt: null          # a manipulation checkpoint (+experiment=manipulatio
 perception_ckpt: null       # a future-regressor checkpoint (+experiment=k10); ssd_future: +experiment=hand_net_future1
 stage_seed: 0               # the training seed of the stored stages
 perception_backend: torch   # torch | onnx: ours/no_motion run by ONNX Runtime (exported once, beside the checkpoint)
-videos: 2                   # first episodes per task written as mp4 under <run dir>/videos/
+videos: 2                   # first episodes per task written as mp4 under <run dir>/videos/ (with the predicted my_* boxes)
 
 # `diagnose=true`: where the closed loop breaks (ego_lightning.sim.diagnose), link by link, instead of one
 # combination: the hand network on the robot camera's frames, the future open loop on the robot camera and on the

@@ -175,6 +175,9 @@ def rollout(cfg: DictConfig) -> dict:
         extra["status"] = f"not yet: {e}"
         log.warning("%s", extra["status"])
     else:
+        if hasattr(perception, "thr"):  # what a predicted my_* box must score to be a target
+            extra["future_threshold"] = float(perception.thr)
+            log.info("perception %s: my_* boxes scoring >= %.3f are targets", cfg.perception, perception.thr)
         with timer("episodes"):
             metrics, records, videos = evaluate(perception, control, tasks, int(cfg.episodes), int(cfg.seed),
                                                 cfg.sim, record_videos=int(cfg.videos),

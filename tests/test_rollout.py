@@ -56,6 +56,22 @@ def test_episodes_are_seeded(robot):
     assert a.hand_path_error_px == b.hand_path_error_px
 
 
+def test_demo_speed_changes_the_demonstrators_timing_only():
+    """``sim.demo_speed``: the same objects, partner and path points, the path run in little more than 1/speed of
+    the time."""
+    cam = baxter_head_camera()
+    for task in ("push_trivet", "clear_table"):
+        slow, fast = (sample_layout(task, 1003, 450, cam, demo_speed=v) for v in (1.0, 2.0))
+        assert [o.xy for o in slow.objects] == [o.xy for o in fast.objects] and slow.partner_x == fast.partner_x
+        assert slow.start == fast.start
+        for arm in ARMS:
+            np.testing.assert_allclose(slow.demo[arm].p, fast.demo[arm].p)
+        took = lambda lay: lay.end - lay.start
+        assert 0.45 < took(fast) / took(slow) < 0.7, (task, took(slow), took(fast))  # every move takes >= 0.45 s
+    with pytest.raises(ValueError, match="demo_speed"):
+        sample_layout("push_trivet", 1003, 300, cam, demo_speed=0.0)
+
+
 def test_robot_camera_draws_grippers_as_my_hands(robot):
     cam = baxter_head_camera()
     lay = sample_layout("clear_table", 2, 120, cam, (256, 144))
@@ -161,6 +177,24 @@ def test_future_perception_waits_k_frames_then_turns_box_centres_into_palm_posit
     # box (100, 50)-(140, 90) in the 128x72 frame: centre (120, 70) -> x10 in 1280x720, minus the fixed palm offset
     np.testing.assert_allclose(out["right"], [120 * 10 - 5.0, 70 * 10 + 10.0])
     assert set(FuturePerception(per.predictor, score_threshold=0.0).predict(obs)) == {"left", "right"}
+    # what a recorded episode draws: each arm's top box, its score, and whether it was a target
+    assert sorted((d["hand"], d["used"]) for d in per.shown) == [("my_left", False), ("my_right", True)]
+
+
+def test_recorded_episodes_draw_the_predicted_boxes_and_the_threshold_is_a_setting(robot):
+    from ego_lightning.classes import HAND_COLORS_RGB
+    from ego_lightning.sim.evaluate import make_combination
+
+    pred = _scripted_predictor(1, score_threshold=0.5)
+    per, ctl = make_combination("ours", "hold", {"future_threshold": 0.95}, predictor=pred)
+    assert per.thr == 0.95  # sim.future_threshold overrides the checkpoint's own
+    res = run_episode(robot, "push_trivet", 1000, per, ctl, num_frames=30, record=True)
+    assert [d["used"] for d in per.shown if d["hand"] == "my_right"] == [False]  # 0.9 < 0.95: drawn thin
+    per, ctl = make_combination("ours", "hold", None, predictor=pred)
+    assert per.thr == 0.5
+    res = run_episode(robot, "push_trivet", 1000, per, ctl, num_frames=30, record=True)
+    # the scripted my_right box (200, 100)-(280, 180) of the 256x144 plane, drawn in its class colour on the frame
+    assert tuple(int(v) for v in res.frames[-1][100, 220]) == HAND_COLORS_RGB["my_right"]
 
 
 def test_not_yet_and_wrong_checkpoints(tmp_path):

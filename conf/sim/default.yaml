@@ -12,6 +12,9 @@ control_form: {ours: differential, base: direct}
 perception_every: 1         # run the perception every n control steps (the paper: ~10 Hz, i.e. 3)
 ik_plane_height: ${oc.select:model.ik_plane_height,0.06}   # control ik: metres above the table top of the 2-D target
 frames: {push_trivet: 300, clear_table: 450}   # episode length (control steps at 30 Hz) per task
+future_threshold: null      # perception ours|no_motion|ssd_future: score a my_* box needs (null: the checkpoint's own)
+demo_speed: 1.0             # the scripted demonstrator's pace (the oracle's path, the path error's reference): 1 is about
+                            # half the interaction clips' pace; the labelled robot-camera frames always use 1
 # perception ours|no_motion: the drawn gripper's box centre minus its palm (1280x720 px), a fixed calibration that
 # turns a predicted box into a gripper target (nothing of the scene is read); `rollout diagnose=true` reports it
 # ("Drawn gripper box centre minus palm"): these are its means over oracle + IK episodes of both tasks.

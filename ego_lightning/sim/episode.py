@@ -52,14 +52,16 @@ class EpisodeResult:
 def run_episode(robot: Baxter, task: str, seed: int, perception, control, *, num_frames: int | None = None,
                 image_size: tuple[int, int] = (256, 144), camera: CameraCalibration | None = None,
                 delta: int = 30, alpha: float = 0.1, record: bool = False,
-                perception_every: int = 1, timings: dict | None = None) -> EpisodeResult:
+                perception_every: int = 1, timings: dict | None = None, demo_speed: float = 1.0) -> EpisodeResult:
     """Run one seeded episode of ``task`` on a loaded ``robot`` (its table on; reused across episodes).
 
     ``perception_every`` = n runs the perception on every n-th control step and keeps its last prediction in
     between (the paper's system predicted at ~10 Hz: ~100 ms per frame); control and physics run every step.
-    ``timings``: a dict that receives the seconds spent per phase over the episode, added to what it holds
-    (``render`` (the robot-camera frame), ``perception``, ``control``, ``physics`` (stepping, joint and gripper
-    read-out, path error))."""
+    ``demo_speed``: the scripted demonstrator's pace (:func:`~ego_lightning.sim.scene.sample_layout`; the oracle's
+    path and the path error's reference). ``timings``: a dict that receives the seconds spent per phase over the
+    episode, added to what it holds (``render`` (the robot-camera frame), ``perception``, ``control``, ``physics``
+    (stepping, joint and gripper read-out, path error)). Recorded frames carry the perception's predicted ``my_*``
+    boxes where it lists them (``perception.shown``)."""
     if int(perception_every) < 1:
         raise ValueError(f"perception_every must be >= 1, got {perception_every}")
     if int(perception_every) > 1 and int(getattr(perception, "k", 1)) > 1:
@@ -74,7 +76,7 @@ def run_episode(robot: Baxter, task: str, seed: int, perception, control, *, num
     if not 0.0 < alpha <= 1.0:
         raise ValueError(f"alpha must be in (0, 1], got {alpha}")
     size = (int(image_size[0]), int(image_size[1]))
-    layout = sample_layout(task, seed, num_frames, camera, size)
+    layout = sample_layout(task, seed, num_frames, camera, size, demo_speed=demo_speed)
     scene = TaskScene(robot, layout, camera)
     try:
         perception.reset(scene)
@@ -102,6 +104,8 @@ def run_episode(robot: Baxter, task: str, seed: int, perception, control, *, num
             if perceive:
                 future = perception.predict(obs)
             c3 = clock()
+            if record and perceive and getattr(perception, "shown", None):
+                frames[-1] = _draw_targets(frames[-1], perception.shown)
             for arm in ACTIVE_ARMS[task]:
                 yf = future.get(arm)
                 if yf is None or not np.all(np.isfinite(yf)):
@@ -127,6 +131,16 @@ def run_episode(robot: Baxter, task: str, seed: int, perception, control, *, num
                              num_frames, num_frames / max(secs, 1e-9), np.stack(frames) if frames else None)
     finally:
         scene.close()
+
+
+def _draw_targets(frame: np.ndarray, shown: list[dict]) -> np.ndarray:
+    """``frame`` with the perception's predicted ``my_*`` boxes in the class colours and their scores: thick where
+    the box was a target (its score reached the threshold), thin where it was not."""
+    from ego_lightning.evaluation.figures import draw_boxes
+
+    for used in (False, True):
+        frame = draw_boxes(frame, [b for b in shown if b["used"] == used], thickness=2 if used else 1)
+    return frame
 
 
 class _FrameRecorder:

@@ -46,7 +46,11 @@ class EpisodeSettings:
     ``perception_every``: run the perception every n control steps; ``ik_plane_height``: control ``ik``'s
     plane above the table (m); ``frames``: episode length (control steps at 30 Hz) per task; ``box_offset_px``:
     perception ``ours``/``no_motion``, {arm: (x, y)} the drawn gripper's box centre minus its palm (1280x720 px),
-    a calibration constant (``rollout diagnose=true`` measures it)."""
+    a calibration constant (``rollout diagnose=true`` measures it); ``demo_speed``: the scripted demonstrator's
+    pace, 1 the default (:func:`~ego_lightning.sim.scene.sample_layout`: the oracle's path and the path error's
+    reference; the labelled robot-camera frames always use 1); ``future_threshold``: perception ``ours`` /
+    ``no_motion`` / ``ssd_future``, the score a predicted ``my_*`` box needs to be a target (None: the checkpoint's
+    own validation threshold)."""
 
     image_size: tuple[int, int] = (256, 144)
     delta: int = 30
@@ -57,6 +61,8 @@ class EpisodeSettings:
     ik_plane_height: float = 0.06
     frames: Mapping[str, int] = field(default_factory=lambda: dict(DEFAULT_FRAMES))
     box_offset_px: Mapping[str, Sequence[float]] = field(default_factory=dict)
+    demo_speed: float = 1.0
+    future_threshold: float | None = None
 
     def __post_init__(self) -> None:
         set_ = object.__setattr__  # frozen: normalise the types once, here
@@ -76,6 +82,11 @@ class EpisodeSettings:
         set_(self, "frames", {**DEFAULT_FRAMES, **{str(k): int(v) for k, v in dict(self.frames or {}).items()}})
         offsets = {str(k): tuple(float(x) for x in v) for k, v in dict(self.box_offset_px or {}).items()}
         set_(self, "box_offset_px", offsets)
+        set_(self, "demo_speed", float(self.demo_speed))
+        if self.future_threshold is not None:
+            set_(self, "future_threshold", float(self.future_threshold))
+        if not self.demo_speed > 0:
+            raise ValueError(f"sim.demo_speed must be positive, got {self.demo_speed}")
         if any(k not in ARMS or len(v) != 2 for k, v in offsets.items()):
             raise ValueError(f"sim.box_offset_px: expected {{left: [x, y], right: [x, y]}}, got {offsets}")
         if len(self.image_size) != 2:
@@ -101,7 +112,8 @@ class EpisodeSettings:
                 "servo_gain": self.servo_gain, "control_form": dict(self.control_form),
                 "perception_every": self.perception_every,
                 "ik_plane_height": self.ik_plane_height, "frames": dict(self.frames),
-                "box_offset_px": {k: list(v) for k, v in self.box_offset_px.items()}}
+                "box_offset_px": {k: list(v) for k, v in self.box_offset_px.items()}, "demo_speed": self.demo_speed,
+                "future_threshold": self.future_threshold}
 
 
 def make_combination(perception: str, control: str, settings: EpisodeSettings | Mapping | None = None, *,
@@ -111,7 +123,7 @@ def make_combination(perception: str, control: str, settings: EpisodeSettings | 
     :class:`~ego_lightning.models.future.FutureHandPredictor` for perception ``ours``. Raises
     :class:`~ego_lightning.sim.policies.NotYet` for a component not built or not given."""
     s = EpisodeSettings.of(settings)
-    return (make_perception(perception, s.delta, predictor, box_offset_px=s.box_offset_px),
+    return (make_perception(perception, s.delta, predictor, s.future_threshold, box_offset_px=s.box_offset_px),
             make_control(control, policy, s.ik_plane_height, s.servo_gain, s.delta,
                          s.control_form.get(control, "direct")))
 
@@ -146,7 +158,8 @@ def evaluate(perception, control, tasks: Sequence[str], episodes: int, seed: int
             for i in range(int(episodes)):
                 r = run_episode(robot, task, int(seed) + i, perception, control, num_frames=s.frames.get(task),
                                 image_size=s.image_size, camera=camera, delta=s.delta, alpha=s.alpha,
-                                record=i < int(record_videos), perception_every=s.perception_every)
+                                record=i < int(record_videos), perception_every=s.perception_every,
+                                demo_speed=s.demo_speed)
                 results.append(r)
                 log.info("%s %s+%s seed %d: %s", task, getattr(perception, "name", "?"), getattr(control, "name", "?"),
                          r.seed, {k: round(v, 3) for k, v in r.record().items() if isinstance(v, float)})

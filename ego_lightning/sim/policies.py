@@ -89,7 +89,8 @@ class FuturePerception:
     class (at least ``score_threshold``) is turned into a palm position: the box centre (frame pixels -> 1280x720)
     minus ``box_offset_px[arm]`` (a fixed calibration of the drawn gripper's box centre against its palm). For the
     first K-1 observations after :meth:`reset` the predictor is warming up and nothing is predicted (the arms
-    hold)."""
+    hold). After each :meth:`predict`, ``shown`` lists each arm's top box (frame pixels), its score and whether it
+    reached the threshold (``used``): what a recorded episode draws."""
 
     name = "ours"
     needs_frames = True
@@ -103,18 +104,23 @@ class FuturePerception:
 
     def reset(self, scene) -> None:
         self.predictor.reset()
+        self.shown: list[dict] = []
 
     def _top(self, obs: Observation):
         return self.predictor.step_top(obs.frame)
 
     def predict(self, obs: Observation) -> dict[str, np.ndarray | None]:
         top = self._top(obs)
+        self.shown = []
         if top is None:
             return {}
         h, w = obs.frame.shape[:2]
         out: dict[str, np.ndarray | None] = {}
         for arm in ARMS:
             hit = top.get(f"my_{arm}")
+            if hit is not None:
+                self.shown.append({"hand": f"my_{arm}", "box": [float(v) for v in hit[0]], "score": float(hit[1]),
+                                   "used": float(hit[1]) >= self.thr})
             if hit is None or float(hit[1]) < self.thr:
                 continue
             b = np.asarray(hit[0], dtype=np.float64)

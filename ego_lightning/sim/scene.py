@@ -173,9 +173,13 @@ def _fit(keys: list, start: float, budget: float) -> list:
 
 
 def sample_layout(task: str, seed: int, num_frames: int, camera: CameraCalibration,
-                  image_size: tuple[int, int] = (256, 144)) -> Layout:
+                  image_size: tuple[int, int] = (256, 144), demo_speed: float = 1.0) -> Layout:
     """The seeded physical layout, demonstrator paths and partner script of one episode (``camera``: the
-    robot's head camera at 1280x720). Same arguments -> same layout."""
+    robot's head camera at 1280x720). Same arguments -> same layout. ``demo_speed`` multiplies the demonstrator's
+    speed and divides its pauses (the same random draws: only the path's timing changes); 1 is the default pace,
+    about half the interaction clips' (their hand reaches in 0.65 s, pushes in 0.9 s)."""
+    if not demo_speed > 0:
+        raise ValueError(f"demo_speed must be positive, got {demo_speed}")
     from ego_lightning.world import make_interaction_clip
 
     if task not in TASKS:
@@ -191,7 +195,9 @@ def sample_layout(task: str, seed: int, num_frames: int, camera: CameraCalibrati
     demo_keys = {arm: [(0.0, rest[arm])] for arm in ARMS}
     dest = None
     clip_objs = clip.state(0).objects
-    speed = float(rng.uniform(0.22, 0.30))
+    speed = float(rng.uniform(0.22, 0.30)) * float(demo_speed)
+    pause = tuple(v / float(demo_speed) for v in (0.1, 0.3))
+    clear_pause = tuple(v / float(demo_speed) for v in CLEAR_PAUSE_S)
     if task == "push_trivet":
         rgb = next((o.rgb for o in clip_objs if o.kind == "trivet"), (160, 120, 80))
         r = float(rng.uniform(0.085, 0.10))
@@ -208,7 +214,7 @@ def sample_layout(task: str, seed: int, num_frames: int, camera: CameraCalibrati
         b = dest - back * d
         pts = [_at(a - 0.06 * d, DEMO_HEIGHT), _at(a, DEMO_HEIGHT), _at(b, DEMO_HEIGHT),
                _at(b - 0.08 * d, DEMO_HEIGHT), rest["right"]]
-        end = _segments(demo_keys["right"], pts, float(start), rng, speed)
+        end = _segments(demo_keys["right"], pts, float(start), rng, speed, pause)
         demo_keys["right"] = _fit(demo_keys["right"], start, budget)
         end = min(end, start + budget)
     else:
@@ -249,7 +255,7 @@ def sample_layout(task: str, seed: int, num_frames: int, camera: CameraCalibrati
                         _at((x - m - 0.04, sign * SIDE_Y), DEMO_HEIGHT)]
             if pts:
                 t0 = start if arm == "right" else start + float(rng.uniform(0, 0.3)) * FPS
-                ends.append(_segments(demo_keys[arm], pts + [rest[arm]], t0, rng, speed, CLEAR_PAUSE_S))
+                ends.append(_segments(demo_keys[arm], pts + [rest[arm]], t0, rng, speed, clear_pause))
                 demo_keys[arm] = _fit(demo_keys[arm], t0, budget - (t0 - start))
         end = min(max(ends), start + budget)
     demo = {arm: DemoPath(k) for arm, k in demo_keys.items()}
