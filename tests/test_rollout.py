@@ -50,6 +50,18 @@ def test_oracle_push_succeeds_and_holding_still_fails(robot):
     assert s["push_trivet/success_rate"] == {"mean": 0.5, "std": 0.5, "n": 2}
 
 
+def test_clear_table_reports_where_each_object_went(robot):
+    ok = run_episode(robot, "clear_table", 1000, OraclePerception(), IKControl())
+    still = run_episode(robot, "clear_table", 1000, OraclePerception(), HoldControl())
+    for r in (ok, still):
+        assert len(r.objects) >= 2 and r.record()["objects"] == r.objects
+        assert np.mean([o["cleared"] for o in r.objects]) == r.scores["cleared_fraction"]
+    assert ok.scores["success"] == 1.0 and all(abs(o["end_xy"][1]) >= 0.20 and o["on_table"] for o in ok.objects)
+    assert not any(o["cleared"] for o in still.objects)
+    for o in still.objects:  # nothing touched them
+        np.testing.assert_allclose(o["end_xy"], o["start_xy"], atol=0.01)
+
+
 def test_episodes_are_seeded(robot):
     a = run_episode(robot, "push_trivet", 5, OraclePerception(), HoldControl(), num_frames=60)
     b = run_episode(robot, "push_trivet", 5, OraclePerception(), HoldControl(), num_frames=60)

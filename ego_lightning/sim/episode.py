@@ -34,7 +34,8 @@ DEFAULT_FRAMES = {"push_trivet": 300, "clear_table": 450}
 class EpisodeResult:
     """One episode: ``task``, ``seed``, measured ``scores`` (``success`` and the task's progress measure),
     ``hand_path_error_px`` (right gripper vs the demonstrator, 1280x720, mean over the active window),
-    ``steps`` and ``steps_per_s``; ``frames`` ([T, H, W, 3] uint8) when recorded."""
+    ``steps`` and ``steps_per_s``; ``frames`` ([T, H, W, 3] uint8) when recorded; ``objects``: where each task object
+    went (:meth:`~ego_lightning.sim.scene.TaskScene.object_report`)."""
 
     task: str
     seed: int
@@ -43,10 +44,11 @@ class EpisodeResult:
     steps: int
     steps_per_s: float
     frames: np.ndarray | None = field(default=None, repr=False)
+    objects: list = field(default_factory=list, repr=False)
 
     def record(self) -> dict:
         return {"task": self.task, "seed": self.seed, **self.scores, "hand_path_error_px": self.hand_path_error_px,
-                "steps": self.steps, "steps_per_s": self.steps_per_s}
+                "steps": self.steps, "steps_per_s": self.steps_per_s, "objects": self.objects}
 
 
 def run_episode(robot: Baxter, task: str, seed: int, perception, control, *, num_frames: int | None = None,
@@ -128,7 +130,8 @@ def run_episode(robot: Baxter, task: str, seed: int, perception, control, *, num
             for k, v in spent.items():
                 timings[k] = timings.get(k, 0.0) + v
         return EpisodeResult(task, int(seed), scene.score(), float(np.mean(errors)) if errors else float("nan"),
-                             num_frames, num_frames / max(secs, 1e-9), np.stack(frames) if frames else None)
+                             num_frames, num_frames / max(secs, 1e-9), np.stack(frames) if frames else None,
+                             objects=scene.object_report())
     finally:
         scene.close()
 

@@ -372,13 +372,25 @@ class TaskScene:
             progress = (d0 - d1) if on_table else 0.0
             return {"success": float(on_table and progress >= PUSH_SUCCESS_FRACTION * d0),
                     "trivet_progress_cm": 100.0 * progress}
-        cleared = 0
-        for o in lay.objects:
-            pos, _ = self.object_pose(o)
-            if abs(pos[1]) >= CENTRE_HALF_WIDTH and pos[2] > TABLE.top_z - 0.05:  # knocked off the table: not cleared
-                cleared += 1
+        cleared = sum(o["cleared"] for o in self.object_report())
         frac = cleared / max(1, len(lay.objects))
         return {"success": float(frac >= 1.0), "cleared_fraction": frac}
+
+    def object_report(self) -> list[dict]:
+        """Per task object, where it went: ``kind``, ``footprint_m`` (its footprint radius), ``start_xy`` and
+        ``end_xy`` (table plane, m), ``on_table``; for clear_table also ``cleared`` (on the table, outside the centre
+        strip |y| < ``CENTRE_HALF_WIDTH``: what :meth:`score` counts)."""
+        out = []
+        for o in self.layout.objects:
+            pos, _ = self.object_pose(o)
+            on_table = bool(pos[2] > TABLE.top_z - 0.05)  # knocked off the table: not cleared
+            row = {"kind": o.kind, "footprint_m": round(float(o.footprint), 3),
+                   "start_xy": [round(float(v), 3) for v in self.initial_xy[o.body]],
+                   "end_xy": [round(float(v), 3) for v in pos[:2]], "on_table": on_table}
+            if self.layout.task == "clear_table":
+                row["cleared"] = bool(on_table and abs(pos[1]) >= CENTRE_HALF_WIDTH)
+            out.append(row)
+        return out
 
     def close(self) -> None:
         """Remove this episode's bodies (the robot stays loaded for the next episode).
