@@ -28,7 +28,9 @@ def loader(scale: str):
     from hydra import compose, initialize_config_dir
     from hydra.utils import instantiate
 
-    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
+    from ego_lightning.config import CONF_DIR
+
+    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
         cfg = compose("train", overrides=["+experiment=hand_net", f"scale={scale}"])
     dm = instantiate(cfg.data)
     dm.prepare_data()

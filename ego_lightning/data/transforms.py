@@ -12,8 +12,8 @@
 3. SSD's IoU crop (``RandomIoUCrop``; skipped for an image without hands, which it cannot constrain), with
    aspect limits relative to the image's own aspect so a 16:9 frame is not squeezed more than 2×. Its sampler is
    :class:`IoUCrop`: torchvision's, with the same random draws and the same result, but its per-trial checks on
-   plain floats (torchvision's took 75 % of a training batch's data time: a hand is small against the smallest
-   crop, so the high-IoU options fail all 40 trials, each a dozen tiny tensor ops);
+   plain floats (torchvision's took most of a training batch's data time, ``benchmarks/bench_data.py``: a hand is
+   small against the smallest crop, so the high-IoU options fail all 40 trials, each a dozen tiny tensor ops);
 4. horizontal flip that also swaps left and right (:class:`HorizontalFlipSwap`, ``FLIP_SWAP``): a mirrored left
    hand looks like a right hand, so keeping the label would teach the wrong class;
 5. resize back to ``size`` (W, H), then ``SanitizeBoundingBoxes`` drops boxes the crop cut below 1 px.
@@ -166,7 +166,7 @@ class SSDTrainTransform:
         )
         self.crop_p = float(crop_p)
         self.crop = IoUCrop(min_scale=crop_min_scale, min_aspect_ratio=0.5 * aspect,
-                                     max_aspect_ratio=2.0 * aspect)
+                            max_aspect_ratio=2.0 * aspect)
         self.flip = HorizontalFlipSwap(flip_p)
         self.resize = v2.Resize((self.size[1], self.size[0]), antialias=True)
         self.sanitize = v2.SanitizeBoundingBoxes(min_size=1.0)

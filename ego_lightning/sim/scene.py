@@ -51,6 +51,8 @@ PUSH_SUCCESS_FRACTION = 0.5
 CENTRE_HALF_WIDTH = 0.20
 CLEAR_MARGIN = 0.04
 """clear_table: the demonstrator's rod passes this far (m) from an object's edge on its way behind it."""
+PUSH_PAUSE_S = (0.1, 0.3)
+"""push_trivet: the demonstrator's pause at each waypoint (s)."""
 CLEAR_PAUSE_S = (0.3, 0.45)
 """clear_table: the demonstrator's pause at each waypoint (s): long enough for a gripper that follows its path
 through a low-pass filter to reach the push's end before turning (shorter pauses cut the corner, leaving the
@@ -150,7 +152,7 @@ def _at(xy, h: float) -> np.ndarray:
     return np.array([xy[0], xy[1], TABLE.top_z + h])
 
 
-def _segments(keys: list, points: list[np.ndarray], t: float, rng, speed, pause=(0.1, 0.3)) -> float:
+def _segments(keys: list, points: list[np.ndarray], t: float, rng, speed, pause) -> float:
     """Append moves through ``points`` to ``keys`` from frame ``t`` at ``speed`` (m/s); returns the end frame."""
     for q in points:
         last = keys[-1][1]
@@ -196,8 +198,7 @@ def sample_layout(task: str, seed: int, num_frames: int, camera: CameraCalibrati
     dest = None
     clip_objs = clip.state(0).objects
     speed = float(rng.uniform(0.22, 0.30)) * float(demo_speed)
-    pause = tuple(v / float(demo_speed) for v in (0.1, 0.3))
-    clear_pause = tuple(v / float(demo_speed) for v in CLEAR_PAUSE_S)
+    pause = tuple(v / float(demo_speed) for v in (PUSH_PAUSE_S if task == "push_trivet" else CLEAR_PAUSE_S))
     if task == "push_trivet":
         rgb = next((o.rgb for o in clip_objs if o.kind == "trivet"), (160, 120, 80))
         r = float(rng.uniform(0.085, 0.10))
@@ -255,7 +256,7 @@ def sample_layout(task: str, seed: int, num_frames: int, camera: CameraCalibrati
                         _at((x - m - 0.04, sign * SIDE_Y), DEMO_HEIGHT)]
             if pts:
                 t0 = start if arm == "right" else start + float(rng.uniform(0, 0.3)) * FPS
-                ends.append(_segments(demo_keys[arm], pts + [rest[arm]], t0, rng, speed, clear_pause))
+                ends.append(_segments(demo_keys[arm], pts + [rest[arm]], t0, rng, speed, pause))
                 demo_keys[arm] = _fit(demo_keys[arm], t0, budget - (t0 - start))
         end = min(max(ends), start + budget)
     demo = {arm: DemoPath(k) for arm, k in demo_keys.items()}
@@ -368,7 +369,7 @@ class TaskScene:
             d0 = float(np.linalg.norm(self.initial_xy[o.body] - lay.dest))
             pos, _ = self.object_pose(o)
             d1 = float(np.linalg.norm(pos[:2] - lay.dest))
-            on_table = pos[2] > TABLE.top_z - 0.05
+            on_table = _on_table(pos)
             progress = (d0 - d1) if on_table else 0.0
             return {"success": float(on_table and progress >= PUSH_SUCCESS_FRACTION * d0),
                     "trivet_progress_cm": 100.0 * progress}
@@ -383,7 +384,7 @@ class TaskScene:
         out = []
         for o in self.layout.objects:
             pos, _ = self.object_pose(o)
-            on_table = bool(pos[2] > TABLE.top_z - 0.05)  # knocked off the table: not cleared
+            on_table = _on_table(pos)  # knocked off the table: not cleared
             row = {"kind": o.kind, "footprint_m": round(float(o.footprint), 3),
                    "start_xy": [round(float(v), 3) for v in self.initial_xy[o.body]],
                    "end_xy": [round(float(v), 3) for v in pos[:2]], "on_table": on_table}
@@ -410,6 +411,11 @@ class TaskScene:
             except p.error:  # pragma: no cover - already gone
                 pass
         self.bodies = []
+
+
+def _on_table(pos: np.ndarray) -> bool:
+    """Whether an object at ``pos`` (3,) is still on the table (not fallen below its top)."""
+    return bool(pos[2] > TABLE.top_z - 0.05)
 
 
 def _down_quat() -> np.ndarray:
