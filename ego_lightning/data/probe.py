@@ -181,7 +181,7 @@ def partner_summary(hands: np.ndarray, t0: int, t: int) -> np.ndarray:
     tm = (t0 + t + 1) // 2  # the window's newer half starts here
     now, old, mid = at(t), at(t0), at(tm)
     if now is None:
-        return np.zeros(3 + 8 + 2 * len(PARTNER_VY) + len(PARTNER_Y) * (1 + 2 * len(PARTNER_VY)))
+        return np.zeros(3 + 8 + 2 * len(PARTNER_VY) + len(PARTNER_Y) * (3 + 2 * len(PARTNER_VY)))
 
     def speed(a: np.ndarray | None, ta: int) -> np.ndarray:
         return (now - a) / (t - ta) if (a is not None and t > ta) else np.zeros(4)
@@ -189,7 +189,8 @@ def partner_summary(hands: np.ndarray, t0: int, t: int) -> np.ndarray:
     vel, late = speed(old, t0), speed(mid, tm)
     ry, rv, rl = _rbf(now[1], PARTNER_Y, 40.0), _rbf(vel[1], PARTNER_VY, 1.5), _rbf(late[1], PARTNER_VY, 1.5)
     return np.concatenate([[1.0, now[0] / 100, now[1] / 100], vel / 10, late / 10, ry, rv, rl,
-                           np.outer(ry, rv).ravel(), np.outer(ry, rl).ravel()])
+                           np.outer(ry, rv).ravel(), np.outer(ry, rl).ravel(),
+                           np.outer(ry, [vel[0] / 10, late[0] / 10]).ravel()])
 
 
 def target_rows(objects: list[dict[int, tuple]], t0: int, t: int, here: np.ndarray, when: np.ndarray) -> np.ndarray:

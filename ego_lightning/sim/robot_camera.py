@@ -33,13 +33,14 @@ from ego_lightning.world.episode import MY_ARM_ORIGIN, arm_angle
 from ego_lightning.world.geometry import depth_scale
 from ego_lightning.world.tasks import partner_hands
 
-ROBOT_CAMERA_VERSION = "robot-camera-2"
+ROBOT_CAMERA_VERSION = "robot-camera-3"
 """Bump whenever the robot camera's pictures or boxes change (this module, the head camera's pose, the episodes'
 layouts): it keys the labelled robot-camera frames (``data.synthetic`` kind ``robot_frames``) and so the hand
 networks trained with them. 2: the partner's clip as long as a training clip, the clearing done outer object first
 with pauses, clear_table episodes 450 frames; grippers drawn pointing up the picture, the camera 55° down, the
 grippers resting nearer, the partner's hands with the partner's body (1 drew the grippers as a partner's hands and
-the workspace too low)."""
+the workspace too low). 3: the partner steps along the table as in the clips (world 2.2), the stand spot at the
+trivet's destination."""
 
 HAND_NAMES = {"left": "my_left", "right": "my_right"}
 HAND_LENGTH = 0.27
@@ -66,7 +67,10 @@ def scene_state(scene: TaskScene, t: int, size: tuple[int, int]) -> SceneState:
         objects.append(SceneObject(kind=o.kind, x=float(x), y=float(y), size=float(size_units), angle=-float(yaw),
                                    rgb=tuple(int(v) for v in o.rgb),
                                    height=0.06 if o.kind == "box" else 0.0))
-    partner = replace(clip_state.partner, x=lay.partner_x, item_dx=0.0, item_dy=0.0)
+    # The clip's partner, moved so that where they stand in the end is above the trivet's destination; a side step
+    # (world 2.2) keeps its length.
+    x = lay.partner_x + clip_state.partner.x - float(lay.clip.info["partner_x"])
+    partner = replace(clip_state.partner, x=float(x), item_dx=0.0, item_dy=0.0)
     hands = {name: None for name in ("my_left", "my_right")}
     mine = clip_state.hands.get("your_left") or clip_state.hands.get("my_left")
     if mine is not None:

@@ -27,14 +27,16 @@ EGOHANDS_VERSION: str = "world-1"
 """Bump whenever the EgoHands-like videos' bytes change (pictures or labels; :func:`make_egohands_video`, or the
 renderer it shares): it keys the cached EgoHands-like set, and so the hand networks trained on it."""
 
-CLIPS_VERSION: str = "world-2.1"
+CLIPS_VERSION: str = "world-2.2"
 """Version 2 (SPEC §3): the partner's walk varies (direct, hesitant, turning back, passing by) and heads for where
 they will stand; my hands go when a coming partner passes the go point, and keep one pace in seconds. 2.1:
 stops and turns come before the go point (no reach given up half way, no waiting with a
 hand on the object), no walk along the table's edge after arriving (the trivet goes where the partner headed), the
-cleared objects go to a fixed place beside them, my hands rest in a narrower band. Bump whenever the interaction
-clips' bytes change (pictures or boxes; :func:`make_interaction_clip`, or the renderer it shares): it keys the
-cached interaction videos."""
+cleared objects go to a fixed place beside them, my hands rest in a narrower band. 2.2: in push_trivet the partner,
+at the table, steps along it (p 0.8) as my hand sets off, and the trivet goes where they then stand: the step starts
+after the go point, so it is seen before the push, and only the recent frames tell which way it goes. Bump whenever
+the interaction clips' bytes change (pictures or boxes; :func:`make_interaction_clip`, or the renderer it shares):
+it keys the cached interaction videos."""
 
 GENERATOR_VERSION: str = (
     EGOHANDS_VERSION if EGOHANDS_VERSION == CLIPS_VERSION else f"{EGOHANDS_VERSION}+{CLIPS_VERSION}"

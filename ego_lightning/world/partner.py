@@ -8,6 +8,9 @@ eased by minimum jerk, so the partner slows to a stop at every keyframe. One of 
 * ``return``: part of the way, then a turn back towards the door, then a second approach to the table;
 * ``pass_by``: part of the way, then away out of view: the partner never arrives.
 
+In ``push_trivet`` (``side_step``), a partner at the table may then step along it to another spot, while my hand
+goes for the trivet: the push goes where they will stand, which one frame of a stepping partner does not tell.
+
 Stops and turns come before :data:`GO_PROGRESS`, and my hands go for the task when a partner coming to the table
 passes it (:meth:`PartnerWalk.go_frame`): a partner slowing to a stop, or turning away, at the same place and size
 as one walking on, is told apart only by how they moved over the last frames, so what my hands do next follows the
@@ -38,6 +41,14 @@ ACTION_SECONDS = 3.2
 """The partner's entry is drawn so that this much time is left after the walk where the clip allows."""
 ACTION_ROOM = 0.42
 """At least this fraction of the clip is left after the partner's arrival (shorter walks are not stretched)."""
+SIDE_STEP_P = 0.8
+"""With ``side_step``: the chance that the partner, once at the table, steps along it to another spot (where they
+want the trivet); my push goes to where they will stand, so while they step only their motion tells where."""
+SIDE_STEP = (0.12, 0.22)
+"""The side step's length (fraction of the image width), to the left or the right."""
+SIDE_STEP_AFTER_GO_S = (0.5, 0.8)
+"""When the step starts, after the go point (s): as my hand sets off (my reaction is 0.5 s)."""
+SIDE_STEP_S = (1.0, 1.5)
 
 
 class PartnerWalk:
@@ -46,10 +57,12 @@ class PartnerWalk:
     ``kind``: one of :data:`APPROACHES`; ``enter``: the frame the walk starts; ``arrival``: the frame they reach
     the table (None for ``pass_by``); ``final_x``: where they reach the table and stay (for ``pass_by``, where
     they would have), the point they head for from the door; ``arrives``: True forces an
-    approach that ends at the table (the robot's episodes).
+    approach that ends at the table (the robot's episodes); ``side_step``: once at the table, the partner may step
+    along it (:data:`SIDE_STEP_P`) to ``stand_x``, where they then stay (``stand_x`` is ``final_x`` otherwise).
     """
 
-    def __init__(self, rng: np.random.Generator, n: int, fps: float, arrives: bool | None = None) -> None:
+    def __init__(self, rng: np.random.Generator, n: int, fps: float, arrives: bool | None = None,
+                 side_step: bool = False) -> None:
         p = np.array(APPROACH_P)
         if arrives:
             p[APPROACHES.index("pass_by")] = 0.0
@@ -87,8 +100,24 @@ class PartnerWalk:
             t += max(d, 1.0)
             times.append(t)
             values.append([pg, x])
-        self._times, self._progress = list(times), [v[0] for v in values]
         self.arrival = None if self.kind == "pass_by" else t
+        self._times, self._progress = list(times), [v[0] for v in values]
+        self.stand_x = self.final_x
+        go = self.go_frame()
+        if side_step and go is not None and float(rng.random()) < SIDE_STEP_P:
+            # The step starts as my hand reaches (the go point plus my reaction and a little): the push's
+            # destination is decided, and seen, while my hand is on its way to the trivet.
+            step = float(rng.choice([-1.0, 1.0]) * rng.uniform(*SIDE_STEP))
+            if not 0.28 <= self.final_x + step <= 0.72:
+                step = -step  # towards the middle: the partner stays in view
+            self.stand_x = self.final_x + step
+            t = max(t, go + sec(*SIDE_STEP_AFTER_GO_S))
+            times.append(t)
+            values.append([1.0, self.final_x])
+            t += sec(*SIDE_STEP_S)
+            times.append(t)
+            values.append([1.0, self.stand_x])
+            self._times, self._progress = list(times), [v[0] for v in values]
         self.path = Path(times, values)
 
     def go_frame(self) -> float | None:

@@ -79,9 +79,10 @@ class _InteractionClip:
         far = look.far_y
         depth = lambda f: far + f * (1.0 - far)
         # --- the partner's walk: enters at `enter`, arrives (the cue) at `arrival`, or passes by
-        self.walk = PartnerWalk(rng_for(seed, "walk", task), n, fps, arrives=arrives)
+        self.walk = PartnerWalk(rng_for(seed, "walk", task), n, fps, arrives=arrives,
+                                side_step=task == "push_trivet")
         self.enter = self.walk.enter
-        self.partner_x = self.walk.final_x
+        self.partner_x = self.walk.stand_x  # where they stand in the end (the trivet's destination)
         carry = "box" if task == "clear_table" else "pan"
         item_rgb = tuple(int(v) for v in (rng.uniform([160, 115, 70], [195, 150, 100]) if carry == "box"
                                           else rng.uniform([70, 70, 75], [110, 100, 100])))
