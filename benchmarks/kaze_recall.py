@@ -21,7 +21,7 @@ import torch
 from ego_lightning.data.formats.videos import InteractionVideos, read_objects
 from ego_lightning.models.kaze import KazeObjectFinder
 
-DEFAULT_ROOT = "data/synthetic/videos-world-2.1-f2-default-seed0-5a3373bf/videos"
+DEFAULT_ROOT = "data/synthetic/videos-world-2.2-f2-default-seed0-5a3373bf/videos"
 
 
 def frames_of(videos: InteractionVideos, clip_ids, every: int):

@@ -84,6 +84,32 @@ def test_demo_speed_changes_the_demonstrators_timing_only():
         sample_layout("push_trivet", 1003, 300, cam, demo_speed=0.0)
 
 
+def test_hold_future_keeps_a_prediction_as_the_goal_until_the_step_it_was_made_for(robot):
+    """``sim.hold_future``: one prediction at step 5 (for 5+Δ) drives the control on steps 5…5+Δ-1 and then stops;
+    without it, only on step 5 (the command then stays where the low-pass has it)."""
+    from ego_lightning.sim.policies import IKControl
+
+    class Once:
+        name, needs_frames = "once", False
+
+        def reset(self, scene):
+            self.scene = scene
+
+        def predict(self, obs):
+            return {"right": self.scene.demo_px(40)["right"]} if obs.t == 5 else {}
+
+    class Counting(IKControl):
+        def act(self, arm, z_t, y_t, y_future, t=None):
+            self.steps.append(t)
+            return super().act(arm, z_t, y_t, y_future, t)
+
+    for hold, expected in ((True, list(range(5, 35))), (False, [5])):
+        control = Counting()
+        control.steps = []
+        run_episode(robot, "push_trivet", 1000, Once(), control, num_frames=60, delta=30, hold_future=hold)
+        assert control.steps == expected, hold
+
+
 def test_robot_camera_draws_grippers_as_my_hands(robot):
     cam = baxter_head_camera()
     lay = sample_layout("clear_table", 2, 120, cam, (256, 144))
@@ -110,7 +136,7 @@ def test_robot_camera_sees_its_grippers_as_the_clips_show_my_hands(robot):
     """Along the demonstrator's push and clearing, the drawn grippers point up the picture, as every my_* hand of the
     interaction clips does (a forearm from below), and the workspace falls where the clips have it: the grippers at
     rest in the clips' resting band, the trivet and the objects in the clips' table band; the partner's hands go with
-    the partner's body."""
+    the partner's body, and the partner ends where the trivet goes."""
     from ego_lightning.sim.scene import _REST_POSTURE, _down_quat
     from ego_lightning.world import make_interaction_clip
 
@@ -130,7 +156,9 @@ def test_robot_camera_sees_its_grippers_as_the_clips_show_my_hands(robot):
             for name in ("your_left", "your_right"):
                 hand = state.hands.get(name)
                 if hand is not None:
-                    assert abs(hand.x - lay.partner_x) < 0.2, (task, name, hand.x, lay.partner_x)
+                    assert abs(hand.x - state.partner.x) < 0.2, (task, name, hand.x, state.partner.x)
+            # the partner ends where the trivet goes (world 2.2: after a step along the table in push_trivet)
+            assert abs(render_robot_frame(scene, 239, size)[1].partner.x - lay.partner_x) < 1e-3, task
             # the demonstrator's whole path: fingers up the picture, within the angles the clips' my_* hands take
             clip = make_interaction_clip(1001, task, 240, size, arrives=True)
             clip_angles = [abs(np.degrees(clip.state(t).hands[n].angle)) for t in range(0, 240, 10)

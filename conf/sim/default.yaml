@@ -19,3 +19,4 @@ demo_speed: 1.0             # the scripted demonstrator's pace (the oracle's pat
 # turns a predicted box into a gripper target (nothing of the scene is read); `rollout diagnose=true` reports it
 # ("Drawn gripper box centre minus palm"): these are its means over oracle + IK episodes of both tasks.
 box_offset_px: {left: [18.0, -18.0], right: [-17.0, -21.0]}
+hold_future: false          # true: an arm with no prediction keeps its last one as the goal until the step it was made for

@@ -54,13 +54,16 @@ class EpisodeResult:
 def run_episode(robot: Baxter, task: str, seed: int, perception, control, *, num_frames: int | None = None,
                 image_size: tuple[int, int] = (256, 144), camera: CameraCalibration | None = None,
                 delta: int = 30, alpha: float = 0.1, record: bool = False,
-                perception_every: int = 1, timings: dict | None = None, demo_speed: float = 1.0) -> EpisodeResult:
+                perception_every: int = 1, timings: dict | None = None, demo_speed: float = 1.0,
+                hold_future: bool = False) -> EpisodeResult:
     """Run one seeded episode of ``task`` on a loaded ``robot`` (its table on; reused across episodes).
 
     ``perception_every`` = n runs the perception on every n-th control step and keeps its last prediction in
     between (the paper's system predicted at ~10 Hz: ~100 ms per frame); control and physics run every step.
     ``demo_speed``: the scripted demonstrator's pace (:func:`~ego_lightning.sim.scene.sample_layout`; the oracle's
-    path and the path error's reference). ``timings``: a dict that receives the seconds spent per phase over the
+    path and the path error's reference). ``hold_future``: an arm the perception gives nothing for keeps its last
+    prediction as the goal until the step it was made for (made at t, for t+Δ), instead of holding the command where
+    the low-pass has it. ``timings``: a dict that receives the seconds spent per phase over the
     episode, added to what it holds (``render`` (the robot-camera frame), ``perception``, ``control``, ``physics``
     (stepping, joint and gripper read-out, path error)). Recorded frames carry the perception's predicted ``my_*``
     boxes where it lists them (``perception.shown``)."""
@@ -87,6 +90,7 @@ def run_episode(robot: Baxter, task: str, seed: int, perception, control, *, num
         frames = []
         errors = []
         future: dict = {}
+        made: dict = {}  # arm -> the step its prediction in ``future`` was made
         clock = time.perf_counter
         spent = {"render": 0.0, "perception": 0.0, "control": 0.0, "physics": 0.0}
         t0 = clock()
@@ -104,7 +108,13 @@ def run_episode(robot: Baxter, task: str, seed: int, perception, control, *, num
             obs = Observation(t, frame if perception.needs_frames else None, grip, joints, scene, state)
             c2 = clock()
             if perceive:
-                future = perception.predict(obs)
+                new = perception.predict(obs)
+                if hold_future:  # a prediction for t+Δ stays the goal until t+Δ or a newer one
+                    future = {a: y for a, y in future.items() if a not in new and t < made[a] + delta}
+                    future.update(new)
+                    made.update({a: t for a in new})
+                else:
+                    future = new
             c3 = clock()
             if record and perceive and getattr(perception, "shown", None):
                 frames[-1] = _draw_targets(frames[-1], perception.shown)

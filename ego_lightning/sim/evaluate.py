@@ -50,7 +50,8 @@ class EpisodeSettings:
     pace, 1 the default (:func:`~ego_lightning.sim.scene.sample_layout`: the oracle's path and the path error's
     reference; the labelled robot-camera frames always use 1); ``future_threshold``: perception ``ours`` /
     ``no_motion`` / ``ssd_future``, the score a predicted ``my_*`` box needs to be a target (None: the checkpoint's
-    own validation threshold)."""
+    own validation threshold); ``hold_future``: a prediction stays the goal until the step it was made for when
+    the next ones give nothing (:func:`~ego_lightning.sim.episode.run_episode`)."""
 
     image_size: tuple[int, int] = (256, 144)
     delta: int = 30
@@ -63,6 +64,7 @@ class EpisodeSettings:
     box_offset_px: Mapping[str, Sequence[float]] = field(default_factory=dict)
     demo_speed: float = 1.0
     future_threshold: float | None = None
+    hold_future: bool = False
 
     def __post_init__(self) -> None:
         set_ = object.__setattr__  # frozen: normalise the types once, here
@@ -83,6 +85,7 @@ class EpisodeSettings:
         offsets = {str(k): tuple(float(x) for x in v) for k, v in dict(self.box_offset_px or {}).items()}
         set_(self, "box_offset_px", offsets)
         set_(self, "demo_speed", float(self.demo_speed))
+        set_(self, "hold_future", bool(self.hold_future))
         if self.future_threshold is not None:
             set_(self, "future_threshold", float(self.future_threshold))
         if not self.demo_speed > 0:
@@ -113,7 +116,7 @@ class EpisodeSettings:
                 "perception_every": self.perception_every,
                 "ik_plane_height": self.ik_plane_height, "frames": dict(self.frames),
                 "box_offset_px": {k: list(v) for k, v in self.box_offset_px.items()}, "demo_speed": self.demo_speed,
-                "future_threshold": self.future_threshold}
+                "future_threshold": self.future_threshold, "hold_future": self.hold_future}
 
 
 def make_combination(perception: str, control: str, settings: EpisodeSettings | Mapping | None = None, *,
@@ -159,7 +162,7 @@ def evaluate(perception, control, tasks: Sequence[str], episodes: int, seed: int
                 r = run_episode(robot, task, int(seed) + i, perception, control, num_frames=s.frames.get(task),
                                 image_size=s.image_size, camera=camera, delta=s.delta, alpha=s.alpha,
                                 record=i < int(record_videos), perception_every=s.perception_every,
-                                demo_speed=s.demo_speed)
+                                demo_speed=s.demo_speed, hold_future=s.hold_future)
                 results.append(r)
                 log.info("%s %s+%s seed %d: %s", task, getattr(perception, "name", "?"), getattr(control, "name", "?"),
                          r.seed, {k: round(v, 3) for k, v in r.record().items() if isinstance(v, float)})
