@@ -201,8 +201,8 @@ def resolve_hand_net(cfg: DictConfig, experiment: str = "hand_net", overrides: S
     checkpoint is read once."""
     given = cfg.get("hand_net_ckpt")
     t0 = time.perf_counter()
-    if given:
-        path = Path(str(given)).expanduser().resolve()
+    if given:  # a .ckpt file, or a run directory of `ego_lightning.train` (its tested checkpoint)
+        path = checkpoints.in_run(Path(str(given))).resolve()
         ckpt = checkpoints.read(path, expect_stage="hand_net")
         run_dir = path.parent.parent if path.parent.name == "checkpoints" else path.parent
         info = {"source": "hand_net_ckpt", "ckpt": str(path), "run_dir": str(run_dir)}
@@ -216,12 +216,13 @@ def resolve_hand_net(cfg: DictConfig, experiment: str = "hand_net", overrides: S
 
 def resolve_stage_ckpt(cfg: DictConfig, given: str | None, experiment: str, overrides: Sequence[str] = (),
                        expect_stage: str | None = None) -> dict:
-    """A checkpoint of an upstream stage: ``given`` if set, else the store's run of ``experiment`` at this run's
+    """A checkpoint of an upstream stage: ``given`` if set (a ``.ckpt`` file or a run directory,
+    :func:`ego_lightning.checkpoints.in_run`), else the store's run of ``experiment`` at this run's
     scale and seeds (trained first if missing, its own upstream too). Returns ``{"ckpt" (its path), "checkpoint"
     (the loaded dict, read once here and checked to be of ``expect_stage``), "info", "key", "seconds"}``."""
     t0 = time.perf_counter()
-    if given:
-        path = Path(str(given)).expanduser().resolve()
+    if given:  # a .ckpt file, or a run directory of `ego_lightning.train` (its tested checkpoint)
+        path = checkpoints.in_run(Path(str(given))).resolve()
         ckpt = checkpoints.read(path, expect_stage=expect_stage)
         key = "weights:" + state_digest(ckpt.get("state_dict") or {})[:16]
         return {"ckpt": str(path), "checkpoint": ckpt, "info": {"source": "given", "ckpt": str(path)}, "key": key,

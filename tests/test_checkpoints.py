@@ -124,3 +124,16 @@ def test_resuming_on_another_hand_network_is_refused(tiny_pipeline):
     other = HandNet.from_config(**same.config)  # random weights
     with pytest.raises(UserError, match="trained on another hand network"):
         pipeline._check_resume(cfg, other)
+
+
+def test_an_upstream_checkpoint_may_be_given_as_its_run_directory(tiny_pipeline):
+    """``perception_ckpt=`` / ``hand_net_ckpt=`` (``pipeline.resolve_stage_ckpt``) take a run directory as `predict`
+    does: its tested checkpoint, the same one as the file."""
+    from pathlib import Path
+
+    from ego_lightning.pipeline import resolve_stage_ckpt
+
+    assert Path(tiny_pipeline.run).is_dir()
+    as_dir = resolve_stage_ckpt(None, str(tiny_pipeline.run), "k10", expect_stage="regressor")
+    as_file = resolve_stage_ckpt(None, tiny_pipeline.regressor_ckpt, "k10", expect_stage="regressor")
+    assert as_dir["ckpt"] == as_file["ckpt"] and as_dir["key"] == as_file["key"]
