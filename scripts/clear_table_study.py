@@ -17,6 +17,7 @@ gone, so the study cannot silently run the unchanged plan. A study, not a settin
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
 import numpy as np
 
@@ -39,7 +40,7 @@ def _replace(code: str, old: str, new: str, what: str) -> str:
 
 def patched_layout(args):
     """``sample_layout`` with the clearing plan rewritten as ``args`` say."""
-    code = open(scene_mod.__file__).read()
+    code = Path(scene_mod.__file__).read_text()
     far, ahead = args.far, args.ahead
     end_y = f"sign * SIDE_Y - sign * m + sign * {far}"
     retreat_y = end_y if args.retreat == "back" else "sign * SIDE_Y"

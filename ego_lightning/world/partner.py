@@ -49,6 +49,7 @@ SIDE_STEP = (0.12, 0.22)
 SIDE_STEP_AFTER_GO_S = (0.5, 0.8)
 """When the step starts, after the go point (s): as my hand sets off (my reaction is 0.5 s)."""
 SIDE_STEP_S = (1.0, 1.5)
+"""How long the step takes (s)."""
 
 
 class PartnerWalk:
