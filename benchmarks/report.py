@@ -174,10 +174,12 @@ def networks(pred, reps: int, gemm: dict, warmup: int = 2) -> dict:
     return out
 
 
-def onnx_networks(folder: Path, eager: dict, reps: int, threads: int) -> dict:
-    """ONNX Runtime's g and r+h (and h's top boxes in numpy) on the export of the same networks, with the FLOPs
-    counted on the eager ones."""
-    from ego_lightning.deploy.runtime import OnnxFutureHandPredictor
+def onnx_networks(folder: Path, eager: dict, reps: int, threads: int, pred=None) -> dict:
+    """ONNX Runtime's g, r+h and h's head (and h's top boxes in numpy) on the export of the same networks, with the
+    FLOPs counted on the eager ones; with ``pred`` (the exported predictor) also r alone, exported here the way the
+    export writes its graphs (the deployed chain runs r and h as one graph, ``rh.onnx``)."""
+    from ego_lightning.deploy.runtime import OnnxFutureHandPredictor, session
+    from ego_lightning.export import _export
 
     p = OnnxFutureHandPredictor(folder, threads=threads)
     w, h = p.image_size
@@ -185,9 +187,16 @@ def onnx_networks(folder: Path, eager: dict, reps: int, threads: int) -> dict:
     f = p.features(frame)
     window = np.ascontiguousarray(np.repeat(f[:, None], p.k, axis=1))
     head = p.head_of_window(window)
+    parts = [("g", lambda: p.features(frame), eager["g"]["gflop"]),
+             ("rh", lambda: p.head_of_window(window), eager["r"]["gflop"] + eager["h_head"]["gflop"]),
+             ("h_head", lambda: p.head_of_features(f), eager["h_head"]["gflop"])]
+    if pred is not None:
+        flat = torch.from_numpy(window).flatten(1, 2)
+        _export(pred.regressor.eval(), flat, folder / "r_alone.onnx", "window", ["features"], 17)
+        r_sess, r_in = session(folder / "r_alone.onnx", threads), {"window": flat.numpy()}
+        parts.insert(1, ("r", lambda: r_sess.run(None, r_in), eager["r"]["gflop"]))
     out = {}
-    for name, fn, gflop in (("g", lambda: p.features(frame), eager["g"]["gflop"]),
-                            ("rh", lambda: p.head_of_window(window), eager["r"]["gflop"] + eager["h_head"]["gflop"])):
+    for name, fn, gflop in parts:
         ms = median_ms(fn, reps)
         out[name] = {"ms": ms, "gflop": gflop, "gflops": gflop / (ms / 1000)}
     out["top_per_class"] = {"ms": median_ms(lambda: p.top(head), reps), "how": "numpy: softmax, argmax, 4 decodes"}
@@ -449,6 +458,7 @@ def main(argv=None) -> dict:
         for k in (1, 5, 10):
             pred = build_predictor("cpu", a.scale, k)[0]
             if k == 10:
+                onnx_pred = pred
                 rep["networks"]["cpu K=10"] = networks(pred, a.reps, rep["sgemm"])
                 rep["ring_buffer"] = ring_buffer(pred, a.reps)
             video = tmp / f"clip_{pred.image_size[0]}.mp4"
@@ -466,8 +476,8 @@ def main(argv=None) -> dict:
             rep["networks"]["paper K=10"] = networks(pred, a.paper_frames, rep["sgemm"], warmup=1)
             lap("paper_k10")
         net = rep["networks"]["cpu K=10"]
-        net["onnx"] = onnx_networks(tmp / "onnx_k10", net, a.reps, a.threads)
-        for part in ("g", "rh"):
+        net["onnx"] = onnx_networks(tmp / "onnx_k10", net, a.reps, a.threads, pred=onnx_pred)
+        for part in ("g", "r", "rh", "h_head"):
             net["onnx"][part]["share_of_sgemm"] = net["onnx"][part]["gflops"] / rep["sgemm"]["gflops"]
         rep["simulator"] = simulator(a.scale, a.sim_steps, tmp / "onnx_k10")
         lap("simulator")

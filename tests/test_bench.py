@@ -35,6 +35,10 @@ def test_the_bench_report_writes_every_figure_with_how_it_was_measured(tmp_path)
         assert n["gflop"] > 0 and n["gflops"] > 0
         # the matmul ceiling times the same arithmetic as FlopCounterMode counts, as one GEMM per conv
         assert n["matmul_ceiling"]["gflop"] == pytest.approx(n["gflop"], rel=0.01) and n["matmul_ceiling"]["ms"] > 0
+    onnx = rep["networks"]["cpu K=10"]["onnx"]
+    for part in ("g", "r", "rh", "h_head"):  # ONNX Runtime's parts, r alone among them, each against the sgemm
+        assert onnx[part]["ms"] > 0 and onnx[part]["share_of_sgemm"] > 0
+    assert onnx["r"]["gflop"] == pytest.approx(rep["networks"]["cpu K=10"]["r"]["gflop"])
     assert {"hand_net", "regressor_k1", "regressor_k5", "regressor_k10", "manipulation"} <= set(rep["training"])
     assert rep["simulator"]["closed_loop_steps_per_s"] > 0 and rep["simulator"]["closed_loop_onnx_steps_per_s"] > 0
     assert rep["world"]["frames_per_s"] > 0
