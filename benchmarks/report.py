@@ -8,13 +8,17 @@ post-processing, which with random weights sees many boxes above its 0.01 score 
 
 Sections (each figure records how it was measured):
 - ``machine``: CPU model, cores, torch / onnxruntime versions, the thread count used;
-- ``sgemm``: float32 2048² matmul GFLOP/s, in this process, at the same threads;
+- ``sgemm``: float32 2048² matmul GFLOP/s, in this process, at the same threads (``torch.matmul``, i.e. MKL), and
+  the same 2048³ GEMM run by oneDNN, the library torch's CPU convolutions use, as a 1×1 convolution
+  (``onednn_gflops``): on a CPU where MKL does not take its fastest path (AMD's, whose AVX-512 it does not use),
+  convolutions beat the first, so each share is given against both;
 - ``networks``: batch-1 latency and FLOPs (``torch.utils.flop_counter.FlopCounterMode``) of g, r and h's head,
-  achieved GFLOP/s and its share of the sgemm rate; h's post-processing (decode, NMS) and the top-box path;
+  achieved GFLOP/s and its share of both GEMM rates; h's post-processing (decode, NMS) and the top-box path;
 - ``streaming``: ``ego_lightning.predict``'s loop on an mp4 of the synthetic world (decode, resize, g, r, h,
   drawing and writing), per-frame latency p50/p95 and frames/s, ``cpu`` preset at K = 1, 5, 10 with eager
   PyTorch and ONNX Runtime (the same threads), the ``paper`` preset at K = 10 (eager);
-- ``ring_buffer``: one g pass per frame against recomputing the K encodings, at K = 10;
+- ``ring_buffer``: one g pass per frame against recomputing the K encodings, at K = 10; ``k_latency``: the
+  networks' step of K = 1, 5, 10 timed in turn on the same frames, each K against K = 1;
 - ``training``: samples/s of each stage's optimisation step (hand network, r at each K, the manipulation MLP);
 - ``world``: generator frames/s at the scale's size; ``simulator``: physics steps/s alone and closed-loop
   control steps/s (robot-camera rendering, the cpu perception at K = 10 every step, m).
@@ -73,11 +77,17 @@ def machine(threads: int) -> dict:
             "python": platform.python_version(), "threads": threads}
 
 
+@torch.no_grad()
 def sgemm(reps: int, n: int = 2048) -> dict:
     a, b = torch.rand(n, n), torch.rand(n, n)
     ms = median_ms(lambda: a @ b, reps, warmup=3)
+    # the same GEMM through oneDNN: a 1x1 convolution of n channels to n over n pixels is [n, n] @ [n, n]
+    x, w = torch.rand(1, n, n, 1), torch.rand(n, n, 1, 1)
+    ms_dnn = median_ms(lambda: torch.nn.functional.conv2d(x, w), reps, warmup=3)
     return {"n": n, "ms": ms, "gflops": 2 * n ** 3 / (ms / 1000) / 1e9,
-            "how": f"float32 {n}x{n} @ {n}x{n}, median of {reps} after 3 warm-ups"}
+            "onednn_ms": ms_dnn, "onednn_gflops": 2 * n ** 3 / (ms_dnn / 1000) / 1e9,
+            "how": f"float32 {n}x{n} @ {n}x{n}, median of {reps} after 3 warm-ups: torch.matmul (MKL), and "
+                   f"oneDNN as a 1x1 convolution of {n} channels over {n} pixels"}
 
 
 def build_predictor(preset: str, scale: str, k: int, image_size=None):
@@ -100,6 +110,33 @@ def build_predictor(preset: str, scale: str, k: int, image_size=None):
     net = HandNet.from_config(hm["backbone"], hm["autoencoder"], hm["detector"], size).eval()
     reg = build_regressor(net.feature_shape()[0], k, OmegaConf.to_container(rcfg.model.regressor, resolve=True))
     return FutureHandPredictor(net, reg, k, delta=30, score_threshold=0.5).eval(), hcfg, rcfg
+
+
+@torch.inference_mode()
+def k_latency(preds: dict, reps: int) -> dict:
+    """The networks' step (g on the newest frame into the ring buffer, r, h's top box per class; BatchNorm folded,
+    as ``predict`` runs them) of each K's predictor, called in turn on the same frames, so a slow spell of the
+    machine falls on every K alike: medians and each K's ratio to K=1 (the streaming rows run one K after another
+    and move by ±30 % between runs on a shared VM)."""
+    folded = {k: copy.deepcopy(p).fold_batch_norm().eval() for k, p in preds.items()}
+    w, h = next(iter(folded.values())).image_size
+    frames = [(np.random.default_rng(i).random((h, w, 3)) * 255).astype(np.uint8) for i in range(8)]
+    for p in folded.values():
+        p.reset()
+        for f in frames + frames:  # past the warm-up of the largest K
+            p.step_top(f)
+    ms: dict = {k: [] for k in folded}
+    for i in range(reps):
+        for k, p in folded.items():
+            t = time.perf_counter()
+            p.step_top(frames[i % len(frames)])
+            ms[k].append(1000.0 * (time.perf_counter() - t))
+    med = {k: statistics.median(v) for k, v in ms.items()}
+    base = med[min(med)]
+    return {"p50_ms": {f"K={k}": v for k, v in med.items()},
+            "ratio_to_k1": {f"K={k}": v / base for k, v in med.items()},
+            "how": f"eager, {torch.get_num_threads()} threads, batch 1, each K's step_top in turn on the same frames, "
+                   f"median of {reps} after the warm-up"}
 
 
 def _flops(fn) -> int:
@@ -161,6 +198,7 @@ def networks(pred, reps: int, gemm: dict, warmup: int = 2) -> dict:
         fl = _flops(fn)
         out[name] = {"ms": ms, "gflop": fl / 1e9, "gflops": fl / 1e9 / (ms / 1000),
                      "share_of_sgemm": fl / 1e9 / (ms / 1000) / gemm["gflops"],
+                     "share_of_onednn_gemm": fl / 1e9 / (ms / 1000) / gemm["onednn_gflops"],
                      "matmul_ceiling": matmul_ceiling(fn, {"r": pred.regressor, "g_folded": folded.hand_net,
                                                            "h_head_folded": folded.hand_net}.get(name, net), reps,
                                                       gemm, warmup)}
@@ -375,7 +413,8 @@ def markdown(rep: dict) -> str:
     lines = ["# Benchmark report", "",
              f"{m['cpu']}, {m['cores']} cores, torch {m['torch']}, onnxruntime {m['onnxruntime']}, "
              f"{m['threads']} threads; scale `{rep['scale']}`; {rep['date']}.", "",
-             f"sgemm: {rep['sgemm']['gflops']:.1f} GFLOP/s ({rep['sgemm']['how']})", "",
+             f"sgemm: {rep['sgemm']['gflops']:.1f} GFLOP/s, oneDNN GEMM {rep['sgemm']['onednn_gflops']:.1f} GFLOP/s "
+             f"({rep['sgemm']['how']})", "",
              "## Streaming prediction (per frame: decode, resize, g, r, h, drawing, writing)", "",
              "| preset | K | backend | threads | p50 ms | p95 ms | frames/s at p50 | networks alone: p50 ms | "
              "p95 ms | frames/s |", "|---|---|---|---|---|---|---|---|---|---|"]
@@ -386,8 +425,8 @@ def markdown(rep: dict) -> str:
     lines += ["", "## Networks (batch 1; eager PyTorch unless marked)", "",
               "The matmul ceiling: each conv of the part as one plain matmul of its im2col shape, at the same threads "
               "(a GEMM-based conv cannot beat it).", "",
-              "| preset | K | part | ms | GFLOP | GFLOP/s | share of sgemm | matmul ceiling: ms | share of sgemm |",
-              "|---|---|---|---|---|---|---|---|---|"]
+              "| preset | K | part | ms | GFLOP | GFLOP/s | share of sgemm | share of oneDNN GEMM | matmul ceiling: ms "
+              "| share of sgemm |", "|---|---|---|---|---|---|---|---|---|---|"]
     for key, n in rep["networks"].items():
         for part in ("g", "g_folded", "r", "h_head", "h_head_folded"):
             if part not in n:
@@ -396,16 +435,20 @@ def markdown(rep: dict) -> str:
             c = p.get("matmul_ceiling") or {}
             ceil = f"{c['ms']:.2f} | {100 * c['share_of_sgemm']:.0f} %" if c else " | "
             lines.append(f"| {key} | | {part} | {p['ms']:.2f} | {p['gflop']:.3f} | {p['gflops']:.1f} | "
-                         f"{100 * p['share_of_sgemm']:.0f} % | {ceil} |")
-        lines.append(f"| {key} | | h post-processing | {n['h_postprocess']['ms']:.2f} | | | | | |")
-        lines.append(f"| {key} | | h top box per class | {n['h_top_per_class']['ms']:.2f} | | | | | |")
+                         f"{100 * p['share_of_sgemm']:.0f} % | {100 * p['share_of_onednn_gemm']:.0f} % | {ceil} |")
+        lines.append(f"| {key} | | h post-processing | {n['h_postprocess']['ms']:.2f} | | | | | | |")
+        lines.append(f"| {key} | | h top box per class | {n['h_top_per_class']['ms']:.2f} | | | | | | |")
         for part, p in (n.get("onnx") or {}).items():
             if isinstance(p, dict) and "gflops" in p:
                 lines.append(f"| {key} | | {part} (ONNX Runtime) | {p['ms']:.2f} | {p['gflop']:.3f} | "
-                             f"{p['gflops']:.1f} | {100 * p['share_of_sgemm']:.0f} % | | |")
+                             f"{p['gflops']:.1f} | {100 * p['share_of_sgemm']:.0f} % | "
+                             f"{100 * p['share_of_onednn_gemm']:.0f} % | | |")
         if n.get("onnx"):
             lines.append(f"| {key} | | h top box per class (numpy) | {n['onnx']['top_per_class']['ms']:.2f} "
-                         "| | | | | |")
+                         "| | | | | | |")
+    kl = rep["k_latency"]
+    lines += ["", "The networks' step of each K in turn on the same frames (eager, folded): " +
+              ", ".join(f"{k} {v:.2f} ms ({kl['ratio_to_k1'][k]:.2f}x K=1)" for k, v in kl["p50_ms"].items()) + "."]
     rb = rep["ring_buffer"]
     lines += ["", f"Ring buffer at K={rb['k']}: {rb['ring_buffer_ms']:.1f} ms a frame against {rb['recompute_ms']:.1f} "
               f"ms recomputing the K encodings ({rb['speedup']:.1f}x).", "", "## Training throughput", "",
@@ -452,11 +495,11 @@ def main(argv=None) -> dict:
 
     rep["sgemm"] = sgemm(max(5, a.reps // 2))
     lap("sgemm")
-    rep["networks"], rep["streaming"] = {}, []
+    rep["networks"], rep["streaming"], preds = {}, [], {}
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         for k in (1, 5, 10):
-            pred = build_predictor("cpu", a.scale, k)[0]
+            pred = preds[k] = build_predictor("cpu", a.scale, k)[0]
             if k == 10:
                 onnx_pred = pred
                 rep["networks"]["cpu K=10"] = networks(pred, a.reps, rep["sgemm"])
@@ -469,6 +512,8 @@ def main(argv=None) -> dict:
             print(f"streaming cpu K={k}: " + ", ".join(f"{s['backend']} p50 {s['p50_ms']:.1f} ms"
                                                       for s in rep["streaming"][-2:]), flush=True)
             lap(f"cpu_k{k}")
+        rep["k_latency"] = k_latency(preds, 10 * a.reps)
+        lap("k_latency")
         if not a.skip_paper:
             pred = build_predictor("paper", a.scale, 10, image_size=a.paper_size)[0]
             video = _clip_video(tmp / "paper.mp4", pred.image_size, pred.k - 1 + a.paper_frames)
@@ -479,6 +524,7 @@ def main(argv=None) -> dict:
         net["onnx"] = onnx_networks(tmp / "onnx_k10", net, a.reps, a.threads, pred=onnx_pred)
         for part in ("g", "r", "rh", "h_head"):
             net["onnx"][part]["share_of_sgemm"] = net["onnx"][part]["gflops"] / rep["sgemm"]["gflops"]
+            net["onnx"][part]["share_of_onednn_gemm"] = net["onnx"][part]["gflops"] / rep["sgemm"]["onednn_gflops"]
         rep["simulator"] = simulator(a.scale, a.sim_steps, tmp / "onnx_k10")
         lap("simulator")
     rep["training"] = training(a.scale, a.reps)

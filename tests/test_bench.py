@@ -9,7 +9,8 @@ import sys
 import pytest
 from _pipeline import ROOT
 
-REPORT_KEYS = ("machine", "sgemm", "networks", "streaming", "ring_buffer", "training", "world", "simulator")
+REPORT_KEYS = ("machine", "sgemm", "networks", "streaming", "ring_buffer", "k_latency", "training", "world",
+               "simulator")
 
 
 def test_the_bench_report_writes_every_figure_with_how_it_was_measured(tmp_path):
@@ -33,11 +34,17 @@ def test_the_bench_report_writes_every_figure_with_how_it_was_measured(tmp_path)
     for part in ("g", "r", "h_head"):
         n = rep["networks"]["cpu K=10"][part]
         assert n["gflop"] > 0 and n["gflops"] > 0
+        # each share against both GEMMs of the same run: torch.matmul's and oneDNN's (the convs' library)
+        assert n["share_of_sgemm"] == pytest.approx(n["gflops"] / rep["sgemm"]["gflops"])
+        assert n["share_of_onednn_gemm"] == pytest.approx(n["gflops"] / rep["sgemm"]["onednn_gflops"])
         # the matmul ceiling times the same arithmetic as FlopCounterMode counts, as one GEMM per conv
         assert n["matmul_ceiling"]["gflop"] == pytest.approx(n["gflop"], rel=0.01) and n["matmul_ceiling"]["ms"] > 0
+    kl = rep["k_latency"]  # every K's step timed in turn, each against K=1's
+    assert set(kl["p50_ms"]) == {"K=1", "K=5", "K=10"} and kl["ratio_to_k1"]["K=1"] == 1.0
+    assert all(v > 0 for v in kl["p50_ms"].values())
     onnx = rep["networks"]["cpu K=10"]["onnx"]
     for part in ("g", "r", "rh", "h_head"):  # ONNX Runtime's parts, r alone among them, each against the sgemm
-        assert onnx[part]["ms"] > 0 and onnx[part]["share_of_sgemm"] > 0
+        assert onnx[part]["ms"] > 0 and onnx[part]["share_of_sgemm"] > 0 and onnx[part]["share_of_onednn_gemm"] > 0
     assert onnx["r"]["gflop"] == pytest.approx(rep["networks"]["cpu K=10"]["r"]["gflop"])
     assert {"hand_net", "regressor_k1", "regressor_k5", "regressor_k10", "manipulation"} <= set(rep["training"])
     assert rep["simulator"]["closed_loop_steps_per_s"] > 0 and rep["simulator"]["closed_loop_onnx_steps_per_s"] > 0
