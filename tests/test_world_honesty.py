@@ -3,8 +3,9 @@ the recent motion, not by one frame of my hands alone.
 
 :mod:`ego_lightning.data.probe` fits a ridge regression and a two-layer MLP that predict my_right's box centre
 30 frames ahead from the observable boxes only (``boxes/`` and ``objects/`` rows of SPEC §2.2, built by the same
-row builders as the dataset writer; nothing is rendered), on the 200 default-scale clips of data seed 0 that
-``make train`` writes (140 training, 60 held-out clips). Errors are mean pixel distances in the 1280x720 plane
+row builders as the dataset writer; nothing is rendered), on the first 200 of the default-scale clips of data seed 0
+that ``make train`` writes (140 training, 60 held-out clips; the clips are drawn in order from one seeded stream, so
+these are the same whatever the scale's count). Errors are mean pixel distances in the 1280x720 plane
 (SPEC §5). The thresholds are the world issue's targets: (a) my hands, (b) (a) + the partner's hands, (c) (b) + the
 objects, and the partner over the last K frames with my hands at frame t only.
 """
@@ -29,7 +30,7 @@ def _probe_one_thread(clips, k: int) -> dict:
 @pytest.fixture(scope="module")
 def results():
     with ProcessPoolExecutor(2, mp_context=multiprocessing.get_context("spawn")) as pool:
-        halves = pool.map(world_labels, ["default"] * 2, [0, 0], [slice(0, 100), slice(100, None)])  # in order
+        halves = pool.map(world_labels, ["default"] * 2, [0, 0], [slice(0, 100), slice(100, 200)])  # in order
         clips = [c for half in halves for c in half]
         assert len({c.clip_id for c in clips}) == len(clips) == 200
         out = list(pool.map(_probe_one_thread, [clips, clips], [1, 10]))  # K=1 and K=10 at once

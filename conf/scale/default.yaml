@@ -9,7 +9,7 @@ limit_batches: 1.0
 egohands:
   frames_per_video: 30         # labelled frames per video (48 videos always)
 videos:
-  clips: 200                   # interaction clips (the paper's set had 47: r overfits 28 training clips, see README)
+  clips: 400                   # interaction clips (the paper's set had 47; with 200, r overfits and K=10 gains less, see README)
   clip_frames: [120, 240]      # min, max frames per clip (30 fps)
 robot_logs:
   logs: 20
