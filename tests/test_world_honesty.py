@@ -19,6 +19,8 @@ import pytest
 
 from ego_lightning.data.probe import probe, report, world_labels
 
+CLIPS = 200  # the first CLIPS of the default scale's clips (`data.probe --clips 200`)
+
 
 def _probe_one_thread(clips, k: int) -> dict:
     import torch
@@ -30,9 +32,10 @@ def _probe_one_thread(clips, k: int) -> dict:
 @pytest.fixture(scope="module")
 def results():
     with ProcessPoolExecutor(2, mp_context=multiprocessing.get_context("spawn")) as pool:
-        halves = pool.map(world_labels, ["default"] * 2, [0, 0], [slice(0, 100), slice(100, 200)])  # in order
+        parts = [slice(0, CLIPS // 2), slice(CLIPS // 2, CLIPS)]
+        halves = pool.map(world_labels, ["default"] * 2, [0, 0], parts)  # in order
         clips = [c for half in halves for c in half]
-        assert len({c.clip_id for c in clips}) == len(clips) == 200
+        assert len({c.clip_id for c in clips}) == len(clips) == CLIPS
         out = list(pool.map(_probe_one_thread, [clips, clips], [1, 10]))  # K=1 and K=10 at once
     print(f"\nworld honesty, {len(clips)} default-scale clips:" + report(out))
     return out
