@@ -8,10 +8,11 @@ arm's rod, the other arm's rod (the nearer rod within the object's footprint + 4
 near), or ``off`` (it ended off the table). Prints one line per episode and object, then the success rate and the
 tally.
 
-The variants rewrite :func:`ego_lightning.sim.scene.sample_layout`'s clearing plan in this process only (the
-installed code is unchanged): each rewrite names the source text it replaces and stops with an error if that text is
-gone, so the study cannot silently run the unchanged plan. A study, not a setting: what works goes into
-``sim/scene.py`` (and ``ROBOT_CAMERA_VERSION``).
+``--plan`` starts from one of ``sim.scene.CLEAR_PLANS`` (``sequential``, the default, or ``together``, the plan
+before it); ``--far``, ``--order`` and ``--sequential``/``--together`` change that plan's entries. The other variants
+rewrite :func:`ego_lightning.sim.scene.sample_layout`'s clearing plan in this process only (the installed code is
+unchanged): each rewrite names the source text it replaces and stops with an error if that text is gone, so the study
+cannot silently run the unchanged plan. A study, not a setting: what works goes into ``sim/scene.py``.
 """
 
 from __future__ import annotations
@@ -25,11 +26,13 @@ import ego_lightning.sim.episode as episode
 import ego_lightning.sim.scene as scene_mod
 from ego_lightning.classes import ARMS
 from ego_lightning.sim.baxter import Baxter
+from ego_lightning.sim.episode import DEFAULT_FRAMES
 from ego_lightning.sim.policies import IKControl, OraclePerception
 
 PLAN = """                pts += [_at((x - m - 0.04, inner), DEMO_HEIGHT), _at((x, inner), DEMO_HEIGHT),
-                        _at((x, sign * SIDE_Y - sign * m + sign * 0.06), DEMO_HEIGHT),
+                        _at((x, sign * SIDE_Y - sign * m + sign * plan["beyond"]), DEMO_HEIGHT),
                         _at((x - m - 0.04, sign * SIDE_Y), DEMO_HEIGHT)]"""
+ORDERS = {"outer": lambda o: -abs(o.xy[1]), "inner": lambda o: abs(o.xy[1]), "near": lambda o: o.xy[0]}
 
 
 def _replace(code: str, old: str, new: str, what: str) -> str:
@@ -41,8 +44,8 @@ def _replace(code: str, old: str, new: str, what: str) -> str:
 def patched_layout(args):
     """``sample_layout`` with the clearing plan rewritten as ``args`` say."""
     code = Path(scene_mod.__file__).read_text()
-    far, ahead = args.far, args.ahead
-    end_y = f"sign * SIDE_Y - sign * m + sign * {far}"
+    ahead = args.ahead
+    end_y = 'sign * SIDE_Y - sign * m + sign * plan["beyond"]'
     retreat_y = end_y if args.retreat == "back" else "sign * SIDE_Y"
     plan = ("                pts += [_at((x - m - 0.04, inner), DEMO_HEIGHT), "
             f"_at((x + {ahead}, inner), DEMO_HEIGHT),\n"
@@ -52,8 +55,6 @@ def patched_layout(args):
         plan = ("                if not pts:\n"
                 "                    pts.append(_at((x - m - 0.04, sign * SIDE_Y), DEMO_HEIGHT))\n" + plan)
     code = _replace(code, PLAN, plan, "the plan per object")
-    order = {"outer": "-abs(o.xy[1])", "inner": "abs(o.xy[1])", "near": "o.xy[0]"}[args.order]
-    code = _replace(code, "mine.sort(key=lambda o: -abs(o.xy[1]))", f"mine.sort(key=lambda o: {order})", "--order")
     if args.yaw is not None:
         code = _replace(code, "float(rng.uniform(-0.5, 0.5))", f"float(rng.uniform(-{args.yaw}, {args.yaw}))", "--yaw")
     if args.space is not None:
@@ -61,34 +62,44 @@ def patched_layout(args):
     if args.max_objects is not None:
         code = _replace(code, "n = int(rng.integers(2, 5))", f"n = int(rng.integers(2, {args.max_objects + 1}))",
                         "--max-objects")
-    if args.sequential:
-        code = _replace(code, 'else start + float(rng.uniform(0, 0.3)) * FPS',
-                        'else max(ends) + float(rng.uniform(0, 0.3)) * FPS', "--sequential")
     if args.margin is not None:
         code = _replace(code, "CLEAR_MARGIN = 0.04\n", f"CLEAR_MARGIN = {args.margin}\n", "--margin")
     if args.rod is not None:
         code = _replace(code, "ROD_RADIUS = 0.025\n", f"ROD_RADIUS = {args.rod}\n", "--rod")
         scene_mod.ROD_RADIUS = args.rod  # the rods TaskScene adds
+    entry = dict(scene_mod.CLEAR_PLANS[args.plan])
+    if args.far is not None:
+        entry["beyond"] = args.far
+    if args.order is not None:
+        entry["order"] = ORDERS[args.order]
+    if args.sequential is not None:
+        entry["sequential"] = args.sequential
     ns = dict(scene_mod.__dict__)
     exec(compile(code, scene_mod.__file__, "exec"), ns)
-    return ns["sample_layout"]
+    ns["CLEAR_PLANS"][args.plan] = entry  # this process's copy of the plans
+    layout = ns["sample_layout"]
+    return lambda *a, **kw: layout(*a, **{**kw, "clear_plan": args.plan})
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--episodes", type=int, default=20)
     ap.add_argument("--seed", type=int, default=1000)
-    ap.add_argument("--frames", type=int, default=450, help="episode length (control steps)")
-    ap.add_argument("--far", type=float, default=0.06, help="the push's end beyond the side line (m; 0.06 today)")
+    ap.add_argument("--frames", type=int, default=DEFAULT_FRAMES["clear_table"], help="episode length (control steps)")
+    ap.add_argument("--plan", choices=sorted(scene_mod.CLEAR_PLANS), default="sequential",
+                    help="the plan to start from")
+    ap.add_argument("--far", type=float, default=None, help="the push's end beyond the side line (m)")
     ap.add_argument("--ahead", type=float, default=0.0, help="the push line ahead of the object's centre (m)")
     ap.add_argument("--retreat", choices=["side", "back"], default="side",
                     help="side: back to the side line (today); back: straight back from the push's end")
     ap.add_argument("--side-first", action="store_true", help="reach the first object from the side line")
-    ap.add_argument("--order", choices=["outer", "inner", "near"], default="outer")
+    ap.add_argument("--order", choices=sorted(ORDERS), default=None, help="which object of a side first")
     ap.add_argument("--yaw", type=float, default=None, help="boxes' and books' yaw within ±this (rad; 0.5 today)")
     ap.add_argument("--space", type=float, default=None, help="objects at least this far apart (m; 0.13 today)")
     ap.add_argument("--max-objects", type=int, default=None, help="at most this many objects (4 today)")
-    ap.add_argument("--sequential", action="store_true", help="the left arm starts when the right is done")
+    ap.add_argument("--sequential", action="store_true", default=None,
+                    help="the left arm starts when the right is done")
+    ap.add_argument("--together", dest="sequential", action="store_false", help="both arms at once")
     ap.add_argument("--margin", type=float, default=None, help="CLEAR_MARGIN (m; 0.04 today)")
     ap.add_argument("--rod", type=float, default=None, help="the push rod's radius (m; 0.025 today)")
     args = ap.parse_args(argv)

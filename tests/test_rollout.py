@@ -17,7 +17,7 @@ from ego_lightning.classes import ARMS, label_of
 from ego_lightning.config import CONF_DIR
 from ego_lightning.sim.baxter import Baxter
 from ego_lightning.sim.camera import baxter_head_camera
-from ego_lightning.sim.episode import run_episode, summarise
+from ego_lightning.sim.episode import DEFAULT_FRAMES, run_episode, summarise
 from ego_lightning.sim.policies import (
     FuturePerception,
     HoldControl,
@@ -28,7 +28,7 @@ from ego_lightning.sim.policies import (
     make_perception,
 )
 from ego_lightning.sim.robot_camera import hand_box_offsets, render_robot_frame
-from ego_lightning.sim.scene import TaskScene, sample_layout
+from ego_lightning.sim.scene import CLEAR_MARGIN, ROD_RADIUS, SIDE_Y, TaskScene, sample_layout
 
 PUSH_FRAMES = 240
 
@@ -62,6 +62,36 @@ def test_clear_table_reports_where_each_object_went(robot):
         np.testing.assert_allclose(o["end_xy"], o["start_xy"], atol=0.01)
 
 
+def test_clear_plans_share_the_table_and_differ_in_how_it_is_cleared(robot):
+    """``sim.clear_plan``: the same objects and partner under either plan; ``sequential`` (the default) sends the left
+    arm only once the right one is back, nearest object first, and pushes further out than ``together``; the labelled
+    robot-camera frames keep ``together`` and their 450-frame episodes, so the stored hand networks stay valid."""
+    cam = baxter_head_camera()
+    for seed in (1000, 1001, 1002):
+        seq, tog = (sample_layout("clear_table", seed, 700, cam, clear_plan=p) for p in ("sequential", "together"))
+        assert [o.xy for o in seq.objects] == [o.xy for o in tog.objects] and seq.partner_x == tog.partner_x
+        assert seq.start == tog.start
+        right, left = seq.demo["right"], seq.demo["left"]
+        moves = lambda path: [t for t, q in zip(path.t, path.p) if np.linalg.norm(q - path.p[0]) > 1e-6]
+        if moves(left) and moves(right):
+            assert min(moves(left)) >= max(moves(right)) - 1, seed  # one arm after the other
+            assert min(moves(tog.demo["left"])) < max(moves(tog.demo["right"])), seed  # together: side by side
+        for arm, sign in (("right", -1.0), ("left", 1.0)):
+            mine = sorted((o for o in seq.objects if np.sign(o.xy[1]) == sign), key=lambda o: o.xy[0])
+            out_seq = max(abs(q[1]) for q in seq.demo[arm].p)
+            out_tog = max(abs(q[1]) for q in tog.demo[arm].p)
+            m = min(o.footprint for o in mine) + ROD_RADIUS + CLEAR_MARGIN  # the push's end: side line - m + beyond
+            assert out_seq == pytest.approx(max(SIDE_Y, SIDE_Y - m + 0.14), abs=1e-6)  # 14 cm past, not 6
+            assert out_tog == pytest.approx(max(SIDE_Y, SIDE_Y - m + 0.06), abs=1e-6)
+    with pytest.raises(ValueError, match="clear_plan"):
+        sample_layout("clear_table", 1000, 700, cam, clear_plan="sideways")
+    from ego_lightning.sim.episode import LABELLED_EPISODES, demonstration_frames
+
+    assert LABELLED_EPISODES == {"frames": {"push_trivet": 300, "clear_table": 450}, "clear_plan": "together"}
+    frames = demonstration_frames(robot, "clear_table", 0, every=50)
+    assert [t for t, _, _ in frames] == list(range(0, 450, 50))
+
+
 def test_episodes_are_seeded(robot):
     a = run_episode(robot, "push_trivet", 5, OraclePerception(), HoldControl(), num_frames=60)
     b = run_episode(robot, "push_trivet", 5, OraclePerception(), HoldControl(), num_frames=60)
@@ -73,7 +103,7 @@ def test_demo_speed_changes_the_demonstrators_timing_only():
     the time."""
     cam = baxter_head_camera()
     for task in ("push_trivet", "clear_table"):
-        slow, fast = (sample_layout(task, 1003, 450, cam, demo_speed=v) for v in (1.0, 2.0))
+        slow, fast = (sample_layout(task, 1003, DEFAULT_FRAMES[task], cam, demo_speed=v) for v in (1.0, 2.0))
         assert [o.xy for o in slow.objects] == [o.xy for o in fast.objects] and slow.partner_x == fast.partner_x
         assert slow.start == fast.start
         for arm in ARMS:

@@ -225,11 +225,12 @@ ROBOT_FRAME_SEEDS = range(0, 1000)
 def write_robot_frames(out: Path, scale: dict, seed: int) -> None:
     """Labelled robot-camera frames in the EgoHands layout (the paper's "extra labelled frames", SPEC §2.1): every
     ``scale.robot_frames.every``-th frame of ``scale.robot_frames.episodes`` oracle + IK episodes per task (the robot
-    following the demonstrator; ``episode_frames`` long, or the task's default length when absent), one "video" per
+    following the demonstrator; ``episode_frames`` long, or the labelled episodes' length when absent:
+    ``sim.episode.LABELLED_EPISODES``, which also fixes their clearing plan), one "video" per
     episode, ``activity_id`` the task, ``location_id`` "ROBOT". Episode seeds come from :data:`ROBOT_FRAME_SEEDS`
     (never an evaluation episode's)."""
     from ego_lightning.sim.baxter import Baxter
-    from ego_lightning.sim.episode import DEFAULT_FRAMES, demonstration_frames
+    from ego_lightning.sim.episode import LABELLED_EPISODES, demonstration_frames
 
     size = tuple(scale["image_size"])
     cfg = scale["robot_frames"]
@@ -244,7 +245,7 @@ def write_robot_frames(out: Path, scale: dict, seed: int) -> None:
         for task, ep in tqdm([(t, s) for t in TASKS for s in seeds], desc="robot frames", leave=False):
             vid = f"ROBOT_{task}_{ep:03d}"
             frames = []
-            n_frames = int(cfg.get("episode_frames") or DEFAULT_FRAMES[task])
+            n_frames = int(cfg.get("episode_frames") or LABELLED_EPISODES["frames"][task])
             for t, image, polygons in demonstration_frames(robot, task, ep, every=every, image_size=size,
                                                            num_frames=n_frames):
                 _imwrite(out / eh.LABELLED_DIR / vid / eh.FRAME_NAME.format(t + 1), image)

@@ -191,6 +191,7 @@ def clip_pass(predictor, det_threshold: float, tasks: Sequence[str], episodes: i
     """Links 1 and 2 on the human interaction clips of the episodes' scripts (the same seeds and lengths): the
     same tables as :func:`robot_camera_pass` (no box offset: a human hand has no gripper)."""
     from ego_lightning.sim.evaluate import EpisodeSettings
+    from ego_lightning.sim.scene import EPISODE_CLIP_FRAMES
     from ego_lightning.world import make_interaction_clip
 
     s = EpisodeSettings.of(settings)
@@ -198,7 +199,9 @@ def clip_pass(predictor, det_threshold: float, tasks: Sequence[str], episodes: i
     records, track, where = [], FutureTrack(), {}
     for task in tasks:
         for i in range(int(episodes)):
-            clip = make_interaction_clip(int(seed) + i, task, s.frames[task], size, arrives=True)
+            # the clip that scripts the episode's partner (sim.scene.sample_layout): at most a training clip's length
+            clip = make_interaction_clip(int(seed) + i, task, min(s.frames[task], EPISODE_CLIP_FRAMES), size,
+                                         arrives=True)
             start, end = int(clip.info["reach_frame"]), int(clip.info["action_end_frame"])
             predictor.reset()
             pending = _Pending(predictor.delta)
@@ -227,6 +230,7 @@ def robot_and_clip_strip(task: str, seed: int, steps: Sequence[int], settings=No
     from ego_lightning.sim.episode import run_episode
     from ego_lightning.sim.evaluate import EpisodeSettings
     from ego_lightning.sim.policies import IKControl, OraclePerception
+    from ego_lightning.sim.scene import EPISODE_CLIP_FRAMES
     from ego_lightning.world import make_interaction_clip
 
     s = EpisodeSettings.of(settings)
@@ -238,11 +242,11 @@ def robot_and_clip_strip(task: str, seed: int, steps: Sequence[int], settings=No
     try:
         res = run_episode(robot, task, int(seed), OraclePerception(s.delta), IKControl(s.ik_plane_height),
                           num_frames=s.frames[task], image_size=s.image_size, delta=s.delta, alpha=s.alpha,
-                          record=True, demo_speed=s.demo_speed)
+                          record=True, demo_speed=s.demo_speed, clear_plan=s.clear_plan)
     finally:
         if own:
             robot.close()
-    clip = make_interaction_clip(int(seed), task, s.frames[task], s.image_size, arrives=True)
+    clip = make_interaction_clip(int(seed), task, min(s.frames[task], EPISODE_CLIP_FRAMES), s.image_size, arrives=True)
     steps = [min(int(t), clip.num_frames - 1) for t in steps]
     return np.concatenate([np.concatenate([res.frames[t] for t in steps], axis=1),
                            np.concatenate([clip.frame(t).image for t in steps], axis=1)], axis=0)

@@ -27,7 +27,11 @@ from ego_lightning.sim.robot_camera import render_robot_frame, scene_state
 from ego_lightning.sim.scene import TaskScene, sample_layout
 
 ACTIVE_ARMS = {"push_trivet": ("right",), "clear_table": ("left", "right")}
-DEFAULT_FRAMES = {"push_trivet": 300, "clear_table": 450}
+DEFAULT_FRAMES = {"push_trivet": 300, "clear_table": 700}
+LABELLED_EPISODES = {"frames": {"push_trivet": 300, "clear_table": 450}, "clear_plan": "together"}
+"""The episodes that drew the labelled robot-camera frames (robot-camera-3): their length and clearing plan stay as
+they were when the evaluation episodes changed (clear_table 700 frames, the ``sequential`` plan), so the frames, and
+the hand networks trained on them, stay the same."""
 
 
 @dataclass
@@ -55,17 +59,18 @@ def run_episode(robot: Baxter, task: str, seed: int, perception, control, *, num
                 image_size: tuple[int, int] = (256, 144), camera: CameraCalibration | None = None,
                 delta: int = 30, alpha: float = 0.1, record: bool = False,
                 perception_every: int = 1, timings: dict | None = None, demo_speed: float = 1.0,
-                hold_future: bool = False) -> EpisodeResult:
+                hold_future: bool = False, clear_plan: str = "sequential") -> EpisodeResult:
     """Run one seeded episode of ``task`` on a loaded ``robot`` (its table on; reused across episodes).
 
     ``perception_every`` = n runs the perception on every n-th control step and keeps its last prediction in
     between (the paper's system predicted at ~10 Hz: ~100 ms per frame); control and physics run every step.
     ``demo_speed``: the scripted demonstrator's pace (:func:`~ego_lightning.sim.scene.sample_layout`; the oracle's
-    path and the path error's reference). ``hold_future``: an arm the perception gives nothing for keeps its last
-    prediction as the goal until the step it was made for (made at t, for t+Δ), instead of holding the command where
-    the low-pass has it. ``timings``: a dict that receives the seconds spent per phase over the
-    episode, added to what it holds (``render`` (the robot-camera frame), ``perception``, ``control``, ``physics``
-    (stepping, joint and gripper read-out, path error)). Recorded frames carry the perception's predicted ``my_*``
+    path and the path error's reference); ``clear_plan``: the clearing demonstrator's plan
+    (:data:`~ego_lightning.sim.scene.CLEAR_PLANS`). ``hold_future``: an arm the perception gives nothing for keeps its
+    last prediction as the goal until the step it was made for (made at t, for t+Δ), instead of holding the command
+    where the low-pass has it. ``timings``: a dict that receives the seconds spent per phase over the episode, added to
+    what it holds (``render`` (the robot-camera frame), ``perception``, ``control``, ``physics`` (stepping, joint and
+    gripper read-out, path error)). Recorded frames carry the perception's predicted ``my_*``
     boxes where it lists them (``perception.shown``)."""
     if int(perception_every) < 1:
         raise ValueError(f"perception_every must be >= 1, got {perception_every}")
@@ -81,7 +86,7 @@ def run_episode(robot: Baxter, task: str, seed: int, perception, control, *, num
     if not 0.0 < alpha <= 1.0:
         raise ValueError(f"alpha must be in (0, 1], got {alpha}")
     size = (int(image_size[0]), int(image_size[1]))
-    layout = sample_layout(task, seed, num_frames, camera, size, demo_speed=demo_speed)
+    layout = sample_layout(task, seed, num_frames, camera, size, demo_speed=demo_speed, clear_plan=clear_plan)
     scene = TaskScene(robot, layout, camera)
     try:
         perception.reset(scene)
@@ -178,17 +183,21 @@ class _FrameRecorder:
 
 def demonstration_frames(robot: Baxter, task: str, seed: int, *, every: int = 10, image_size=(256, 144),
                          num_frames: int | None = None, delta: int = 30, alpha: float = 0.1,
-                         ik_plane_height: float = 0.06) -> list[tuple[int, np.ndarray, dict]]:
+                         ik_plane_height: float = 0.06, clear_plan: str = LABELLED_EPISODES["clear_plan"]
+                         ) -> list[tuple[int, np.ndarray, dict]]:
     """``(frame index, (H, W, 3) uint8 RGB, {hand class: (N, 2) polygon})`` of every ``every``-th robot-camera frame
     of one oracle + IK episode (the robot following the demonstrator, the partner scripted): labelled robot frames
     for the hand network, as the paper added labelled frames "to cover more hand postures". The oracle is asked
-    on those frames only (``perception_every = every``: only they are drawn); control and physics run every step."""
+    on those frames only (``perception_every = every``: only they are drawn); control and physics run every step.
+    ``num_frames`` defaults to the labelled episodes' length and ``clear_plan`` to their plan
+    (:data:`LABELLED_EPISODES`)."""
     from ego_lightning.sim.policies import IKControl, OraclePerception
 
     size = (int(image_size[0]), int(image_size[1]))
     rec = _FrameRecorder(OraclePerception(delta), size)
-    run_episode(robot, task, seed, rec, IKControl(ik_plane_height), num_frames=num_frames, image_size=size,
-                delta=delta, alpha=alpha, perception_every=every)
+    run_episode(robot, task, seed, rec, IKControl(ik_plane_height),
+                num_frames=num_frames or LABELLED_EPISODES["frames"][task], image_size=size, delta=delta, alpha=alpha,
+                perception_every=every, clear_plan=clear_plan)
     return rec.frames
 
 
@@ -232,5 +241,5 @@ def write_mp4(path: str | Path, frames: np.ndarray, fps: int = 30) -> Path:
     return path
 
 
-__all__ = ["ACTIVE_ARMS", "DEFAULT_FRAMES", "EpisodeResult", "demonstration_frames", "run_episode", "scene_state",
-           "summarise", "write_mp4"]
+__all__ = ["ACTIVE_ARMS", "DEFAULT_FRAMES", "EpisodeResult", "LABELLED_EPISODES", "demonstration_frames", "run_episode",
+           "scene_state", "summarise", "write_mp4"]

@@ -23,6 +23,7 @@ from typing import Any
 from ego_lightning.classes import ARMS, TASKS
 from ego_lightning.sim.episode import DEFAULT_FRAMES, run_episode, summarise, write_mp4
 from ego_lightning.sim.policies import NetworkControl, make_control, make_perception
+from ego_lightning.sim.scene import CLEAR_PLANS
 
 log = logging.getLogger(__name__)
 
@@ -65,6 +66,7 @@ class EpisodeSettings:
     demo_speed: float = 1.0
     future_threshold: float | None = None
     hold_future: bool = False
+    clear_plan: str = "sequential"
 
     def __post_init__(self) -> None:
         set_ = object.__setattr__  # frozen: normalise the types once, here
@@ -86,6 +88,9 @@ class EpisodeSettings:
         set_(self, "box_offset_px", offsets)
         set_(self, "demo_speed", float(self.demo_speed))
         set_(self, "hold_future", bool(self.hold_future))
+        set_(self, "clear_plan", str(self.clear_plan))
+        if self.clear_plan not in CLEAR_PLANS:
+            raise ValueError(f"sim.clear_plan must be one of {tuple(CLEAR_PLANS)}, got {self.clear_plan!r}")
         if self.future_threshold is not None:
             set_(self, "future_threshold", float(self.future_threshold))
         if not self.demo_speed > 0:
@@ -116,7 +121,8 @@ class EpisodeSettings:
                 "perception_every": self.perception_every,
                 "ik_plane_height": self.ik_plane_height, "frames": dict(self.frames),
                 "box_offset_px": {k: list(v) for k, v in self.box_offset_px.items()}, "demo_speed": self.demo_speed,
-                "future_threshold": self.future_threshold, "hold_future": self.hold_future}
+                "future_threshold": self.future_threshold, "hold_future": self.hold_future,
+                "clear_plan": self.clear_plan}
 
 
 def make_combination(perception: str, control: str, settings: EpisodeSettings | Mapping | None = None, *,
@@ -162,7 +168,7 @@ def evaluate(perception, control, tasks: Sequence[str], episodes: int, seed: int
                 r = run_episode(robot, task, int(seed) + i, perception, control, num_frames=s.frames.get(task),
                                 image_size=s.image_size, camera=camera, delta=s.delta, alpha=s.alpha,
                                 record=i < int(record_videos), perception_every=s.perception_every,
-                                demo_speed=s.demo_speed, hold_future=s.hold_future)
+                                demo_speed=s.demo_speed, hold_future=s.hold_future, clear_plan=s.clear_plan)
                 results.append(r)
                 log.info("%s %s+%s seed %d: %s", task, getattr(perception, "name", "?"), getattr(control, "name", "?"),
                          r.seed, {k: round(v, 3) for k, v in r.record().items() if isinstance(v, float)})

@@ -57,6 +57,17 @@ CLEAR_PAUSE_S = (0.3, 0.45)
 """clear_table: the demonstrator's pause at each waypoint (s): long enough for a gripper that follows its path
 through a low-pass filter to reach the push's end before turning (shorter pauses cut the corner, leaving the
 objects a few cm inside the centre band)."""
+CLEAR_PLANS = {
+    "sequential": {"order": lambda o: o.xy[0], "beyond": 0.14, "sequential": True},
+    "together": {"order": lambda o: -abs(o.xy[1]), "beyond": 0.06, "sequential": False},
+}
+"""clear_table's demonstrator plans. Each arm sweeps the objects on its side of the centre line outward, one at a time:
+behind the object on its centre side, forward, then out past the side line by ``beyond`` (m), and back behind the
+side line. ``sequential`` (the default): the nearest object first, 14 cm past the line, the left arm setting off
+when the right is done; over oracle + IK episodes 1000-1019 of 700 frames it clears 0.70 (``scripts/
+clear_table_study.py``), where ``together`` clears 0.45. ``together`` (robot-camera-2 and -3's, which drew the
+labelled robot-camera frames): both arms at once, the outer object first, 6 cm past the line; the other arm's rod,
+on its way along an object's centre side, was the first to hit most of the objects it left."""
 EPISODE_CLIP_FRAMES = 240
 """Frames of the interaction clip that scripts an episode's partner: the longest training clip (scale
 ``videos.clip_frames``), so the partner's cue comes as early as in training and the robot has the rest of the
@@ -175,13 +186,18 @@ def _fit(keys: list, start: float, budget: float) -> list:
 
 
 def sample_layout(task: str, seed: int, num_frames: int, camera: CameraCalibration,
-                  image_size: tuple[int, int] = (256, 144), demo_speed: float = 1.0) -> Layout:
+                  image_size: tuple[int, int] = (256, 144), demo_speed: float = 1.0,
+                  clear_plan: str = "sequential") -> Layout:
     """The seeded physical layout, demonstrator paths and partner script of one episode (``camera``: the
     robot's head camera at 1280x720). Same arguments -> same layout. ``demo_speed`` multiplies the demonstrator's
     speed and divides its pauses (the same random draws: only the path's timing changes); 1 is the default pace,
-    about half the interaction clips' (their hand reaches in 0.65 s, pushes in 0.9 s)."""
+    about half the interaction clips' (their hand reaches in 0.65 s, pushes in 0.9 s). ``clear_plan``
+    (:data:`CLEAR_PLANS`, clear_table only; the same objects and draws either way): how the demonstrator clears."""
     if not demo_speed > 0:
         raise ValueError(f"demo_speed must be positive, got {demo_speed}")
+    if clear_plan not in CLEAR_PLANS:
+        raise ValueError(f"clear_plan must be one of {tuple(CLEAR_PLANS)}, got {clear_plan!r}")
+    plan = CLEAR_PLANS[clear_plan]
     from ego_lightning.world import make_interaction_clip
 
     if task not in TASKS:
@@ -245,19 +261,25 @@ def sample_layout(task: str, seed: int, num_frames: int, camera: CameraCalibrati
         ends = [float(start)]
         for arm, sign in (("right", -1.0), ("left", 1.0)):
             mine = [o for o in objects if np.sign(o.xy[1]) == sign]
-            mine.sort(key=lambda o: -abs(o.xy[1]))  # the outer one first: an inner one pushed out would hit it
+            mine.sort(key=plan["order"])
             pts = []
             for o in mine:
                 m = o.footprint + ROD_RADIUS + CLEAR_MARGIN
                 x, y = o.xy
                 inner = y - sign * m  # the centre side of the object
                 pts += [_at((x - m - 0.04, inner), DEMO_HEIGHT), _at((x, inner), DEMO_HEIGHT),
-                        _at((x, sign * SIDE_Y - sign * m + sign * 0.06), DEMO_HEIGHT),
+                        _at((x, sign * SIDE_Y - sign * m + sign * plan["beyond"]), DEMO_HEIGHT),
                         _at((x - m - 0.04, sign * SIDE_Y), DEMO_HEIGHT)]
             if pts:
-                t0 = start if arm == "right" else start + float(rng.uniform(0, 0.3)) * FPS
+                after = max(ends) if plan["sequential"] else start  # the left arm: when the right is done, or with it
+                t0 = start if arm == "right" else after + float(rng.uniform(0, 0.3)) * FPS
                 ends.append(_segments(demo_keys[arm], pts + [rest[arm]], t0, rng, speed, pause))
-                demo_keys[arm] = _fit(demo_keys[arm], t0, budget - (t0 - start))
+                if not plan["sequential"]:
+                    demo_keys[arm] = _fit(demo_keys[arm], t0, budget - (t0 - start))
+        if plan["sequential"]:  # one timeline for both arms: compressed together, the left still after the right
+            span = max(ends) - start
+            demo_keys = {arm: _fit(k, start, budget * (k[-1][0] - start) / span) if span > budget else k
+                         for arm, k in demo_keys.items()}
         end = min(max(ends), start + budget)
     demo = {arm: DemoPath(k) for arm, k in demo_keys.items()}
     partner_x = float(clip.info["partner_x"])
