@@ -12,7 +12,7 @@ videos:
   clips: 400                   # interaction clips (the paper's set had 47; with 200, r overfits and K=10 gains less, see README)
   clip_frames: [120, 240]      # min, max frames per clip (30 fps)
 robot_logs:
-  logs: 20
+  logs: 80                     # 48,000 frames (the paper's 50 logs held ~90,000); with 20, Oracle + Our control cleared 0.25
   log_frames: 600
 robot_frames:                  # labelled robot-camera frames for the hand network (oracle + IK episodes)
   episodes: 7                  # per task (7 x (30 + 45) every 10th frame = 525; the paper added 466)
