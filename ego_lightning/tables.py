@@ -1104,14 +1104,32 @@ class Runner:
 
 
 def _job_init(threads: int) -> None:
-    """A ``tables`` job process: ``threads`` torch / OpenMP threads, no progress bars (they go to its log)."""
+    """A ``tables`` job process: ``threads`` torch / OpenMP threads, no progress bars (they go to its log), and on
+    Linux it ends when ``tables`` does (:func:`_end_with_parent`)."""
     import os
 
+    _end_with_parent()
     os.environ["OMP_NUM_THREADS"] = os.environ["MKL_NUM_THREADS"] = str(threads)
     os.environ["TQDM_DISABLE"] = "1"
     import torch
 
     torch.set_num_threads(threads)
+
+
+def _end_with_parent() -> None:
+    """Ask Linux to send this process SIGTERM when its parent ends (``prctl(PR_SET_PDEATHSIG)``), so a ``tables``
+    stopped by a signal leaves no job training on; elsewhere a no-op (the job then runs to its end)."""
+    import ctypes
+    import ctypes.util
+    import signal
+
+    if not sys.platform.startswith("linux"):
+        return
+    try:
+        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
+        libc.prctl(1, int(signal.SIGTERM), 0, 0, 0)  # PR_SET_PDEATHSIG = 1
+    except (OSError, AttributeError):  # no libc to ask: the job runs to its end, as before
+        log.debug("tables: PR_SET_PDEATHSIG unavailable")
 
 
 def _ensure_job(run: DictConfig, label: str, log_path: str) -> tuple[dict, list[str], list[str]]:

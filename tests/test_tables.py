@@ -5,6 +5,9 @@ store, so a rerun trains nothing and an interrupted one resumes."""
 import csv
 import json
 import math
+import subprocess
+import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -411,3 +414,44 @@ def test_chart_labels_are_not_cut_at_the_image_edge(tmp_path):
     w, h = img.size
     assert min(img.crop((0, h - 4, w, h)).getdata()) == 255  # nothing drawn in the last rows
     assert h > 440  # taller than the fixed 440 px that cut this label
+
+
+PARENT = """
+import os, sys, time
+from concurrent.futures import ProcessPoolExecutor
+import multiprocessing
+from ego_lightning.tables import _job_init
+if __name__ == "__main__":
+    with ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn"), initializer=_job_init,
+                             initargs=(1,)) as pool:
+        print(pool.submit(os.getpid).result(), flush=True)
+        pool.submit(time.sleep, 120).result()
+"""
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="PR_SET_PDEATHSIG is Linux's")
+def test_a_job_ends_when_tables_is_killed(tmp_path):
+    """A ``tables`` killed mid-run (SIGKILL: no handler of ours runs) leaves no job process training on."""
+    script = tmp_path / "parent.py"
+    script.write_text(PARENT)
+    parent = subprocess.Popen([sys.executable, str(script)], stdout=subprocess.PIPE, text=True)
+    try:
+        job = int(parent.stdout.readline())
+        assert _running(job)
+        parent.kill()
+        parent.wait(30)
+        deadline = time.time() + 30
+        while _running(job) and time.time() < deadline:
+            time.sleep(0.2)
+        assert not _running(job), f"job process {job} outlived its tables parent"
+    finally:
+        parent.kill()
+
+
+def _running(pid: int) -> bool:
+    """``pid`` exists and is not a zombie (an ended child that nobody has reaped yet)."""
+    status = Path(f"/proc/{pid}/status")
+    try:
+        return "\nState:\tZ" not in status.read_text()
+    except (FileNotFoundError, ProcessLookupError):
+        return False
