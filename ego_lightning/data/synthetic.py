@@ -230,7 +230,7 @@ def write_robot_frames(out: Path, scale: dict, seed: int) -> None:
     episode, ``activity_id`` the task, ``location_id`` "ROBOT". Episode seeds come from :data:`ROBOT_FRAME_SEEDS`
     (never an evaluation episode's)."""
     from ego_lightning.sim.baxter import Baxter
-    from ego_lightning.sim.episode import LABELLED_EPISODES, demonstration_frames
+    from ego_lightning.sim.episode import demonstration_frames
 
     size = tuple(scale["image_size"])
     cfg = scale["robot_frames"]
@@ -245,9 +245,8 @@ def write_robot_frames(out: Path, scale: dict, seed: int) -> None:
         for task, ep in tqdm([(t, s) for t in TASKS for s in seeds], desc="robot frames", leave=False):
             vid = f"ROBOT_{task}_{ep:03d}"
             frames = []
-            n_frames = int(cfg.get("episode_frames") or LABELLED_EPISODES["frames"][task])
             for t, image, polygons in demonstration_frames(robot, task, ep, every=every, image_size=size,
-                                                           num_frames=n_frames):
+                                                           num_frames=cfg.get("episode_frames")):
                 _imwrite(out / eh.LABELLED_DIR / vid / eh.FRAME_NAME.format(t + 1), image)
                 frames.append((t + 1, polygons))
             eh.write_polygons(out / eh.LABELLED_DIR / vid / "polygons.mat", frames)

@@ -10,7 +10,7 @@ for the robot-camera picture), over seeded episodes of both tasks:
    K-slot ring buffer); its ``my_right`` box predicted for t+Δ against the drawn ``my_right`` box at t+Δ (the
    robot follows the demonstrator, so this is the demonstrator's hand), beside the no-motion reference (the
    box detected at t). :func:`clip_pass` does the same on the human interaction clips of the same scripts
-   (:func:`~ego_lightning.world.make_interaction_clip` with the episode's seed and length), so the gap between
+   (:func:`~ego_lightning.sim.scene.script_clip`, the clip that scripts the episode's partner), so the gap between
    human clips and the robot camera is one number.
 3. **Closed loop**: :func:`ego_lightning.sim.evaluate.evaluate` per combination (the caller's list).
 
@@ -191,17 +191,14 @@ def clip_pass(predictor, det_threshold: float, tasks: Sequence[str], episodes: i
     """Links 1 and 2 on the human interaction clips of the episodes' scripts (the same seeds and lengths): the
     same tables as :func:`robot_camera_pass` (no box offset: a human hand has no gripper)."""
     from ego_lightning.sim.evaluate import EpisodeSettings
-    from ego_lightning.sim.scene import EPISODE_CLIP_FRAMES
-    from ego_lightning.world import make_interaction_clip
+    from ego_lightning.sim.scene import script_clip
 
     s = EpisodeSettings.of(settings)
     size = s.image_size
     records, track, where = [], FutureTrack(), {}
     for task in tasks:
         for i in range(int(episodes)):
-            # the clip that scripts the episode's partner (sim.scene.sample_layout): at most a training clip's length
-            clip = make_interaction_clip(int(seed) + i, task, min(s.frames[task], EPISODE_CLIP_FRAMES), size,
-                                         arrives=True)
+            clip = script_clip(task, int(seed) + i, s.frames[task], size)
             start, end = int(clip.info["reach_frame"]), int(clip.info["action_end_frame"])
             predictor.reset()
             pending = _Pending(predictor.delta)
@@ -230,8 +227,7 @@ def robot_and_clip_strip(task: str, seed: int, steps: Sequence[int], settings=No
     from ego_lightning.sim.episode import run_episode
     from ego_lightning.sim.evaluate import EpisodeSettings
     from ego_lightning.sim.policies import IKControl, OraclePerception
-    from ego_lightning.sim.scene import EPISODE_CLIP_FRAMES
-    from ego_lightning.world import make_interaction_clip
+    from ego_lightning.sim.scene import script_clip
 
     s = EpisodeSettings.of(settings)
     own = robot is None
@@ -246,7 +242,7 @@ def robot_and_clip_strip(task: str, seed: int, steps: Sequence[int], settings=No
     finally:
         if own:
             robot.close()
-    clip = make_interaction_clip(int(seed), task, min(s.frames[task], EPISODE_CLIP_FRAMES), s.image_size, arrives=True)
+    clip = script_clip(task, int(seed), s.frames[task], s.image_size)
     steps = [min(int(t), clip.num_frames - 1) for t in steps]
     return np.concatenate([np.concatenate([res.frames[t] for t in steps], axis=1),
                            np.concatenate([clip.frame(t).image for t in steps], axis=1)], axis=0)

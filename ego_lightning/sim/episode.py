@@ -24,7 +24,7 @@ from ego_lightning.sim.baxter import Baxter
 from ego_lightning.sim.camera import CameraCalibration, baxter_head_camera
 from ego_lightning.sim.policies import Observation
 from ego_lightning.sim.robot_camera import render_robot_frame, scene_state
-from ego_lightning.sim.scene import TaskScene, sample_layout
+from ego_lightning.sim.scene import DEFAULT_CLEAR_PLAN, TaskScene, sample_layout
 
 ACTIVE_ARMS = {"push_trivet": ("right",), "clear_table": ("left", "right")}
 DEFAULT_FRAMES = {"push_trivet": 300, "clear_table": 700}
@@ -59,7 +59,7 @@ def run_episode(robot: Baxter, task: str, seed: int, perception, control, *, num
                 image_size: tuple[int, int] = (256, 144), camera: CameraCalibration | None = None,
                 delta: int = 30, alpha: float = 0.1, record: bool = False,
                 perception_every: int = 1, timings: dict | None = None, demo_speed: float = 1.0,
-                hold_future: bool = False, clear_plan: str = "sequential") -> EpisodeResult:
+                hold_future: bool = False, clear_plan: str = DEFAULT_CLEAR_PLAN) -> EpisodeResult:
     """Run one seeded episode of ``task`` on a loaded ``robot`` (its table on; reused across episodes).
 
     ``perception_every`` = n runs the perception on every n-th control step and keeps its last prediction in

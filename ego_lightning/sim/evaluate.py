@@ -23,7 +23,7 @@ from typing import Any
 from ego_lightning.classes import ARMS, TASKS
 from ego_lightning.sim.episode import DEFAULT_FRAMES, run_episode, summarise, write_mp4
 from ego_lightning.sim.policies import NetworkControl, make_control, make_perception
-from ego_lightning.sim.scene import CLEAR_PLANS
+from ego_lightning.sim.scene import CLEAR_PLANS, DEFAULT_CLEAR_PLAN
 
 log = logging.getLogger(__name__)
 
@@ -66,7 +66,7 @@ class EpisodeSettings:
     demo_speed: float = 1.0
     future_threshold: float | None = None
     hold_future: bool = False
-    clear_plan: str = "sequential"
+    clear_plan: str = DEFAULT_CLEAR_PLAN
 
     def __post_init__(self) -> None:
         set_ = object.__setattr__  # frozen: normalise the types once, here

@@ -57,6 +57,7 @@ CLEAR_PAUSE_S = (0.3, 0.45)
 """clear_table: the demonstrator's pause at each waypoint (s): long enough for a gripper that follows its path
 through a low-pass filter to reach the push's end before turning (shorter pauses cut the corner, leaving the
 objects a few cm inside the centre band)."""
+DEFAULT_CLEAR_PLAN = "sequential"
 CLEAR_PLANS = {
     "sequential": {"order": lambda o: o.xy[0], "beyond": 0.14, "sequential": True},
     "together": {"order": lambda o: -abs(o.xy[1]), "beyond": 0.06, "sequential": False},
@@ -179,15 +180,26 @@ def _segments(keys: list, points: list[np.ndarray], t: float, rng, speed, pause)
 def _fit(keys: list, start: float, budget: float) -> list:
     """Compress the keys after ``start`` so that they end by ``start + budget`` frames."""
     span = keys[-1][0] - start
-    if span <= budget:
-        return keys
-    f = budget / span
+    return keys if span <= budget else _squeeze(keys, start, budget / span)
+
+
+def _squeeze(keys: list, start: float, f: float) -> list:
+    """The keys with their times after ``start`` brought ``f`` times closer to it."""
     return [(k if k <= start else start + (k - start) * f, v) for k, v in keys]
+
+
+def script_clip(task: str, seed: int, num_frames: int, image_size: tuple[int, int] = (256, 144)):
+    """The interaction clip that scripts the partner of a ``num_frames``-frame episode: at most a training clip's
+    length (:data:`EPISODE_CLIP_FRAMES`), so its cue comes when it would in training (the cue timing scales with the
+    clip's length); after the clip the partner stays where it ended."""
+    from ego_lightning.world import make_interaction_clip
+
+    return make_interaction_clip(int(seed), task, min(int(num_frames), EPISODE_CLIP_FRAMES), image_size, arrives=True)
 
 
 def sample_layout(task: str, seed: int, num_frames: int, camera: CameraCalibration,
                   image_size: tuple[int, int] = (256, 144), demo_speed: float = 1.0,
-                  clear_plan: str = "sequential") -> Layout:
+                  clear_plan: str = DEFAULT_CLEAR_PLAN) -> Layout:
     """The seeded physical layout, demonstrator paths and partner script of one episode (``camera``: the
     robot's head camera at 1280x720). Same arguments -> same layout. ``demo_speed`` multiplies the demonstrator's
     speed and divides its pauses (the same random draws: only the path's timing changes); 1 is the default pace,
@@ -198,14 +210,10 @@ def sample_layout(task: str, seed: int, num_frames: int, camera: CameraCalibrati
     if clear_plan not in CLEAR_PLANS:
         raise ValueError(f"clear_plan must be one of {tuple(CLEAR_PLANS)}, got {clear_plan!r}")
     plan = CLEAR_PLANS[clear_plan]
-    from ego_lightning.world import make_interaction_clip
-
     if task not in TASKS:
         raise ValueError(f"task must be one of {TASKS}, got {task!r}")
     rng = np.random.default_rng([int(seed), 7, TASKS.index(task)])
-    # The partner's script is a clip of the training clips' length: its cue comes when it would in training (the cue
-    # timing scales with the clip's length); after the clip the partner stays where it ended.
-    clip = make_interaction_clip(int(seed), task, min(int(num_frames), EPISODE_CLIP_FRAMES), image_size, arrives=True)
+    clip = script_clip(task, seed, num_frames, image_size)
     start = int(clip.info["reach_frame"])
     budget = max(30.0, num_frames - 15 - start)
     rest = {arm: _at(REST_XY[arm], REST_HEIGHT) for arm in ARMS}
@@ -278,8 +286,8 @@ def sample_layout(task: str, seed: int, num_frames: int, camera: CameraCalibrati
                     demo_keys[arm] = _fit(demo_keys[arm], t0, budget - (t0 - start))
         if plan["sequential"]:  # one timeline for both arms: compressed together, the left still after the right
             span = max(ends) - start
-            demo_keys = {arm: _fit(k, start, budget * (k[-1][0] - start) / span) if span > budget else k
-                         for arm, k in demo_keys.items()}
+            if span > budget:
+                demo_keys = {arm: _squeeze(k, start, budget / span) for arm, k in demo_keys.items()}
         end = min(max(ends), start + budget)
     demo = {arm: DemoPath(k) for arm, k in demo_keys.items()}
     partner_x = float(clip.info["partner_x"])
@@ -458,6 +466,8 @@ _REST_POSTURE = _rest_posture()
 
 __all__ = [
     "CENTRE_HALF_WIDTH",
+    "CLEAR_PLANS",
+    "DEFAULT_CLEAR_PLAN",
     "DEMO_HEIGHT",
     "FPS",
     "PHYSICS_HZ",
@@ -468,5 +478,6 @@ __all__ = [
     "TaskObject",
     "TaskScene",
     "sample_layout",
+    "script_clip",
     "table_point",
 ]
