@@ -53,6 +53,7 @@ from omegaconf import DictConfig, OmegaConf, open_dict
 
 from ego_lightning.config import CONF_DIR, set_project_root
 from ego_lightning.utils.errors import UserError
+from ego_lightning.utils.run import job_process_init
 
 log = logging.getLogger("ego_lightning.tables")
 
@@ -1068,7 +1069,7 @@ class Runner:
         self.say(f"tables: {len(todo)} runs to train, {jobs} at a time, {threads} torch thread(s) each; logs in "
                  f"{log_dir}")
         with ProcessPoolExecutor(jobs, mp_context=multiprocessing.get_context("spawn"),
-                                 initializer=_job_init, initargs=(threads,)) as pool:
+                                 initializer=job_process_init, initargs=(threads,)) as pool:
             futures = {pool.submit(_ensure_job, *runs[i], str(log_dir / f"{runs[i][1].replace(' ', '_')}.log")): i
                        for i in todo}
             pending = set(futures)
@@ -1101,35 +1102,6 @@ class Runner:
             raise NotStored(str(run_dir))
         train(run)
         return {"results": str(run_dir / "results.json"), "run_dir": str(run_dir), "key": key, "reused": False}
-
-
-def _job_init(threads: int) -> None:
-    """A ``tables`` job process: ``threads`` torch / OpenMP threads, no progress bars (they go to its log), and on
-    Linux it ends when ``tables`` does (:func:`_end_with_parent`)."""
-    import os
-
-    _end_with_parent()
-    os.environ["OMP_NUM_THREADS"] = os.environ["MKL_NUM_THREADS"] = str(threads)
-    os.environ["TQDM_DISABLE"] = "1"
-    import torch
-
-    torch.set_num_threads(threads)
-
-
-def _end_with_parent() -> None:
-    """Ask Linux to send this process SIGTERM when its parent ends (``prctl(PR_SET_PDEATHSIG)``), so a ``tables``
-    stopped by a signal leaves no job training on; elsewhere a no-op (the job then runs to its end)."""
-    import ctypes
-    import ctypes.util
-    import signal
-
-    if not sys.platform.startswith("linux"):
-        return
-    try:
-        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
-        libc.prctl(1, int(signal.SIGTERM), 0, 0, 0)  # PR_SET_PDEATHSIG = 1
-    except (OSError, AttributeError):  # no libc to ask: the job runs to its end, as before
-        log.debug("tables: PR_SET_PDEATHSIG unavailable")
 
 
 def _ensure_job(run: DictConfig, label: str, log_path: str) -> tuple[dict, list[str], list[str]]:

@@ -397,6 +397,41 @@ def test_callback_logs_and_reports_and_the_cli_gives_the_same_numbers(tmp_path):
             assert v == combo["metrics"][k] == rep["metrics"][f"sim/oracle_ours/{k}"], k
 
 
+def test_rows_in_job_processes_give_the_numbers_of_one_process(tiny_pipeline, tmp_path):
+    """`callbacks.sim_rollout.jobs=2` (table4's setting): the combinations run in two spawned job processes, the
+    learned perception read there from its checkpoint (the real path: rendered robot frames, the hand network, r) and
+    the control the trained module's policy; every episode's numbers are those of one process running the rows in
+    turn, and each row writes its video."""
+    from ego_lightning.callbacks import SimRollout
+    from ego_lightning.data import robot_logs as rl
+    from ego_lightning.modules.manipulation import ManipulationModule
+
+    _random_logs(tmp_path)
+    model = ManipulationModule()
+    trainer = L.Trainer(max_epochs=1, logger=False, enable_progress_bar=False, enable_model_summary=False,
+                        enable_checkpointing=False, default_root_dir=tmp_path)
+    trainer.fit(model, datamodule=rl.RobotLogDataModule(root=str(tmp_path), arm="both"))
+    combos = [{"name": "Oracle perception + IK", "perception": "oracle", "control": "ik"},
+              {"name": "Ours", "perception": "ours", "control": "ours"},
+              {"name": "Oracle perception + Our control", "perception": "oracle", "control": "ours"}]
+    settings = {"image_size": [128, 72], "frames": {"push_trivet": 40, "clear_table": 40}}
+    got = {}
+    for jobs in (1, 2):
+        cb = SimRollout(combinations=combos, episodes=1, tasks=["push_trivet", "clear_table"], settings=settings,
+                        videos=1, perception_ckpt=tiny_pipeline.regressor_ckpt, out_dir=str(tmp_path / f"j{jobs}"),
+                        jobs=jobs)
+        cb.rollout(None, model, final=True)
+        got[jobs] = cb.report["extra"]["sim_rollout"]["combinations"]
+        videos = sorted(p.name for p in (tmp_path / f"j{jobs}" / "sim_rollout").glob("*.mp4"))
+        assert len(videos) == 6 and videos[0].startswith("oracle_ik_"), videos
+    drop = lambda recs: [{k: v for k, v in r.items() if k != "steps_per_s"} for r in recs]
+    assert list(got[1]) == list(got[2]) == ["oracle_ik", "ours_ours", "oracle_ours"]
+    for key in got[1]:
+        assert drop(got[1][key]["episodes"]) == drop(got[2][key]["episodes"]), key
+    with pytest.raises(ValueError, match="jobs"):
+        SimRollout(jobs=0)
+
+
 def test_episode_reports_where_the_time_goes(robot):
     timings: dict = {}
     res = run_episode(robot, "push_trivet", 3, OraclePerception(30), HoldControl(), num_frames=30, timings=timings)

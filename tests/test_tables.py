@@ -420,9 +420,9 @@ PARENT = """
 import os, sys, time
 from concurrent.futures import ProcessPoolExecutor
 import multiprocessing
-from ego_lightning.tables import _job_init
+from ego_lightning.utils.run import job_process_init
 if __name__ == "__main__":
-    with ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn"), initializer=_job_init,
+    with ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn"), initializer=job_process_init,
                              initargs=(1,)) as pool:
         print(pool.submit(os.getpid).result(), flush=True)
         pool.submit(time.sleep, 120).result()

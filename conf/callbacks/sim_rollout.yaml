@@ -16,5 +16,6 @@ sim_rollout:
   perception_ckpt: null       # a future-regressor checkpoint for perception=ours rows
   ssd_future_ckpt: null       # a future-annotation SSD (hand_net_future1) for perception=ssd_future rows
   out_dir: ${paths.output_dir}   # mp4 files and final.json go to <out_dir>/sim_rollout/
+  jobs: 1                     # combinations run side by side in this many job processes (one thread each)
   combinations:               # control "ours"/"base" = the module being trained
     - {name: "Oracle perception + Our control", perception: oracle, control: ours}

@@ -40,6 +40,7 @@ callbacks:
   sim_rollout:
     every_n_epochs: 0
     episodes: ${scale.rollout.table4_episodes}
+    jobs: 2                   # the rows in two one-thread job processes: on 2 cores half the time of one after another
     combinations:
       - {name: "Base SSD + Base control", perception: ssd_future, control: base}
       - {name: "Base SSD + Our control", perception: ssd_future, control: ours}

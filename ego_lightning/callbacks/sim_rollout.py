@@ -7,7 +7,9 @@ with the same shared episode settings, the ``sim`` config node). Control ``ours`
 :class:`~ego_lightning.models.manipulation.ManipulationPolicy` of the module being trained (``pl_module.policy``);
 perception ``ours`` needs ``perception_ckpt`` (a future-regressor checkpoint, read once with
 :mod:`ego_lightning.checkpoints`), ``ssd_future`` needs ``ssd_future_ckpt`` (a future-annotation SSD); ``ik`` and
-``hold`` need no network. Per combination ``<c>`` (its
+``hold`` need no network. With ``jobs`` > 1 the combinations run in that many job processes of one thread each
+(:func:`~ego_lightning.sim.evaluate.evaluate_in_processes`; the same seeded episodes, so the same numbers), the slow
+ones, which render the robot camera, first. Per combination ``<c>`` (its
 perception and control made a key: ``oracle_ours``) and task:
 
 - the means of ``success_rate``, ``push_trivet/trivet_progress_cm``, ``clear_table/cleared_fraction`` and
@@ -25,6 +27,7 @@ perception and control made a key: ``oracle_ours``) and task:
 
 from __future__ import annotations
 
+import copy
 import logging
 import re
 from collections.abc import Mapping, Sequence
@@ -55,7 +58,7 @@ class SimRollout(Callback):
     def __init__(self, combinations: Sequence[dict] | None = None, every_n_epochs: int = 10, episodes: int = 4,
                  tasks: Sequence[str] = TASKS, seed: int = 1000, settings: Mapping | Any | None = None,
                  videos: int = 2, perception_ckpt: str | None = None, out_dir: str | None = None,
-                 ssd_future_ckpt: str | None = None):
+                 ssd_future_ckpt: str | None = None, jobs: int = 1):
         super().__init__()
         from ego_lightning.sim.evaluate import EpisodeSettings
 
@@ -68,6 +71,9 @@ class SimRollout(Callback):
         self.seed, self.settings = int(seed), EpisodeSettings.of(settings)
         self.videos, self.perception_ckpt, self.out_dir = int(videos), perception_ckpt, out_dir
         self.ssd_future_ckpt = ssd_future_ckpt
+        if int(jobs) < 1:
+            raise ValueError(f"sim_rollout.jobs must be >= 1, got {jobs}")
+        self.jobs = int(jobs)
         self._robot = None
         self._predictor = None
         self._ssd_predictor = None
@@ -126,7 +132,7 @@ class SimRollout(Callback):
 
     def rollout(self, trainer: L.Trainer | None, pl_module: L.LightningModule, final: bool = True) -> dict:
         """Run every combination; log and (final) report. Returns ``{key: result or {"status": "not yet: ..."}}``."""
-        from ego_lightning.sim.evaluate import evaluate, make_combination
+        from ego_lightning.sim.evaluate import make_combination
         from ego_lightning.sim.policies import PREDICTOR_PERCEPTIONS, NotYet
 
         policy = getattr(pl_module, "policy", None)
@@ -137,6 +143,7 @@ class SimRollout(Callback):
         metrics: dict[str, dict] = {}
         bare = True  # the first combination with numbers also logs under the bare sim/<task>/<name> keys
         try:
+            runs = []  # (key, combo, perception, control) of the combinations that can run
             for combo in self.combinations:
                 key = combination_key(combo.get("name", ""), combo["perception"], combo["control"])
                 try:
@@ -147,10 +154,9 @@ class SimRollout(Callback):
                 except NotYet as e:
                     results[key] = {"name": combo.get("name"), "status": f"not yet: {e}"}
                     continue
-                summary, records, videos = evaluate(perception, control, self.tasks, self.episodes, self.seed,
-                                                    self.settings, robot=self._robot_sim(),
-                                                    record_videos=self.videos if final else 0,
-                                                    camera=policy.camera if policy is not None else None)
+                runs.append((key, combo, perception, control))
+            for (key, combo, _, _), (summary, records, videos, written) in zip(runs, self._evaluate(
+                    trainer, runs, policy, final)):
                 results[key] = {"name": combo.get("name"), "perception": combo["perception"],
                                 "control": combo["control"], "metrics": summary, "episodes": records}
                 for k, v in summary.items():
@@ -162,7 +168,7 @@ class SimRollout(Callback):
                         if bare:
                             scalars[f"sim/{k}"] = v["mean"]
                 if final and videos:
-                    self._write_videos(trainer, key, videos, tensorboard=bare)
+                    self._write_videos(trainer, key, videos, tensorboard=bare, mp4=not written)
                 bare = False
         finally:
             pl_module.train(was_training)
@@ -173,6 +179,29 @@ class SimRollout(Callback):
         log.info("sim rollout (%s): %s", "final" if final else f"epoch {trainer.current_epoch if trainer else '?'}",
                  {k: round(v, 3) for k, v in scalars.items() if k.count("/") == 2})
         return results
+
+    def _evaluate(self, trainer, runs: list, policy, final: bool) -> list[tuple]:
+        """``(summary, records, videos, mp4s written)`` per run: one after another in this process, or with ``jobs``
+        > 1 in that many job processes of one thread each (:func:`~ego_lightning.sim.evaluate.evaluate_in_processes`;
+        they write their own mp4 files, and only the first run's frames come back, for TensorBoard)."""
+        from ego_lightning.sim.evaluate import Combination, evaluate, evaluate_in_processes
+
+        videos = self.videos if final else 0
+        camera = policy.camera if policy is not None else None
+        common = dict(tasks=self.tasks, episodes=self.episodes, seed=self.seed)
+        if self.jobs == 1 or len(runs) < 2:
+            return [(*evaluate(p, c, settings=self.settings, robot=self._robot_sim(), record_videos=videos,
+                               camera=camera, **common), []) for _, _, p, c in runs]
+        cpu_policy = copy.deepcopy(policy).cpu().eval() if policy is not None else None
+        root = str(self._root(trainer)) if videos else None
+        calls = [dict(combo=Combination(combo["perception"], combo["control"],
+                                        cpu_policy if combo["control"] in ("ours", "base") else None,
+                                        self.perception_ckpt, self.ssd_future_ckpt),
+                      settings=self.settings.as_dict(), camera=camera, record_videos=videos, video_dir=root,
+                      prefix=f"{key}_", keep_frames=i == 0, **common)
+                 for i, (key, combo, _, _) in enumerate(runs)]
+        log.info("sim rollout: %d combinations in %d job processes", len(calls), self.jobs)
+        return evaluate_in_processes(calls, self.jobs)
 
     def _publish(self, trainer: L.Trainer | None, scalars: dict[str, float]) -> None:
         """Log to every logger at the current step and put the numbers into ``trainer.callback_metrics``."""
@@ -194,11 +223,12 @@ class SimRollout(Callback):
             atomic_write_json(path, record)
         self._report = {"metrics": metrics, "extra": {"sim_rollout": record}}
 
-    def _write_videos(self, trainer, key: str, videos: list[dict], tensorboard: bool = True) -> None:
+    def _write_videos(self, trainer, key: str, videos: list[dict], tensorboard: bool = True, mp4: bool = True) -> None:
         from ego_lightning.sim.evaluate import write_videos
 
         root = self._root(trainer)
-        write_videos(videos, root, prefix=f"{key}_")
+        if mp4:
+            write_videos(videos, root, prefix=f"{key}_")
         if trainer is None or not tensorboard:
             return
         for lg in trainer.loggers:

@@ -22,7 +22,7 @@ from typing import Any
 
 from ego_lightning.classes import ARMS, TASKS
 from ego_lightning.sim.episode import DEFAULT_FRAMES, run_episode, summarise, write_mp4
-from ego_lightning.sim.policies import NetworkControl, make_control, make_perception
+from ego_lightning.sim.policies import PREDICTOR_PERCEPTIONS, NetworkControl, make_control, make_perception
 from ego_lightning.sim.scene import CLEAR_PLANS, DEFAULT_CLEAR_PLAN
 
 log = logging.getLogger(__name__)
@@ -185,4 +185,90 @@ def write_videos(videos: Sequence[dict], folder: str | Path, prefix: str = "") -
     return [str(write_mp4(Path(folder) / f"{prefix}{v['task']}_seed{v['seed']}.mp4", v["frames"])) for v in videos]
 
 
-__all__ = ["EpisodeSettings", "evaluate", "make_combination", "write_videos"]
+# ----------------------------------------------------------------------------------------------- job processes
+@dataclass(frozen=True)
+class Combination:
+    """One combination as a job process builds it (picklable): the ``perception`` and ``control`` names,
+    ``policy`` (a :class:`~ego_lightning.models.manipulation.ManipulationPolicy` on the CPU, for control
+    ``ours``/``base``), ``perception_ckpt`` (a future-regressor checkpoint, perception ``ours``/``no_motion``) and
+    ``ssd_future_ckpt`` (a future-annotation SSD, perception ``ssd_future``)."""
+
+    perception: str
+    control: str
+    policy: Any = None
+    perception_ckpt: str | None = None
+    ssd_future_ckpt: str | None = None
+
+    @property
+    def renders(self) -> bool:
+        """Whether its perception reads the robot camera (a frame rendered and the networks run every step)."""
+        return self.perception in (*PREDICTOR_PERCEPTIONS, "ssd_future")
+
+
+_JOB: dict[Any, Any] = {}
+"""A job process's loaded robot and predictors, kept across the combinations it runs."""
+
+
+def _job_predictor(combo: Combination, settings: EpisodeSettings):
+    from ego_lightning.checkpoints import future_ssd_from, read, regressor_from
+
+    if combo.perception in PREDICTOR_PERCEPTIONS and combo.perception_ckpt:
+        key = ("regressor", combo.perception_ckpt)
+        if key not in _JOB:
+            _JOB[key] = regressor_from(read(combo.perception_ckpt, expect_stage="regressor"))
+        return _JOB[key]
+    if combo.perception == "ssd_future" and combo.ssd_future_ckpt:
+        key = ("ssd_future", combo.ssd_future_ckpt, settings.delta)
+        if key not in _JOB:
+            _JOB[key] = future_ssd_from(read(combo.ssd_future_ckpt, expect_stage="hand_net"), settings.delta)
+        return _JOB[key]
+    return None
+
+
+def evaluate_job(combo: Combination, tasks: Sequence[str], episodes: int, seed: int, settings: Mapping,
+                 camera=None, record_videos: int = 0, video_dir: str | None = None, prefix: str = "",
+                 keep_frames: bool = False) -> tuple[dict, list[dict], list[dict], list[str]]:
+    """:func:`evaluate` of one :class:`Combination`, built in this process (its robot and predictors loaded once per
+    process): ``(summary, records, videos, mp4 paths)``. The recorded episodes are written under ``video_dir`` as
+    :func:`write_videos` names them; their frames come back only with ``keep_frames``."""
+    if not logging.getLogger().handlers:  # a spawned job process: its episode lines go to stderr
+        logging.basicConfig(level=logging.INFO, format="[%(asctime)s][%(name)s][%(levelname)s] - %(message)s")
+    s = EpisodeSettings.of(settings)
+    perception, control = make_combination(combo.perception, combo.control, s, policy=combo.policy,
+                                           predictor=_job_predictor(combo, s))
+    if "robot" not in _JOB:
+        from ego_lightning.sim.baxter import Baxter
+
+        _JOB["robot"] = Baxter()
+    summary, records, videos = evaluate(perception, control, tasks, episodes, seed, s, robot=_JOB["robot"],
+                                        record_videos=record_videos, camera=camera)
+    paths = write_videos(videos, video_dir, prefix) if video_dir and videos else []
+    return summary, records, videos if keep_frames else [], paths
+
+
+def evaluate_in_processes(calls: Sequence[Mapping], processes: int, threads: int = 1) -> list[tuple]:
+    """:func:`evaluate_job` ``(**call)`` for each of ``calls`` in ``processes`` spawned job processes of ``threads``
+    torch threads each (:func:`~ego_lightning.utils.run.job_process_init`: they end with this process); the results
+    in the calls' order. The combinations that render are started first, so the short ones fill the gaps. The same
+    episodes give the same numbers as one process running them in turn (the episodes are seeded and each starts
+    from a reset robot)."""
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    from ego_lightning.utils.run import job_process_init
+
+    order = sorted(range(len(calls)), key=lambda i: not calls[i]["combo"].renders)
+    pool = ProcessPoolExecutor(max(1, int(processes)), mp_context=multiprocessing.get_context("spawn"),
+                               initializer=job_process_init, initargs=(int(threads),))
+    try:
+        futures = {i: pool.submit(evaluate_job, **calls[i]) for i in order}
+        out = [futures[i].result() for i in range(len(calls))]
+    except BaseException:
+        pool.shutdown(wait=False, cancel_futures=True)
+        raise
+    pool.shutdown()
+    return out
+
+
+__all__ = ["Combination", "EpisodeSettings", "evaluate", "evaluate_in_processes", "evaluate_job", "make_combination",
+           "write_videos"]

@@ -30,6 +30,37 @@ RESULT_KEYS = ("schema_version", "experiment", "stage", "seed", "git_commit", "c
 
 
 
+def job_process_init(threads: int = 1) -> None:
+    """The initializer of a job process (``ProcessPoolExecutor(initializer=job_process_init, initargs=(n,))``):
+    ``threads`` torch / OpenMP threads, no progress bars (they would interleave in the parent's log), and on Linux
+    the process ends when its parent does (:func:`end_with_parent`). ``tables``' runs and table4's rollout rows
+    run in such processes."""
+    import os
+
+    end_with_parent()
+    os.environ["OMP_NUM_THREADS"] = os.environ["MKL_NUM_THREADS"] = str(int(threads))
+    os.environ["TQDM_DISABLE"] = "1"
+    import torch
+
+    torch.set_num_threads(int(threads))
+
+
+def end_with_parent() -> None:
+    """Ask Linux to send this process SIGTERM when its parent ends (``prctl(PR_SET_PDEATHSIG)``), so a parent stopped
+    by a signal leaves no job process running on; elsewhere a no-op (the job then runs to its end)."""
+    import ctypes
+    import ctypes.util
+    import signal
+
+    if not sys.platform.startswith("linux"):
+        return
+    try:
+        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
+        libc.prctl(1, int(signal.SIGTERM), 0, 0, 0)  # PR_SET_PDEATHSIG = 1
+    except (OSError, AttributeError):  # no libc to ask: the job runs to its end, as before
+        log.debug("PR_SET_PDEATHSIG unavailable")
+
+
 @contextmanager
 def exit_on_user_error(code: int = 2) -> Iterator[None]:
     """The entry points' error contract: a :class:`UserError` (its subclasses include a bad data file and a
