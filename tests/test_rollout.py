@@ -502,6 +502,19 @@ def test_the_servo_compares_the_prediction_made_delta_steps_before_and_skips_ste
     np.testing.assert_allclose(ctl._integral["right"], [0.5 * 20.0, 0.0])
 
 
+def test_a_perception_of_another_horizon_is_refused(tiny_pipeline, tmp_path):
+    """A regressor trained for Δ=30 frames, asked to drive a loop whose oracle, servo and path error look Δ=10 ahead:
+    a clear error naming both, before any episode runs."""
+    from ego_lightning.rollout import rollout
+    from ego_lightning.utils.errors import UserError
+
+    cfg = _rollout_cfg(tmp_path / "run", ["scale=tiny", "perception=ours", "control=ik", "episodes=1", "sim.delta=10",
+                                          f"perception_ckpt={tiny_pipeline.regressor_ckpt}"])
+    with pytest.raises(UserError, match=r"predicts Δ=30 frames ahead, but sim.delta=10 .* data.delta=10"):
+        rollout(cfg)
+    assert not (tmp_path / "run" / "results.json").exists()
+
+
 def test_a_stretched_k_window_is_refused(robot):
     per = FuturePerception(_scripted_predictor(3))
     with pytest.raises(ValueError, match="perception_every=3 with a K=3 perception"):

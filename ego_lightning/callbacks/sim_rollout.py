@@ -8,8 +8,8 @@ with the same shared episode settings, the ``sim`` config node). Control ``ours`
 perception ``ours`` needs ``perception_ckpt`` (a future-regressor checkpoint, read once with
 :mod:`ego_lightning.checkpoints`), ``ssd_future`` needs ``ssd_future_ckpt`` (a future-annotation SSD); ``ik`` and
 ``hold`` need no network. With ``jobs`` > 1 the combinations run in that many job processes of one thread each
-(:func:`~ego_lightning.sim.evaluate.evaluate_in_processes`; the same seeded episodes, so the same numbers), the slow
-ones, which render the robot camera, first. Per combination ``<c>`` (its
+(:func:`~ego_lightning.sim.evaluate.evaluate_in_processes`: the same seeded episodes), the slow ones, which render
+the robot camera, first. Per combination ``<c>`` (its
 perception and control made a key: ``oracle_ours``) and task:
 
 - the means of ``success_rate``, ``push_trivet/trivet_progress_cm``, ``clear_table/cleared_fraction`` and

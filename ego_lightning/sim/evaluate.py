@@ -24,6 +24,7 @@ from ego_lightning.classes import ARMS, TASKS
 from ego_lightning.sim.episode import DEFAULT_FRAMES, run_episode, summarise, write_mp4
 from ego_lightning.sim.policies import PREDICTOR_PERCEPTIONS, NetworkControl, make_control, make_perception
 from ego_lightning.sim.scene import CLEAR_PLANS, DEFAULT_CLEAR_PLAN
+from ego_lightning.utils.errors import UserError
 
 log = logging.getLogger(__name__)
 
@@ -130,8 +131,14 @@ def make_combination(perception: str, control: str, settings: EpisodeSettings | 
     """(perception, control) of a named combination with the shared settings: ``policy`` a
     :class:`~ego_lightning.models.manipulation.ManipulationPolicy` for control ``ours``/``base``, ``predictor`` a
     :class:`~ego_lightning.models.future.FutureHandPredictor` for perception ``ours``. Raises
-    :class:`~ego_lightning.sim.policies.NotYet` for a component not built or not given."""
+    :class:`~ego_lightning.sim.policies.NotYet` for a component not built or not given, and a ``UserError`` for a
+    predictor whose Δ is not ``settings.delta``."""
     s = EpisodeSettings.of(settings)
+    ahead = getattr(predictor, "delta", None) if perception in PREDICTOR_PERCEPTIONS else None
+    if ahead is not None and int(ahead) != s.delta:
+        raise UserError(f"perception={perception}: its future-regressor checkpoint predicts Δ={int(ahead)} frames "
+                        f"ahead, but sim.delta={s.delta} (what the oracle, the servo and the path error use): give "
+                        f"sim.delta={int(ahead)} or a regressor trained with data.delta={s.delta}")
     return (make_perception(perception, s.delta, predictor, s.future_threshold, box_offset_px=s.box_offset_px),
             make_control(control, policy, s.ik_plane_height, s.servo_gain, s.delta,
                          s.control_form.get(control, "direct")))
@@ -249,9 +256,11 @@ def evaluate_job(combo: Combination, tasks: Sequence[str], episodes: int, seed: 
 def evaluate_in_processes(calls: Sequence[Mapping], processes: int, threads: int = 1) -> list[tuple]:
     """:func:`evaluate_job` ``(**call)`` for each of ``calls`` in ``processes`` spawned job processes of ``threads``
     torch threads each (:func:`~ego_lightning.utils.run.job_process_init`: they end with this process); the results
-    in the calls' order. The combinations that render are started first, so the short ones fill the gaps. The same
-    episodes give the same numbers as one process running them in turn (the episodes are seeded and each starts
-    from a reset robot)."""
+    in the calls' order. The combinations that render are started first, so the short ones fill the gaps. Each
+    episode is seeded and starts from a reset scene, so a job process runs the episodes one process would. Their
+    numbers can still differ a little: the networks' float rounding depends on the thread count, and the table's
+    physics is chaotic and carries something of a process's earlier episodes (Oracle + IK, clear_table, seeds
+    1000-1019: 4 of 20 episodes ended otherwise run alone by ``rollout`` than after other rows in a job process)."""
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor
 
