@@ -87,7 +87,8 @@ def test_clear_plans_share_the_table_and_differ_in_how_it_is_cleared(robot):
         sample_layout("clear_table", 1000, 700, cam, clear_plan="sideways")
     from ego_lightning.sim.episode import LABELLED_EPISODES, demonstration_frames
 
-    assert LABELLED_EPISODES == {"frames": {"push_trivet": 300, "clear_table": 450}, "clear_plan": "together"}
+    assert LABELLED_EPISODES == {"frames": {"push_trivet": 300, "clear_table": 450}, "clear_plan": "together",
+                                 "reset_other_joints": False}
     frames = demonstration_frames(robot, "clear_table", 0, every=50)
     assert [t for t, _, _ in frames] == list(range(0, 450, 50))
 
@@ -430,6 +431,36 @@ def test_rows_in_job_processes_give_the_numbers_of_one_process(tiny_pipeline, tm
         assert drop(got[1][key]["episodes"]) == drop(got[2][key]["episodes"]), key
     with pytest.raises(ValueError, match="jobs"):
         SimRollout(jobs=0)
+
+
+def test_an_episode_starts_with_the_fingers_as_loaded(robot):
+    """Contacts move the grippers' fingers and nothing commands them back (three base-control clear_table episodes
+    moved one by 6 mm, and the oracle episodes after them failed). Each episode puts every joint off the arms back
+    where the robot was loaded, so an episode gives the same numbers whatever the process ran before it."""
+    import pybullet as pb
+
+    fingers = [i for n, i in robot.joint_index.items() if "finger" in n and i in robot.movable_joints]
+    assert len(fingers) >= 2
+    state = lambda: [pb.getJointState(robot.body, i, physicsClientId=robot.client)[0] for i in fingers]
+    camera = baxter_head_camera()
+    layout = sample_layout("push_trivet", 1001, 60, camera)
+    TaskScene(robot, layout, camera).close()
+    loaded = state()
+    first = run_episode(robot, "push_trivet", 1001, OraclePerception(30), IKControl(), num_frames=60).record()
+    def rough():  # what a rough episode leaves behind: the fingers half open
+        for i in fingers:
+            lo, hi = pb.getJointInfo(robot.body, i, physicsClientId=robot.client)[8:10]
+            pb.resetJointState(robot.body, i, (lo + hi) / 2, 0.0, physicsClientId=robot.client)
+
+    rough()
+    assert state() != loaded
+    scene = TaskScene(robot, layout, camera)
+    assert state() == loaded
+    scene.close()
+    rough()
+    again = run_episode(robot, "push_trivet", 1001, OraclePerception(30), IKControl(), num_frames=60).record()
+    drop = lambda r: {k: v for k, v in r.items() if k != "steps_per_s"}
+    assert drop(again) == drop(first)
 
 
 def test_episode_reports_where_the_time_goes(robot):

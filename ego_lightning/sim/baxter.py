@@ -142,6 +142,8 @@ class Baxter:
                     str(resolved), basePosition=(0, 0, 0), useFixedBase=True, physicsClientId=self.client
                 )
             self._read_joints()
+            self._loaded = {i: p.getJointState(self.body, i, physicsClientId=self.client)[0]
+                            for i in self.movable_joints}
             if table:
                 self.table_id = self._add_table(table_spec)
             self._targets = {arm: self.joint_positions(arm) for arm in ARMS}
@@ -283,6 +285,17 @@ class Baxter:
         """(7,) the current position-control targets (after clipping), JOINTS order."""
         self._check_arm(arm)
         return self._targets[arm].copy()
+
+    def reset_other_joints(self) -> None:
+        """Put every movable joint off the two arms' chains (the grippers' fingers, the head) back where it was when the
+        robot was loaded, at zero velocity. Nothing commands them, and contacts move them: after three clear_table
+        episodes of the base control a gripper's fingers had moved by up to 6 mm, and the next two episodes with the
+        oracle and IK (seeds 1002, 1003) then failed, where in a fresh process both clear the table. An episode must
+        not inherit that."""
+        arm = {i for a in ARMS for i in self._arm_ids[a]}
+        for i, q in self._loaded.items():
+            if i not in arm:
+                p.resetJointState(self.body, i, q, 0.0, physicsClientId=self.client)
 
     def joint_positions(self, arm: str) -> np.ndarray:
         """(7,) current joint angles, radians, JOINTS order."""

@@ -28,10 +28,13 @@ from ego_lightning.sim.scene import DEFAULT_CLEAR_PLAN, TaskScene, sample_layout
 
 ACTIVE_ARMS = {"push_trivet": ("right",), "clear_table": ("left", "right")}
 DEFAULT_FRAMES = {"push_trivet": 300, "clear_table": 700}
-LABELLED_EPISODES = {"frames": {"push_trivet": 300, "clear_table": 450}, "clear_plan": "together"}
+LABELLED_EPISODES = {"frames": {"push_trivet": 300, "clear_table": 450}, "clear_plan": "together",
+                     "reset_other_joints": False}
 """The episodes that drew the labelled robot-camera frames (robot-camera-3): their length and clearing plan stay as
-they were when the evaluation episodes changed (clear_table 700 frames, the ``sequential`` plan), so the frames, and
-the hand networks trained on them, stay the same."""
+they were when the evaluation episodes changed (clear_table 700 frames, the ``sequential`` plan), and each starts with
+the grippers' fingers where the episode before it left them, as when they were drawn (the evaluation episodes put
+them back: :meth:`~ego_lightning.sim.baxter.Baxter.reset_other_joints`), so the frames, and the hand networks
+trained on them, stay the same."""
 
 
 @dataclass
@@ -59,7 +62,8 @@ def run_episode(robot: Baxter, task: str, seed: int, perception, control, *, num
                 image_size: tuple[int, int] = (256, 144), camera: CameraCalibration | None = None,
                 delta: int = 30, alpha: float = 0.1, record: bool = False,
                 perception_every: int = 1, timings: dict | None = None, demo_speed: float = 1.0,
-                hold_future: bool = False, clear_plan: str = DEFAULT_CLEAR_PLAN) -> EpisodeResult:
+                hold_future: bool = False, clear_plan: str = DEFAULT_CLEAR_PLAN,
+                reset_other_joints: bool = True) -> EpisodeResult:
     """Run one seeded episode of ``task`` on a loaded ``robot`` (its table on; reused across episodes).
 
     ``perception_every`` = n runs the perception on every n-th control step and keeps its last prediction in
@@ -71,7 +75,8 @@ def run_episode(robot: Baxter, task: str, seed: int, perception, control, *, num
     where the low-pass has it. ``timings``: a dict that receives the seconds spent per phase over the episode, added to
     what it holds (``render`` (the robot-camera frame), ``perception``, ``control``, ``physics`` (stepping, joint and
     gripper read-out, path error)). Recorded frames carry the perception's predicted ``my_*``
-    boxes where it lists them (``perception.shown``)."""
+    boxes where it lists them (``perception.shown``). ``reset_other_joints``: see
+    :class:`~ego_lightning.sim.scene.TaskScene` (off only for the labelled episodes, :data:`LABELLED_EPISODES`)."""
     if int(perception_every) < 1:
         raise ValueError(f"perception_every must be >= 1, got {perception_every}")
     if int(perception_every) > 1 and int(getattr(perception, "k", 1)) > 1:
@@ -87,7 +92,7 @@ def run_episode(robot: Baxter, task: str, seed: int, perception, control, *, num
         raise ValueError(f"alpha must be in (0, 1], got {alpha}")
     size = (int(image_size[0]), int(image_size[1]))
     layout = sample_layout(task, seed, num_frames, camera, size, demo_speed=demo_speed, clear_plan=clear_plan)
-    scene = TaskScene(robot, layout, camera)
+    scene = TaskScene(robot, layout, camera, reset_other_joints=reset_other_joints)
     try:
         perception.reset(scene)
         control.reset(scene)
@@ -197,7 +202,8 @@ def demonstration_frames(robot: Baxter, task: str, seed: int, *, every: int = 10
     rec = _FrameRecorder(OraclePerception(delta), size)
     run_episode(robot, task, seed, rec, IKControl(ik_plane_height),
                 num_frames=num_frames or LABELLED_EPISODES["frames"][task], image_size=size, delta=delta, alpha=alpha,
-                perception_every=every, clear_plan=clear_plan)
+                perception_every=every, clear_plan=clear_plan,
+                reset_other_joints=LABELLED_EPISODES["reset_other_joints"])
     return rec.frames
 
 

@@ -299,9 +299,11 @@ def sample_layout(task: str, seed: int, num_frames: int, camera: CameraCalibrati
 
 class TaskScene:
     """One episode's physics: a loaded :class:`Baxter` (reused across episodes), the layout's bodies and the
-    push rods. :meth:`step` advances one control period (1/30 s = ``substeps`` physics steps of 1/240 s)."""
+    push rods. :meth:`step` advances one control period (1/30 s = ``substeps`` physics steps of 1/240 s).
+    ``reset_other_joints``: put the robot's joints off the arms (the fingers) back as loaded first
+    (:meth:`Baxter.reset_other_joints`), so the episode does not depend on the ones before it."""
 
-    def __init__(self, robot: Baxter, layout: Layout, camera: CameraCalibration):
+    def __init__(self, robot: Baxter, layout: Layout, camera: CameraCalibration, reset_other_joints: bool = True):
         self.robot, self.layout, self.camera = robot, layout, camera
         self.client = robot.client
         self.substeps = PHYSICS_HZ // FPS
@@ -314,6 +316,8 @@ class TaskScene:
             for arm in ARMS:
                 self.rods[arm] = self._add_rod()
                 self.bodies.append(self.rods[arm])
+            if reset_other_joints:  # the fingers as loaded, whatever earlier episodes did to them
+                robot.reset_other_joints()
             self.start_pose = {}
             for arm in ARMS:
                 q = robot.inverse_kinematics(arm, layout.demo[arm](0.0), orientation=_down_quat(),
