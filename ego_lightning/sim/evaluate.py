@@ -257,10 +257,9 @@ def evaluate_in_processes(calls: Sequence[Mapping], processes: int, threads: int
     """:func:`evaluate_job` ``(**call)`` for each of ``calls`` in ``processes`` spawned job processes of ``threads``
     torch threads each (:func:`~ego_lightning.utils.run.job_process_init`: they end with this process); the results
     in the calls' order. The combinations that render are started first, so the short ones fill the gaps. Each
-    episode is seeded and starts from a reset scene, so a job process runs the episodes one process would. Their
-    numbers can still differ a little: the networks' float rounding depends on the thread count, and the table's
-    physics is chaotic and carries something of a process's earlier episodes (Oracle + IK, clear_table, seeds
-    1000-1019: 4 of 20 episodes ended otherwise run alone by ``rollout`` than after other rows in a job process)."""
+    episode is seeded and starts from a reset scene (the fingers too: :meth:`~ego_lightning.sim.baxter.Baxter.
+    reset_other_joints`), so a job process runs the episodes one process would; the networks' float rounding can
+    still depend on the thread count, and clear_table's physics is chaotic enough that it may show."""
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor
 
