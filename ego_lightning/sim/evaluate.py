@@ -257,9 +257,10 @@ def evaluate_in_processes(calls: Sequence[Mapping], processes: int, threads: int
     """:func:`evaluate_job` ``(**call)`` for each of ``calls`` in ``processes`` spawned job processes of ``threads``
     torch threads each (:func:`~ego_lightning.utils.run.job_process_init`: they end with this process); the results
     in the calls' order. The combinations that render are started first, so the short ones fill the gaps. Each
-    episode is seeded and starts from a reset scene (the fingers too: :meth:`~ego_lightning.sim.baxter.Baxter.
-    reset_other_joints`), so a job process runs the episodes one process would; the networks' float rounding can
-    still depend on the thread count, and clear_table's physics is chaotic enough that it may show."""
+    episode is seeded and starts from a reset scene (the fingers too:
+    :meth:`~ego_lightning.sim.baxter.Baxter.reset_other_joints`), so a job process runs the episodes one process
+    would; the networks' float rounding can still depend on the thread count, and clear_table's physics is chaotic
+    enough that it may show."""
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor
 
