@@ -463,6 +463,40 @@ def test_an_episode_starts_with_the_fingers_as_loaded(robot):
     assert drop(again) == drop(first)
 
 
+def test_the_final_rollout_scores_the_checkpoint_the_run_reports(tmp_path):
+    """The final rollout drives the robot with the best checkpoint's m (what the run tests and the stage store keeps),
+    not the weights training ended with: its episodes are those `rollout control_ckpt=<best>` gives, and not those of
+    the last epoch's weights. ("Best" is made the first of two epochs: the checkpoint of the lowest step.)"""
+    from lightning.pytorch.callbacks import ModelCheckpoint
+
+    from ego_lightning.callbacks import SimRollout
+    from ego_lightning.data import robot_logs as rl
+    from ego_lightning.modules.manipulation import ManipulationModule
+    from ego_lightning.rollout import rollout
+
+    _random_logs(tmp_path)
+    combos = [{"name": "Oracle perception + Our control", "perception": "oracle", "control": "ours"}]
+    settings = {"image_size": [128, 72], "frames": {"push_trivet": 200}}
+    cb = SimRollout(combinations=combos, episodes=1, tasks=["push_trivet"], settings=settings, videos=0,
+                    out_dir=str(tmp_path / "run"))
+    best = ModelCheckpoint(dirpath=tmp_path / "ckpt", filename="e{epoch}", auto_insert_metric_name=False,
+                           monitor="step", mode="min", save_top_k=1)
+    trainer = L.Trainer(max_epochs=2, logger=False, callbacks=[best, cb], enable_progress_bar=False,
+                        enable_model_summary=False, default_root_dir=tmp_path)
+    trainer.fit(ManipulationModule(lr=0.05), datamodule=rl.RobotLogDataModule(root=str(tmp_path), arm="both"))
+    trainer.save_checkpoint(tmp_path / "end.ckpt")  # the weights training ended with
+    assert Path(best.best_model_path).name == "e0.ckpt"
+    scored = cb.report["extra"]["sim_rollout"]["combinations"]["oracle_ours"]["episodes"]
+    drop = lambda recs: [{k: v for k, v in r.items() if k != "steps_per_s"} for r in recs]
+    cli = {}
+    for name, path in (("best", best.best_model_path), ("last", tmp_path / "end.ckpt")):
+        cfg = _rollout_cfg(tmp_path / name, ["perception=oracle", "control=ours", "episodes=1", "videos=0",
+                                             "task=push_trivet", "sim.image_size=[128,72]",
+                                             "sim.frames.push_trivet=200", f"control_ckpt={path}"])
+        cli[name] = drop(rollout(cfg)["extra"]["episodes"])
+    assert drop(scored) == cli["best"] != cli["last"]
+
+
 def test_episode_reports_where_the_time_goes(robot):
     timings: dict = {}
     res = run_episode(robot, "push_trivet", 3, OraclePerception(30), HoldControl(), num_frames=30, timings=timings)

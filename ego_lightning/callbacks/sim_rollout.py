@@ -135,7 +135,7 @@ class SimRollout(Callback):
         from ego_lightning.sim.evaluate import make_combination
         from ego_lightning.sim.policies import PREDICTOR_PERCEPTIONS, NotYet
 
-        policy = getattr(pl_module, "policy", None)
+        policy = self._scored_policy(trainer, pl_module, final)
         was_training = pl_module.training
         pl_module.eval()
         results: dict[str, Any] = {}
@@ -179,6 +179,23 @@ class SimRollout(Callback):
         log.info("sim rollout (%s): %s", "final" if final else f"epoch {trainer.current_epoch if trainer else '?'}",
                  {k: round(v, 3) for k, v in scalars.items() if k.count("/") == 2})
         return results
+
+    @staticmethod
+    def _scored_policy(trainer, pl_module, final: bool):
+        """The control a rollout scores: the module's policy as training has it, but at the final rollout the policy
+        of the run's best checkpoint (``ModelCheckpoint.best_model_path``) when there is one, the model the run
+        tests, reports and stores. The two can differ a lot: in a table4 run m's best epoch by val/joint_rmse was
+        the 2nd of 30, and with the oracle the last epoch's m cleared the table in 7 of 20 episodes, the best's in
+        14 of 20 (README, "Table IV at commit b9835f7")."""
+        policy = getattr(pl_module, "policy", None)
+        best = getattr(getattr(trainer, "checkpoint_callback", None), "best_model_path", "") if final else ""
+        if policy is None or not best:
+            return policy
+        from ego_lightning.models.manipulation import ManipulationPolicy
+
+        log.info("sim rollout: the control of the best checkpoint %s", best)
+        scored = ManipulationPolicy.from_checkpoint(torch.load(best, map_location="cpu", weights_only=False))
+        return scored.to(next(policy.parameters()).device)
 
     def _evaluate(self, trainer, runs: list, policy, final: bool) -> list[tuple]:
         """``(summary, records, videos, mp4s written)`` per run: one after another in this process, or with ``jobs``
