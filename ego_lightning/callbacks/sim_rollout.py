@@ -191,11 +191,10 @@ class SimRollout(Callback):
         best = getattr(getattr(trainer, "checkpoint_callback", None), "best_model_path", "") if final else ""
         if policy is None or not best:
             return policy
-        from ego_lightning.models.manipulation import ManipulationPolicy
+        from ego_lightning.checkpoints import manipulation_from, read
 
         log.info("sim rollout: the control of the best checkpoint %s", best)
-        scored = ManipulationPolicy.from_checkpoint(torch.load(best, map_location="cpu", weights_only=False))
-        return scored.to(next(policy.parameters()).device)
+        return manipulation_from(read(best, expect_stage="manipulation")).to(next(policy.parameters()).device)
 
     def _evaluate(self, trainer, runs: list, policy, final: bool) -> list[tuple]:
         """``(summary, records, videos, mp4s written)`` per run: one after another in this process, or with ``jobs``
