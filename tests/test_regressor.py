@@ -326,3 +326,67 @@ def test_head_loss_is_zero_on_the_true_map_and_its_gradient_reaches_the_predicti
         opt.step()
     assert float(p.head_loss(pred, target)) < 0.5 * float(first)
     assert all(q.grad is None for q in net.parameters())
+
+
+def test_hypotheses_keep_two_futures_sharp_where_one_map_gives_their_mean():
+    """Half the windows end in future A, half in B, and the input does not say which (the timing of a reach, say).
+    r of the paper (one map, L2) answers with the mean of A and B, in which a hand is half there; with two hypotheses
+    one becomes A and the other B. Where the input does tell (a cue in the newest map), the selector picks the right
+    one and ``forward`` returns it, so h sees a whole hand."""
+    from ego_lightning.models.regressor import hypotheses_loss
+
+    torch.manual_seed(0)
+    a, b = torch.zeros(C_F, H_F, W_F), torch.zeros(C_F, H_F, W_F)
+    a[0, 1, 2], b[0, 3, 6] = 4.0, 4.0  # a hand here, or there
+    n = 16
+    which = torch.arange(n) % 2
+    target = torch.where(which.view(n, 1, 1, 1).bool(), b, a)
+    x = torch.zeros(n, 2, C_F, H_F, W_F)
+
+    def fit(m, x):
+        r = FutureRegressor(C_F, 2, width=0.0625, num_convs=2, hypotheses=m)
+        opt = torch.optim.Adam(r.parameters(), lr=3e-3)
+        for _ in range(300):
+            opt.zero_grad()
+            hyps, logits = r.forward_hypotheses(x)
+            if m == 1:
+                loss = squared_l2(hyps[:, 0], target)
+            else:
+                wta, sel, _ = hypotheses_loss(hyps, logits, target, epsilon=0.05)
+                loss = wta + sel
+            loss.backward()
+            opt.step()
+        return r
+
+    one = fit(1, x)
+    with torch.no_grad():
+        mean = one(x[:1])[0]
+    assert torch.allclose(mean, (a + b) / 2, atol=0.3)  # half a hand in each place
+    two = fit(2, x)
+    with torch.no_grad():
+        hyps, _ = two.forward_hypotheses(x[:1])
+    got = sorted(((h - a).abs().max().item(), (h - b).abs().max().item()) for h in hyps[0])
+    assert got[0][0] < 0.5 and got[1][1] < 0.5  # one hypothesis is A, the other B
+    cued = x.clone()
+    cued[:, -1, 1, 0, 0] = which.float() * 3.0  # now the newest map tells which future comes
+    two = fit(2, cued)
+    with torch.no_grad():
+        picked = two(cued)
+    err = (picked - target).flatten(1).abs().amax(1)
+    assert float((err < 0.5).float().mean()) >= 0.9  # the selected map is the true future, not their mean
+
+
+def test_one_hypothesis_is_the_paper_r_and_stored_checkpoints_still_load():
+    """hypotheses=1 has the same parameters as before the option (no selector, one output map), so every stored r
+    loads; M > 1 is refused below 1 and forward gives one map of the same shape."""
+    r1 = FutureRegressor(C_F, 3, width=0.0625)
+    assert not any(k.startswith("selector") for k in r1.state_dict())
+    assert r1.state_dict()["out.weight"].shape[0] == C_F
+    r4 = FutureRegressor(C_F, 3, width=0.0625, hypotheses=4)
+    x = torch.randn(2, 3, C_F, H_F, W_F)
+    assert r4(x).shape == (2, C_F, H_F, W_F)
+    hyps, logits = r4.forward_hypotheses(x)
+    assert hyps.shape == (2, 4, C_F, H_F, W_F) and logits.shape == (2, 4)
+    assert torch.equal(r4(x), hyps[torch.arange(2), logits.argmax(1)])
+    with pytest.raises(ValueError, match="hypotheses"):
+        FutureRegressor(C_F, 3, hypotheses=0)

@@ -19,6 +19,14 @@ one 1×1 conv shared by the older frames, so the first 5×5 layer sees C_F + (K�
 more to learn than K=1; ``history_init="zero"`` starts the first layer's weights on the older frames at zero, so r
 starts as the K=1 network and learns only what the history adds. The newest map F_t always enters whole: K=1 is the
 plain r, and every K sees F_t alike.
+
+``hypotheses=M`` (1 by default, the paper) makes r give M futures and a selector that scores them (not in the paper;
+Rupprecht et al., ICCV 2017, "Learning in an Uncertain World: Representing Ambiguity Through Multiple Hypotheses").
+Trained by the paper's L2 alone, r answers an uncertain future (will my hand go now, or in half a second?) with the
+mean of its maps, in which h finds the hand weakly or nowhere. With M hypotheses only the best one is trained on
+each window (winner takes all, :func:`hypotheses_loss`), so each stays a sharp future, and a small selector on r's
+last hidden maps learns which one wins. :meth:`FutureRegressor.forward` returns the selected map, so h and every
+user of r see one F̂ as before; :meth:`FutureRegressor.forward_hypotheses` gives all M and the selector's logits.
 """
 
 from __future__ import annotations
@@ -51,6 +59,7 @@ class FutureRegressor(nn.Module):
         frame_channels: channels of a 1×1 conv shared by the older frames before the first layer (None: no such
             conv).
         history_init: ``"default"`` (PyTorch's) or ``"zero"``: the first layer's weights on the older frames.
+        hypotheses: M futures with a selector (1: the paper's single F̂).
     """
 
     def __init__(
@@ -68,6 +77,7 @@ class FutureRegressor(nn.Module):
         motion: bool = False,
         frame_channels: int | None = None,
         history_init: str = "default",
+        hypotheses: int = 1,
     ):
         super().__init__()
         if int(k) < 1:
@@ -101,13 +111,41 @@ class FutureRegressor(nn.Module):
             wide_conv = nn.Conv2d(cin, wid, 5, padding=6, dilation=3, bias=not batch_norm)
         layers += _block(wide_conv, wid, batch_norm)
         self.body = nn.Sequential(*layers)
-        self.out = nn.Conv2d(wid, self.feature_channels, 1)
+        if int(hypotheses) < 1:
+            raise ValueError(f"model.regressor.hypotheses must be >= 1, got {hypotheses}")
+        self.hypotheses = int(hypotheses)
+        self.out = nn.Conv2d(wid, self.feature_channels * self.hypotheses, 1)
+        self.selector = None if self.hypotheses == 1 else HypothesisSelector(wid, self.hypotheses)
         if history_init == "zero" and self.k > 1:
             with torch.no_grad():
                 self.body[0].weight[:, : (self.k - 1) * older].zero_()
 
     def forward(self, x: Tensor) -> Tensor:
-        """``x``: ``[B, K·C_F, H, W]`` (or ``[B, K, C_F, H, W]``, oldest first) → ``[B, C_F, H, W]``."""
+        """``x``: ``[B, K·C_F, H, W]`` (or ``[B, K, C_F, H, W]``, oldest first) → ``[B, C_F, H, W]`` (with M
+        hypotheses, the one the selector scores highest)."""
+        x = self._flat(x)
+        if self.hypotheses == 1:
+            newest = x[:, -self.feature_channels:]
+            y = self.out(self.body(self.frames_in(x)))
+            return y + newest if self.residual else y
+        hyps, logits = self.forward_hypotheses(x)
+        b, _, c, h, w = hyps.shape
+        pick = logits.argmax(1).view(b, 1, 1, 1, 1).expand(b, 1, c, h, w)
+        return torch.gather(hyps, 1, pick).squeeze(1)
+
+    def forward_hypotheses(self, x: Tensor) -> tuple[Tensor, Tensor | None]:
+        """``x`` as :meth:`forward` → the M futures ``[B, M, C_F, H, W]`` and the selector's logits ``[B, M]`` (None
+        for M = 1). The selector reads r's last hidden maps detached: its loss trains it alone, not r."""
+        x = self._flat(x)
+        b, _, h, w = x.shape
+        newest = x[:, -self.feature_channels:]
+        hidden = self.body(self.frames_in(x))
+        y = self.out(hidden).view(b, self.hypotheses, self.feature_channels, h, w)
+        if self.residual:
+            y = y + newest[:, None]
+        return y, (None if self.selector is None else self.selector(hidden.detach()))
+
+    def _flat(self, x: Tensor) -> Tensor:
         if x.dim() == 5:
             x = x.flatten(1, 2)
         if x.dim() != 4 or x.shape[1] != self.k * self.feature_channels:
@@ -115,11 +153,7 @@ class FutureRegressor(nn.Module):
                 f"r expects [B, K*C_F = {self.k}*{self.feature_channels}, H, W] (or [B, K, C_F, H, W]), "
                 f"got {tuple(x.shape)}"
             )
-        newest = x[:, -self.feature_channels:]
-        y = self.out(self.body(self.frames_in(x)))
-        if self.residual:
-            y = y + newest
-        return y
+        return x
 
     def frames_in(self, x: Tensor) -> Tensor:
         """The first layer's input from ``x`` ``[B, K·C_F, H, W]``: the K−1 older maps (as changes to the newest with
@@ -134,6 +168,32 @@ class FutureRegressor(nn.Module):
         if self.frame_proj is not None:
             older = self.frame_proj(older.flatten(0, 1)).view(b, self.k - 1, -1, h, w)
         return torch.cat([older.flatten(1, 2), newest], dim=1)
+
+
+class HypothesisSelector(nn.Module):
+    """Scores r's M hypotheses from its last hidden maps ``[B, C, H, W]`` → logits ``[B, M]``: a 3×3 conv, then the
+    mean and the max over the map (where a hand is matters, and whether one is anywhere), then a linear layer."""
+
+    def __init__(self, channels: int, hypotheses: int, hidden: int = 32):
+        super().__init__()
+        self.conv = nn.Sequential(nn.Conv2d(channels, hidden, 3, padding=1), nn.ReLU(inplace=True))
+        self.fc = nn.Linear(2 * hidden, hypotheses)
+
+    def forward(self, hidden: Tensor) -> Tensor:
+        z = self.conv(hidden)
+        return self.fc(torch.cat([z.mean((2, 3)), z.amax((2, 3))], dim=1))
+
+
+def hypotheses_loss(hyps: Tensor, logits: Tensor, target: Tensor, epsilon: float = 0.05
+                    ) -> tuple[Tensor, Tensor, Tensor]:
+    """The relaxed winner-takes-all loss of M hypotheses ``hyps`` ``[B, M, C, H, W]`` against ``target``
+    ``[B, C, H, W]``: per window, ``(1 − ε)`` × the best hypothesis' squared L2 (the paper's loss) ``+ ε`` × the mean
+    over all M (so none is left untrained), averaged over the batch; and the selector's cross-entropy ``logits``
+    ``[B, M]`` against the best one's index. Returns ``(wta, selector, best index [B])``."""
+    per = (hyps - target[:, None]).pow(2).flatten(2).sum(2)  # [B, M]
+    best = per.detach().argmin(1)
+    wta = ((1.0 - epsilon) * per.gather(1, best[:, None]).squeeze(1) + epsilon * per.mean(1)).mean()
+    return wta, nn.functional.cross_entropy(logits, best), best
 
 
 def _block(layer: nn.Module, channels: int, batch_norm: bool) -> list[nn.Module]:
@@ -166,5 +226,6 @@ def receptive_field(num_convs: int = 7, kernel_size: int = 5) -> int:
 
 
 __all__: Sequence[str] = (
-    "HISTORY_INITS", "WIDE_KERNELS", "FutureRegressor", "build_regressor", "receptive_field", "squared_l2",
+    "HISTORY_INITS", "WIDE_KERNELS", "FutureRegressor", "HypothesisSelector", "build_regressor", "hypotheses_loss",
+    "receptive_field", "squared_l2",
 )

@@ -46,7 +46,7 @@ from ego_lightning.evaluation.metrics import (
 from ego_lightning.evaluation.predictions import write_predictions
 from ego_lightning.models.future import FutureHandPredictor
 from ego_lightning.models.hand_net import HandNet
-from ego_lightning.models.regressor import FutureRegressor, build_regressor, squared_l2
+from ego_lightning.models.regressor import FutureRegressor, build_regressor, hypotheses_loss, squared_l2
 from ego_lightning.modules.common import configure_adamw, gather_records, gather_unique, log_future_metrics
 from ego_lightning.modules.common import plain as _plain
 
@@ -71,6 +71,8 @@ class FutureRegressorModule(L.LightningModule):
         figure_examples / figure_inputs: rows of the Fig. 5-like figure and input frames shown per row.
         output_dir: where ``predictions/`` and ``figures/`` go (default: the trainer's root dir).
         head_loss_weight: weight of h's disagreement on F̂ and F_{t+Δ} beside the feature loss (0: the paper's loss).
+        wta_epsilon: with ``model.regressor.hypotheses`` M > 1, the share of the loss spread over all M
+            hypotheses (:func:`~ego_lightning.models.regressor.hypotheses_loss`; the rest goes to the best one).
     """
 
     stage = STAGE
@@ -91,6 +93,7 @@ class FutureRegressorModule(L.LightningModule):
         figure_inputs: int = 3,
         output_dir: str | None = None,
         head_loss_weight: float = 0.0,
+        wta_epsilon: float = 0.05,
     ):
         super().__init__()
         regressor, optimizer, scheduler = _plain(regressor), _plain(optimizer), _plain(scheduler)
@@ -108,8 +111,11 @@ class FutureRegressorModule(L.LightningModule):
             "hand_net_config": hand_net_config, "optimizer": optimizer, "scheduler": scheduler,
             "score_threshold": score_threshold, "threshold_candidates": threshold_candidates,
             "figure_examples": figure_examples, "figure_inputs": figure_inputs, "output_dir": output_dir,
-            "head_loss_weight": float(head_loss_weight),
+            "head_loss_weight": float(head_loss_weight), "wta_epsilon": float(wta_epsilon),
         })
+        if not 0.0 <= float(wta_epsilon) < 1.0:
+            raise ValueError(f"model.wta_epsilon must be in [0, 1), got {wta_epsilon}")
+        self.wta_epsilon = float(wta_epsilon)
         if float(head_loss_weight) < 0:
             raise ValueError(f"model.head_loss_weight must be >= 0, got {head_loss_weight}")
         self.head_loss_weight = float(head_loss_weight)
@@ -145,15 +151,26 @@ class FutureRegressorModule(L.LightningModule):
 
     # ------------------------------------------------------------------------------------------ training
     def training_step(self, batch: Mapping[str, Any], batch_idx: int) -> Tensor:
-        pred, target = self(batch["inputs"]), batch["target"]
+        target = batch["target"]
         b = len(target)
-        loss = squared_l2(pred, target)
+        if self.regressor.hypotheses > 1:
+            hyps, logits = self.regressor.forward_hypotheses(batch["inputs"])
+            loss, selector_loss, best = hypotheses_loss(hyps, logits, target, self.wta_epsilon)
+            pred = hyps[torch.arange(b, device=hyps.device), best]
+            self.log("train/selector_loss", selector_loss, on_step=False, on_epoch=True, batch_size=b)
+            self.log("train/selector_acc", (logits.argmax(1) == best).float().mean(), on_step=False, on_epoch=True,
+                     batch_size=b)
+        else:
+            pred = self(batch["inputs"])
+            loss = squared_l2(pred, target)
         self.log("train/loss", loss, on_step=True, on_epoch=True, prog_bar=True, batch_size=b)
         if self.head_loss_weight > 0:
             head = self.predictor.head_loss(pred, target.to(pred.dtype))
             self.log("train/head_loss", head, on_step=False, on_epoch=True, batch_size=b)
             loss = loss + self.head_loss_weight * head
             self.log("train/total_loss", loss, on_step=False, on_epoch=True, batch_size=b)
+        if self.regressor.hypotheses > 1:
+            loss = loss + selector_loss  # the selector's own parameters: it reads r's maps detached
         return loss
 
     def configure_optimizers(self):
