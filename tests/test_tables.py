@@ -5,6 +5,7 @@ store, so a rerun trains nothing and an interrupted one resumes."""
 import csv
 import json
 import math
+import signal
 import subprocess
 import sys
 import time
@@ -455,3 +456,18 @@ def _running(pid: int) -> bool:
         return "\nState:\tZ" not in status.read_text()
     except (FileNotFoundError, ProcessLookupError):
         return False
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="PR_SET_PDEATHSIG is Linux's")
+def test_a_job_whose_parent_ended_before_it_started_ends_at_once():
+    """The death signal is asked for when a job starts: a parent that ended before then sends nothing, and the job,
+    reparented, would train on alone. It compares its parent with the pid that started it and ends."""
+    code = ("import time; from ego_lightning.utils.run import job_process_init; "
+            "job_process_init(1, parent=1); time.sleep(60)")  # pid 1 is not this process's parent
+    t0 = time.time()
+    done = subprocess.run([sys.executable, "-c", code], timeout=60)
+    assert done.returncode == -signal.SIGTERM and time.time() - t0 < 30
+    ok = subprocess.run([sys.executable, "-c", "import os; from ego_lightning.utils.run import job_process_init; "
+                         "job_process_init(1, parent=os.getppid()); print('ran')"], capture_output=True, text=True,
+                        timeout=60)
+    assert ok.returncode == 0 and ok.stdout.strip() == "ran"

@@ -30,14 +30,14 @@ RESULT_KEYS = ("schema_version", "experiment", "stage", "seed", "git_commit", "c
 
 
 
-def job_process_init(threads: int = 1) -> None:
-    """The initializer of a job process (``ProcessPoolExecutor(initializer=job_process_init, initargs=(n,))``):
-    ``threads`` torch / OpenMP threads, no progress bars (they would interleave in the parent's log), and on Linux
-    the process ends when its parent does (:func:`end_with_parent`). ``tables``' runs and table4's rollout rows
-    run in such processes."""
+def job_process_init(threads: int = 1, parent: int | None = None) -> None:
+    """The initializer of a job process (``ProcessPoolExecutor(initializer=job_process_init, initargs=(n,
+    os.getpid()))``): ``threads`` torch / OpenMP threads, no progress bars (they would interleave in the parent's log),
+    and on Linux the process ends when its parent (pid ``parent``) does (:func:`end_with_parent`). ``tables``' runs and
+    table4's rollout rows run in such processes."""
     import os
 
-    end_with_parent()
+    end_with_parent(parent)
     os.environ["OMP_NUM_THREADS"] = os.environ["MKL_NUM_THREADS"] = str(int(threads))
     os.environ["TQDM_DISABLE"] = "1"
     import torch
@@ -45,11 +45,15 @@ def job_process_init(threads: int = 1) -> None:
     torch.set_num_threads(int(threads))
 
 
-def end_with_parent() -> None:
+def end_with_parent(parent: int | None = None) -> None:
     """Ask Linux to send this process SIGTERM when its parent ends (``prctl(PR_SET_PDEATHSIG)``), so a parent stopped
-    by a signal leaves no job process running on; elsewhere a no-op (the job then runs to its end)."""
+    by a signal leaves no job process running on; elsewhere a no-op (the job then runs to its end). ``parent``: the
+    pid that started this process. A parent that ended before the request was made sends nothing, so if this
+    process's parent is no longer ``parent`` it ends now (a ``tables`` stopped while it started a job left that job
+    training on)."""
     import ctypes
     import ctypes.util
+    import os
     import signal
 
     if not sys.platform.startswith("linux"):
@@ -59,6 +63,9 @@ def end_with_parent() -> None:
         libc.prctl(1, int(signal.SIGTERM), 0, 0, 0)  # PR_SET_PDEATHSIG = 1
     except (OSError, AttributeError):  # no libc to ask: the job runs to its end, as before
         log.debug("PR_SET_PDEATHSIG unavailable")
+        return
+    if parent is not None and os.getppid() != int(parent):
+        os.kill(os.getpid(), signal.SIGTERM)
 
 
 @contextmanager
