@@ -390,3 +390,22 @@ def test_one_hypothesis_is_the_paper_r_and_stored_checkpoints_still_load():
     assert torch.equal(r4(x), hyps[torch.arange(2), logits.argmax(1)])
     with pytest.raises(ValueError, match="hypotheses"):
         FutureRegressor(C_F, 3, hypotheses=0)
+
+
+def test_the_module_trains_every_hypothesis_part_and_the_selector():
+    """With ``hypotheses`` > 1 a training step of the module reaches r's body, its M outputs and the selector (the
+    selector through its own loss only), and validation's ``forward`` gives one map per window."""
+    from ego_lightning.modules.regressor import FutureRegressorModule
+
+    m = FutureRegressorModule(k=2, delta=30, regressor={"width": 0.0625, "hypotheses": 3}, hand_net=make_hand_net())
+    m.train()
+    c, h, w = m.hand_net.feature_shape()
+    batch = {"inputs": torch.rand(4, 2, c, h, w), "target": torch.rand(4, c, h, w)}
+    m.log = lambda *a, **k: None  # no trainer here to log to
+    loss = m.training_step(batch, 0)
+    loss.backward()
+    r = m.regressor
+    assert torch.isfinite(loss)
+    assert r.selector.fc.weight.grad.abs().sum() > 0 and r.out.weight.grad.abs().sum() > 0
+    assert r.body[0].weight.grad.abs().sum() > 0
+    assert m(batch["inputs"]).shape == (4, c, h, w)
