@@ -392,12 +392,18 @@ def test_one_hypothesis_is_the_paper_r_and_stored_checkpoints_still_load():
         FutureRegressor(C_F, 3, hypotheses=0)
 
 
-def test_the_module_trains_every_hypothesis_part_and_the_selector():
+@pytest.mark.parametrize("judge", ["features", "hands"])
+def test_the_module_trains_every_hypothesis_part_and_the_selector(judge):
     """With ``hypotheses`` > 1 a training step of the module reaches r's body, its M outputs and the selector (the
-    selector through its own loss only), and validation's ``forward`` gives one map per window."""
+    selector through its own loss only), whichever way the winner is judged, and validation's ``forward`` gives one
+    map per window; an unknown judge is a clear error."""
     from ego_lightning.modules.regressor import FutureRegressorModule
 
-    m = FutureRegressorModule(k=2, delta=30, regressor={"width": 0.0625, "hypotheses": 3}, hand_net=make_hand_net())
+    with pytest.raises(ValueError, match="wta_judge"):
+        FutureRegressorModule(k=2, regressor={"width": 0.0625, "hypotheses": 3}, hand_net=make_hand_net(),
+                              wta_judge="boxes")
+    m = FutureRegressorModule(k=2, delta=30, regressor={"width": 0.0625, "hypotheses": 3}, hand_net=make_hand_net(),
+                              wta_judge=judge)
     m.train()
     c, h, w = m.hand_net.feature_shape()
     batch = {"inputs": torch.rand(4, 2, c, h, w), "target": torch.rand(4, c, h, w)}

@@ -96,6 +96,10 @@ class FutureHandPredictor(nn.Module):
         the default boxes and averaged over the batch: KL(target's class distribution ‖ pred's) plus the target's
         hand probability (1 − background) times the smooth-L1 distance of the box regressions. No labels: the target
         is what the frozen h says on the true future map F_{t+Δ}; the gradient reaches ``pred`` only."""
+        return self.head_disagreement(pred, target).mean()
+
+    def head_disagreement(self, pred: Tensor, target: Tensor) -> Tensor:
+        """:meth:`head_loss` per map: ``[B]``."""
         with torch.no_grad():
             want = self.hand_net.head_outputs(target)
             p_want = want["cls_logits"].float().softmax(-1)  # [B, A, 1 + classes]
@@ -104,7 +108,7 @@ class FutureHandPredictor(nn.Module):
         kl = (p_want * (p_want.clamp_min(1e-8).log() - log_got)).sum(-1)  # [B, A]
         box = nn.functional.smooth_l1_loss(got["bbox_regression"].float(), want["bbox_regression"].float(),
                                            reduction="none").sum(-1)
-        return (kl + (1.0 - p_want[..., 0]) * box).sum(1).mean()
+        return (kl + (1.0 - p_want[..., 0]) * box).sum(1)
 
     @torch.no_grad()
     def predict_frames(self, frames: Tensor) -> list[dict[str, Tensor]]:

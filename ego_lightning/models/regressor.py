@@ -184,14 +184,16 @@ class HypothesisSelector(nn.Module):
         return self.fc(torch.cat([z.mean((2, 3)), z.amax((2, 3))], dim=1))
 
 
-def hypotheses_loss(hyps: Tensor, logits: Tensor, target: Tensor, epsilon: float = 0.05
-                    ) -> tuple[Tensor, Tensor, Tensor]:
+def hypotheses_loss(hyps: Tensor, logits: Tensor, target: Tensor, epsilon: float = 0.05,
+                    judge: Tensor | None = None) -> tuple[Tensor, Tensor, Tensor]:
     """The relaxed winner-takes-all loss of M hypotheses ``hyps`` ``[B, M, C, H, W]`` against ``target``
     ``[B, C, H, W]``: per window, ``(1 − ε)`` × the best hypothesis' squared L2 (the paper's loss) ``+ ε`` × the mean
     over all M (so none is left untrained), averaged over the batch; and the selector's cross-entropy ``logits``
-    ``[B, M]`` against the best one's index. Returns ``(wta, selector, best index [B])``."""
+    ``[B, M]`` against the best one's index. The best is the one of least L2, or of least ``judge`` ``[B, M]`` where
+    given (e.g. how far h's reading of each is from its reading of the truth: the winner is then the one whose hands
+    are right). Returns ``(wta, selector, best index [B])``."""
     per = (hyps - target[:, None]).pow(2).flatten(2).sum(2)  # [B, M]
-    best = per.detach().argmin(1)
+    best = (per if judge is None else judge).detach().argmin(1)
     wta = ((1.0 - epsilon) * per.gather(1, best[:, None]).squeeze(1) + epsilon * per.mean(1)).mean()
     return wta, nn.functional.cross_entropy(logits, best), best
 

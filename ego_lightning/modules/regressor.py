@@ -57,6 +57,9 @@ METHOD = "method"
 NO_MOTION = "no_motion"
 
 
+WTA_JUDGES = ("features", "hands")
+
+
 class FutureRegressorModule(L.LightningModule):
     """r with the frozen hand network; see the module docstring.
 
@@ -73,6 +76,9 @@ class FutureRegressorModule(L.LightningModule):
         head_loss_weight: weight of h's disagreement on F̂ and F_{t+Δ} beside the feature loss (0: the paper's loss).
         wta_epsilon: with ``model.regressor.hypotheses`` M > 1, the share of the loss spread over all M
             hypotheses (:func:`~ego_lightning.models.regressor.hypotheses_loss`; the rest goes to the best one).
+        wta_judge: which hypothesis is the best of a window: ``features`` (least L2 on the map) or ``hands`` (least
+            disagreement of h's reading of it with h's reading of the true future map, so hypotheses specialise in
+            where the hands go rather than in the rest of the scene).
     """
 
     stage = STAGE
@@ -94,6 +100,7 @@ class FutureRegressorModule(L.LightningModule):
         output_dir: str | None = None,
         head_loss_weight: float = 0.0,
         wta_epsilon: float = 0.05,
+        wta_judge: str = "features",
     ):
         super().__init__()
         regressor, optimizer, scheduler = _plain(regressor), _plain(optimizer), _plain(scheduler)
@@ -112,7 +119,11 @@ class FutureRegressorModule(L.LightningModule):
             "score_threshold": score_threshold, "threshold_candidates": threshold_candidates,
             "figure_examples": figure_examples, "figure_inputs": figure_inputs, "output_dir": output_dir,
             "head_loss_weight": float(head_loss_weight), "wta_epsilon": float(wta_epsilon),
+            "wta_judge": wta_judge,
         })
+        if wta_judge not in WTA_JUDGES:
+            raise ValueError(f"model.wta_judge must be one of {WTA_JUDGES}, got {wta_judge!r}")
+        self.wta_judge = wta_judge
         if not 0.0 <= float(wta_epsilon) < 1.0:
             raise ValueError(f"model.wta_epsilon must be in [0, 1), got {wta_epsilon}")
         self.wta_epsilon = float(wta_epsilon)
@@ -155,7 +166,13 @@ class FutureRegressorModule(L.LightningModule):
         b = len(target)
         if self.regressor.hypotheses > 1:
             hyps, logits = self.regressor.forward_hypotheses(batch["inputs"])
-            loss, selector_loss, best = hypotheses_loss(hyps, logits, target, self.wta_epsilon)
+            judge = None
+            if self.wta_judge == "hands":
+                with torch.no_grad():
+                    m = hyps.shape[1]
+                    judge = self.predictor.head_disagreement(
+                        hyps.flatten(0, 1), target.to(hyps.dtype).repeat_interleave(m, 0)).view(b, m)
+            loss, selector_loss, best = hypotheses_loss(hyps, logits, target, self.wta_epsilon, judge)
             pred = hyps[torch.arange(b, device=hyps.device), best]
             self.log("train/selector_loss", selector_loss, on_step=False, on_epoch=True, batch_size=b)
             self.log("train/selector_acc", (logits.argmax(1) == best).float().mean(), on_step=False, on_epoch=True,
