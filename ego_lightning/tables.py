@@ -40,7 +40,6 @@ import io
 import json
 import logging
 import math
-import os
 import sys
 import time
 from collections import defaultdict
@@ -1046,6 +1045,7 @@ class Runner:
         other waits and reuses it. After a failed run the running ones finish, the waiting ones are dropped, and the
         first error is raised (a rerun resumes from the store)."""
         import multiprocessing
+        import os
         from concurrent.futures import FIRST_EXCEPTION, ProcessPoolExecutor, wait
 
         out: list[dict | None] = [None] * len(runs)
@@ -1069,7 +1069,7 @@ class Runner:
         self.say(f"tables: {len(todo)} runs to train, {jobs} at a time, {threads} torch thread(s) each; logs in "
                  f"{log_dir}")
         with ProcessPoolExecutor(jobs, mp_context=multiprocessing.get_context("spawn"),
-                                 initializer=job_process_init, initargs=(threads, os.getpid())) as pool:
+                                 initializer=job_process_init, initargs=(threads,)) as pool:
             futures = {pool.submit(_ensure_job, *runs[i], str(log_dir / f"{runs[i][1].replace(' ', '_')}.log")): i
                        for i in todo}
             pending = set(futures)

@@ -123,12 +123,9 @@ class FutureRegressor(nn.Module):
     def forward(self, x: Tensor) -> Tensor:
         """``x``: ``[B, K·C_F, H, W]`` (or ``[B, K, C_F, H, W]``, oldest first) → ``[B, C_F, H, W]`` (with M
         hypotheses, the one the selector scores highest)."""
-        x = self._flat(x)
-        if self.hypotheses == 1:
-            newest = x[:, -self.feature_channels:]
-            y = self.out(self.body(self.frames_in(x)))
-            return y + newest if self.residual else y
         hyps, logits = self.forward_hypotheses(x)
+        if logits is None:
+            return hyps[:, 0]
         b, _, c, h, w = hyps.shape
         pick = logits.argmax(1).view(b, 1, 1, 1, 1).expand(b, 1, c, h, w)
         return torch.gather(hyps, 1, pick).squeeze(1)

@@ -142,8 +142,9 @@ class Baxter:
                     str(resolved), basePosition=(0, 0, 0), useFixedBase=True, physicsClientId=self.client
                 )
             self._read_joints()
-            self._loaded = {i: p.getJointState(self.body, i, physicsClientId=self.client)[0]
-                            for i in self.movable_joints}
+            on_arms = {i for a in ARMS for i in self._arm_ids[a]}
+            self._others_loaded = {i: p.getJointState(self.body, i, physicsClientId=self.client)[0]
+                                   for i in self.movable_joints if i not in on_arms}
             if table:
                 self.table_id = self._add_table(table_spec)
             self._targets = {arm: self.joint_positions(arm) for arm in ARMS}
@@ -292,10 +293,8 @@ class Baxter:
         episodes of the base control a gripper's fingers had moved by up to 6 mm, and the next two episodes with the
         oracle and IK (seeds 1002, 1003) then failed, where in a fresh process both clear the table. An episode must
         not inherit that."""
-        arm = {i for a in ARMS for i in self._arm_ids[a]}
-        for i, q in self._loaded.items():
-            if i not in arm:
-                p.resetJointState(self.body, i, q, 0.0, physicsClientId=self.client)
+        for i, q in self._others_loaded.items():
+            p.resetJointState(self.body, i, q, 0.0, physicsClientId=self.client)
 
     def joint_positions(self, arm: str) -> np.ndarray:
         """(7,) current joint angles, radians, JOINTS order."""

@@ -262,14 +262,13 @@ def evaluate_in_processes(calls: Sequence[Mapping], processes: int, threads: int
     would; the networks' float rounding can still depend on the thread count, and clear_table's physics is chaotic
     enough that it may show."""
     import multiprocessing
-    import os
     from concurrent.futures import ProcessPoolExecutor
 
     from ego_lightning.utils.run import job_process_init
 
     order = sorted(range(len(calls)), key=lambda i: not calls[i]["combo"].renders)
     pool = ProcessPoolExecutor(max(1, int(processes)), mp_context=multiprocessing.get_context("spawn"),
-                               initializer=job_process_init, initargs=(int(threads), os.getpid()))
+                               initializer=job_process_init, initargs=(int(threads),))
     try:
         futures = {i: pool.submit(evaluate_job, **calls[i]) for i in order}
         out = [futures[i].result() for i in range(len(calls))]

@@ -31,10 +31,10 @@ RESULT_KEYS = ("schema_version", "experiment", "stage", "seed", "git_commit", "c
 
 
 def job_process_init(threads: int = 1, parent: int | None = None) -> None:
-    """The initializer of a job process (``ProcessPoolExecutor(initializer=job_process_init, initargs=(n,
-    os.getpid()))``): ``threads`` torch / OpenMP threads, no progress bars (they would interleave in the parent's log),
-    and on Linux the process ends when its parent (pid ``parent``) does (:func:`end_with_parent`). ``tables``' runs and
-    table4's rollout rows run in such processes."""
+    """The initializer of a job process (``ProcessPoolExecutor(initializer=job_process_init, initargs=(n,))``):
+    ``threads`` torch / OpenMP threads, no progress bars (they would interleave in the parent's log), and on Linux
+    the process ends when its parent does (:func:`end_with_parent`; ``parent``: its pid, by default the process
+    that spawned this one). ``tables``' runs and table4's rollout rows run in such processes."""
     import os
 
     end_with_parent(parent)
@@ -48,11 +48,13 @@ def job_process_init(threads: int = 1, parent: int | None = None) -> None:
 def end_with_parent(parent: int | None = None) -> None:
     """Ask Linux to send this process SIGTERM when its parent ends (``prctl(PR_SET_PDEATHSIG)``), so a parent stopped
     by a signal leaves no job process running on; elsewhere a no-op (the job then runs to its end). ``parent``: the
-    pid that started this process. A parent that ended before the request was made sends nothing, so if this
-    process's parent is no longer ``parent`` it ends now (a ``tables`` stopped while it started a job left that job
-    training on)."""
+    pid that started this process (default: ``multiprocessing.parent_process()``'s, for a process that
+    multiprocessing started). A parent that ended before the request was made sends nothing, so if this process's
+    parent is no longer ``parent`` it ends now (a ``tables`` stopped while it started a job left that job training
+    on)."""
     import ctypes
     import ctypes.util
+    import multiprocessing
     import os
     import signal
 
@@ -64,6 +66,8 @@ def end_with_parent(parent: int | None = None) -> None:
     except (OSError, AttributeError):  # no libc to ask: the job runs to its end, as before
         log.debug("PR_SET_PDEATHSIG unavailable")
         return
+    if parent is None and multiprocessing.parent_process() is not None:
+        parent = multiprocessing.parent_process().pid
     if parent is not None and os.getppid() != int(parent):
         os.kill(os.getpid(), signal.SIGTERM)
 
