@@ -415,3 +415,37 @@ def test_the_module_trains_every_hypothesis_part_and_the_selector(judge):
     assert r.selector.fc.weight.grad.abs().sum() > 0 and r.out.weight.grad.abs().sum() > 0
     assert r.body[0].weight.grad.abs().sum() > 0
     assert m(batch["inputs"]).shape == (4, c, h, w)
+
+
+def test_a_weight_average_is_saved_as_r_and_a_resumed_fit_gets_the_trained_weights_back():
+    """With ``ema_decay`` the module averages r over its steps; a checkpoint stores the average where r is read from
+    and the trained weights beside it; loading it to go on fitting puts them back, loading it to test does not."""
+    from types import SimpleNamespace
+
+    from ego_lightning.modules.regressor import FutureRegressorModule
+
+    with pytest.raises(ValueError, match="ema_decay"):
+        _module(ema_decay=1.0)
+    m = _module(ema_decay=0.5)
+    c, h, w = m.hand_net.feature_shape()
+    opt = torch.optim.SGD(m.regressor.parameters(), lr=0.1)
+    for _ in range(3):
+        opt.zero_grad()
+        squared_l2(m(torch.rand(2, 2, c, h, w)), torch.rand(2, c, h, w)).backward()
+        opt.step()
+        m.on_train_batch_end(None, None, 0)
+    trained = {k: v.clone() for k, v in m.regressor.state_dict().items()}
+    average = {k: v.clone() for k, v in m.regressor_ema.module.state_dict().items()}
+    assert int(m.regressor_ema.n_averaged) == 3 and any(not torch.equal(trained[k], average[k]) for k in trained)
+    ckpt = {"state_dict": m.state_dict()}
+    m.on_save_checkpoint(ckpt)
+    for k in trained:
+        assert torch.equal(ckpt["state_dict"]["predictor.regressor." + k], average[k])
+        assert torch.equal(ckpt["state_dict"]["regressor_ema.module." + k], trained[k])
+    for fn, expect in (("test", average), ("fit", trained)):
+        other = _module(ema_decay=0.5)
+        other._trainer = SimpleNamespace(state=SimpleNamespace(fn=fn))
+        loaded = {"state_dict": dict(ckpt["state_dict"])}
+        FutureRegressorModule.on_load_checkpoint(other, loaded)
+        other.load_state_dict(loaded["state_dict"])
+        assert all(torch.equal(other.regressor.state_dict()[k], expect[k]) for k in expect), fn

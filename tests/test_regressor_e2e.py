@@ -113,3 +113,24 @@ def test_k_larger_than_every_clip_is_a_clear_error(tiny_pipeline, tmp_path):
     r = run_main("train", ["+experiment=k10", *TINY, "data.k=500", "logger=csv", f"hydra.run.dir={tmp_path / 'k500'}"],
                  tiny_pipeline.root, expect_rc=2)
     assert "data.k=500" in r.stderr and "long enough" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_a_weight_average_is_what_the_checkpoint_tests_and_eval_reads(tiny_pipeline, tmp_path):
+    """``++model.ema_decay``: through the entry point (Lightning's own save order), the best checkpoint holds the
+    average as r and the trained weights beside it, the two differ, the average has seen every training step, and
+    ``eval`` of the checkpoint alone gives the run's test metrics, so the test ran on the average too."""
+    import torch
+
+    root, run = tiny_pipeline.root, tmp_path / "k1_ema"
+    run_main("train", ["+experiment=k1", *TINY, "scale.regressor.epochs=2", "++model.ema_decay=0.5", "logger=csv",
+                       f"hydra.run.dir={run}"], root)
+    res = json.loads((run / "results.json").read_text())
+    ckpt = torch.load(res["extra"]["checkpoint"], map_location="cpu", weights_only=False)
+    state = ckpt["state_dict"]
+    r_keys = [k for k in state if k.startswith("predictor.regressor.")]
+    assert r_keys and all(state[k].shape == state["regressor_ema.module." + k[20:]].shape for k in r_keys)
+    assert any(not torch.equal(state[k], state["regressor_ema.module." + k[20:]]) for k in r_keys)
+    assert int(state["regressor_ema.n_averaged"]) == ckpt["global_step"] > 0
+    out = tmp_path / "eval"
+    run_main("eval", [f"ckpt_path={res['extra']['checkpoint']}", f"hydra.run.dir={out}"], root)
+    assert _metrics(json.loads((out / "results.json").read_text())) == _metrics(res)

@@ -32,6 +32,7 @@ import lightning as L
 import numpy as np
 import torch
 from torch import Tensor
+from torch.optim.swa_utils import AveragedModel, get_ema_multi_avg_fn
 
 from ego_lightning.checkpoints import stamp
 from ego_lightning.evaluation.metrics import (
@@ -79,6 +80,11 @@ class FutureRegressorModule(L.LightningModule):
         wta_judge: which hypothesis is the best of a window: ``features`` (least L2 on the map) or ``hands`` (least
             disagreement of h's reading of it with h's reading of the true future map, so hypotheses specialise in
             where the hands go rather than in the rest of the scene).
+        ema_decay: null (the paper: r is evaluated with its trained weights) or d in (0, 1): r keeps an exponential
+            moving average of its weights over the training steps (``regressor_ema``, torch's ``AveragedModel``).
+            Every validation (so the thresholds chosen there) runs with the average, and every checkpoint holds it as r
+            (``predictor.regressor``: what the test, ``eval``, the stage store and the robot read) and the trained
+            weights under ``regressor_ema``, swapped back when a fit resumes from it.
     """
 
     stage = STAGE
@@ -101,6 +107,7 @@ class FutureRegressorModule(L.LightningModule):
         head_loss_weight: float = 0.0,
         wta_epsilon: float = 0.05,
         wta_judge: str = "features",
+        ema_decay: float | None = None,
     ):
         super().__init__()
         regressor, optimizer, scheduler = _plain(regressor), _plain(optimizer), _plain(scheduler)
@@ -119,7 +126,7 @@ class FutureRegressorModule(L.LightningModule):
             "score_threshold": score_threshold, "threshold_candidates": threshold_candidates,
             "figure_examples": figure_examples, "figure_inputs": figure_inputs, "output_dir": output_dir,
             "head_loss_weight": float(head_loss_weight), "wta_epsilon": float(wta_epsilon),
-            "wta_judge": wta_judge,
+            "wta_judge": wta_judge, "ema_decay": None if ema_decay is None else float(ema_decay),
         })
         if wta_judge not in WTA_JUDGES:
             raise ValueError(f"model.wta_judge must be one of {WTA_JUDGES}, got {wta_judge!r}")
@@ -134,6 +141,14 @@ class FutureRegressorModule(L.LightningModule):
         self.k, self.delta = int(k), int(delta)
         r = build_regressor(hand_net.feature_shape()[0], self.k, regressor)
         self.predictor = FutureHandPredictor(hand_net, r, self.k, self.delta)
+        self.regressor_ema: AveragedModel | None = None
+        self._ema_swapped = False
+        if ema_decay is not None:
+            if not 0.0 < float(ema_decay) < 1.0:
+                raise ValueError(f"model.ema_decay must be in (0, 1) or null, got {ema_decay}")
+            self.regressor_ema = AveragedModel(r, multi_avg_fn=get_ema_multi_avg_fn(float(ema_decay)),
+                                               use_buffers=True)
+            self.regressor_ema.requires_grad_(False)
         self.optimizer_cfg = dict(optimizer or {"lr": 1e-3, "weight_decay": 1e-4})
         self.scheduler_cfg = dict(scheduler or {"name": "onecycle", "pct_start": 0.1})
         self.fixed_threshold = score_threshold
@@ -193,6 +208,32 @@ class FutureRegressorModule(L.LightningModule):
     def configure_optimizers(self):
         return configure_adamw(self, self.regressor.parameters(), self.optimizer_cfg, self.scheduler_cfg,
                                default_lr=1e-3, default_weight_decay=1e-4, default_pct_start=0.1)
+
+    def on_train_batch_end(self, outputs, batch, batch_idx: int) -> None:
+        if self.regressor_ema is not None:
+            self.regressor_ema.update_parameters(self.regressor)
+
+    # ------------------------------------------------------------------------------------------ weight average
+    def _swap_ema(self) -> None:
+        """Exchange r's weights (and buffers) with the average's: called around each validation during fit."""
+        ours = [*self.regressor.parameters(), *self.regressor.buffers()]
+        avg = [*self.regressor_ema.module.parameters(), *self.regressor_ema.module.buffers()]
+        for a, b in zip(ours, avg, strict=True):
+            tmp = a.data.clone()
+            a.data.copy_(b.data)
+            b.data.copy_(tmp)
+        self._ema_swapped = not self._ema_swapped
+
+    def on_validation_start(self) -> None:
+        # the average exists once a step has run (n_averaged > 0); the sanity check before it sees r as built
+        if self.regressor_ema is not None and int(self.regressor_ema.n_averaged) > 0 and not self._ema_swapped:
+            self._swap_ema()
+
+    def on_validation_end(self) -> None:
+        # the module's hook runs after the callbacks' (ModelCheckpoint saves in its on_validation_end), so the
+        # checkpoints of a validation hold the average in predictor.regressor
+        if self._ema_swapped:
+            self._swap_ema()
 
     # ------------------------------------------------------------------------------------------ evaluation
     def on_validation_epoch_start(self) -> None:
@@ -336,10 +377,30 @@ class FutureRegressorModule(L.LightningModule):
 
     # ------------------------------------------------------------------------------------------ checkpoints
     def on_save_checkpoint(self, checkpoint: dict) -> None:
+        if self.regressor_ema is not None and not self._ema_swapped:
+            # every checkpoint holds the average where r is read from (Lightning saves the best and the last one
+            # at the training epoch's end, after the validation's swap is undone); a resumed fit swaps back
+            _exchange_ema_keys(checkpoint["state_dict"])
         stamp(checkpoint, STAGE, k=self.k, delta=self.delta, score_threshold=float(self.score_threshold),
               no_motion_threshold=float(self.no_motion_threshold), image_size=list(self.hand_net.image_size),
               feature_shape=list(self.hand_net.feature_shape()),
               hand_net_ckpt=self.hparams.hand_net_config.get("ckpt"))
+
+
+    def on_load_checkpoint(self, checkpoint: dict) -> None:
+        # called before the weights are loaded: a fit resumes training the trained weights, beside their average
+        if self.regressor_ema is not None and self._trainer is not None and self.trainer.state.fn == "fit":
+            _exchange_ema_keys(checkpoint["state_dict"])
+
+
+_EMA_PREFIX, _R_PREFIX = "regressor_ema.module.", "predictor.regressor."
+
+
+def _exchange_ema_keys(state: dict) -> None:
+    """Swap, in place, the tensors of r (``predictor.regressor.*``) and of its average (``regressor_ema.module.*``)."""
+    for key in [k for k in state if k.startswith(_R_PREFIX)]:
+        twin = _EMA_PREFIX + key[len(_R_PREFIX):]
+        state[key], state[twin] = state[twin], state[key]
 
 
 def _paired_line(paired: Mapping[str, Mapping]) -> str:
