@@ -449,3 +449,26 @@ def test_a_weight_average_is_saved_as_r_and_a_resumed_fit_gets_the_trained_weigh
         FutureRegressorModule.on_load_checkpoint(other, loaded)
         other.load_state_dict(loaded["state_dict"])
         assert all(torch.equal(other.regressor.state_dict()[k], expect[k]) for k in expect), fn
+
+
+def test_coordinate_maps_tell_r_where_it_is_and_are_off_by_default():
+    """``coords``: two maps of the cells' x and y (−1 … 1) join the first layer's input, so r is no longer blind to
+    where on the map a cell is (a zero input gives an output that varies over the map, where without them every cell
+    away from the border sees the same zeros); without the option r has the parameters of before."""
+    from ego_lightning.models.regressor import coordinate_maps, receptive_field
+
+    grid = coordinate_maps(torch.zeros(1, 1, 3, 5))[0, 1:]
+    assert torch.allclose(grid[0, 0], torch.linspace(-1, 1, 5))
+    assert torch.allclose(grid[1, :, 0], torch.linspace(-1, 1, 3))
+    plain = FutureRegressor(C_F, 2, width=0.0625)
+    with_xy = FutureRegressor(C_F, 2, width=0.0625, coords=True)
+    assert with_xy.body[0].weight.shape[1] == plain.body[0].weight.shape[1] + 2
+    assert set(plain.state_dict()) == set(with_xy.state_dict())
+    torch.manual_seed(0)
+    x = torch.zeros(1, 2, C_F, 60, 60)
+    half = receptive_field() // 2  # cells farther than this from the border never see the zero padding
+    inner = (slice(None), slice(None), slice(half + 1, 59 - half), slice(half + 1, 59 - half))
+    for r, varies in ((plain, False), (with_xy, True)):
+        with torch.no_grad():
+            y = r(x)[inner]
+        assert (y.std(dim=(2, 3)).max() > 1e-6) == varies

@@ -60,6 +60,7 @@ class FutureRegressor(nn.Module):
             conv).
         history_init: ``"default"`` (PyTorch's) or ``"zero"``: the first layer's weights on the older frames.
         hypotheses: M futures with a selector (1: the paper's single F̂).
+        coords: two coordinate maps beside the first layer's input (:func:`coordinate_maps`; not in the paper).
     """
 
     def __init__(
@@ -78,6 +79,7 @@ class FutureRegressor(nn.Module):
         frame_channels: int | None = None,
         history_init: str = "default",
         hypotheses: int = 1,
+        coords: bool = False,
     ):
         super().__init__()
         if int(k) < 1:
@@ -100,7 +102,8 @@ class FutureRegressor(nn.Module):
         hid, wid = _scaled(hidden, width), _scaled(wide, width)
         self.hidden_channels, self.wide_channels = hid, wid
         layers: list[nn.Module] = []
-        cin = (self.k - 1) * older + self.feature_channels
+        self.coords = bool(coords)
+        cin = (self.k - 1) * older + self.feature_channels + (2 if self.coords else 0)
         for _ in range(int(num_convs)):
             layers += _block(nn.Conv2d(cin, hid, kernel_size, padding=kernel_size // 2, bias=not batch_norm), hid,
                              batch_norm)
@@ -136,7 +139,8 @@ class FutureRegressor(nn.Module):
         x = self._flat(x)
         b, _, h, w = x.shape
         newest = x[:, -self.feature_channels:]
-        hidden = self.body(self.frames_in(x))
+        inp = self.frames_in(x)
+        hidden = self.body(coordinate_maps(inp) if self.coords else inp)
         y = self.out(hidden).view(b, self.hypotheses, self.feature_channels, h, w)
         if self.residual:
             y = y + newest[:, None]
@@ -165,6 +169,16 @@ class FutureRegressor(nn.Module):
         if self.frame_proj is not None:
             older = self.frame_proj(older.flatten(0, 1)).view(b, self.k - 1, -1, h, w)
         return torch.cat([older.flatten(1, 2), newest], dim=1)
+
+
+def coordinate_maps(x: Tensor) -> Tensor:
+    """``x`` ``[B, C, H, W]`` with two more channels, the cells' x and y from −1 to 1 (CoordConv; Liu et al.,
+    NeurIPS 2018): a conv layer then knows where on the map it is, so r can put a hand at a place the scene names."""
+    b, _, h, w = x.shape
+    xs = torch.arange(w, device=x.device, dtype=x.dtype) * (2.0 / max(w - 1, 1)) - 1.0
+    ys = torch.arange(h, device=x.device, dtype=x.dtype) * (2.0 / max(h - 1, 1)) - 1.0
+    grid = torch.stack([xs.view(1, w).expand(h, w), ys.view(h, 1).expand(h, w)])
+    return torch.cat([x, grid.expand(b, 2, h, w)], dim=1)
 
 
 class HypothesisSelector(nn.Module):
@@ -225,6 +239,7 @@ def receptive_field(num_convs: int = 7, kernel_size: int = 5) -> int:
 
 
 __all__: Sequence[str] = (
-    "HISTORY_INITS", "WIDE_KERNELS", "FutureRegressor", "HypothesisSelector", "build_regressor", "hypotheses_loss",
+    "HISTORY_INITS", "WIDE_KERNELS", "FutureRegressor", "HypothesisSelector", "build_regressor", "coordinate_maps",
+    "hypotheses_loss",
     "receptive_field", "squared_l2",
 )
