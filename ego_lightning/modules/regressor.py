@@ -225,13 +225,15 @@ class FutureRegressorModule(L.LightningModule):
         self._ema_swapped = not self._ema_swapped
 
     def on_validation_start(self) -> None:
-        # the average exists once a step has run (n_averaged > 0); the sanity check before it sees r as built
-        if self.regressor_ema is not None and int(self.regressor_ema.n_averaged) > 0 and not self._ema_swapped:
+        # during fit only (a checkpoint loaded to validate already holds the average as r); the average exists once
+        # a step has run (n_averaged > 0), so the sanity check before it sees r as built
+        if (self.regressor_ema is not None and self.trainer.state.fn == "fit" and not self._ema_swapped
+                and int(self.regressor_ema.n_averaged) > 0):
             self._swap_ema()
 
     def on_validation_end(self) -> None:
-        # the module's hook runs after the callbacks' (ModelCheckpoint saves in its on_validation_end), so the
-        # checkpoints of a validation hold the average in predictor.regressor
+        # the module's hook runs after the callbacks': a checkpoint saved in a validation already holds the average
+        # as r (on_save_checkpoint leaves it), one saved at the training epoch's end gets it from on_save_checkpoint
         if self._ema_swapped:
             self._swap_ema()
 
@@ -385,7 +387,6 @@ class FutureRegressorModule(L.LightningModule):
               no_motion_threshold=float(self.no_motion_threshold), image_size=list(self.hand_net.image_size),
               feature_shape=list(self.hand_net.feature_shape()),
               hand_net_ckpt=self.hparams.hand_net_config.get("ckpt"))
-
 
     def on_load_checkpoint(self, checkpoint: dict) -> None:
         # called before the weights are loaded: a fit resumes training the trained weights, beside their average
