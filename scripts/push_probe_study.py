@@ -27,6 +27,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--task", default="push_trivet")
     p.add_argument("--history", type=int, nargs="+", default=[1, 10])
     p.add_argument("--clips", type=int, default=None, help="the first N clips of the task (default: all)")
+    p.add_argument("--pool", type=int, default=2, help="average-pool the maps over pool x pool cells (the probe's 2)")
     a = p.parse_args(argv)
     cache = FeatureCache(a.features)
     size = tuple(int(v) for v in cache.meta["image_size"])
@@ -38,7 +39,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"{a.task}: {len(train)} training / {len(test)} held-out clips of {cache.meta['data_root']}; my right hand "
           f"{DELTA} frames ahead, px in 1280x720")
     for k in a.history:
-        tr, te = map_windows(train, cache, k), map_windows(test, cache, k)
+        tr, te = map_windows(train, cache, k, pool=a.pool), map_windows(test, cache, k, pool=a.pool)
         pred = fit_mlp(tr.features["map"], tr.target, tr.clip)(te.features["map"])
         phases = []
         for c in test:
