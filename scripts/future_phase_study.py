@@ -20,15 +20,8 @@ from collections import defaultdict
 import numpy as np
 
 from ego_lightning.checkpoints import read, regressor_from
-from ego_lightning.classes import REFERENCE_SIZE
+from ego_lightning.evaluation.metrics import centre_px
 from ego_lightning.sim.scene import script_clip
-
-REF = np.array(REFERENCE_SIZE, dtype=np.float64)
-
-
-def _centre(box, size) -> np.ndarray:
-    b = np.asarray(box, dtype=np.float64)
-    return np.array([(b[0] + b[2]) / 2, (b[1] + b[3]) / 2]) * REF / np.asarray(size, dtype=np.float64)
 
 
 def _clips(a, size):
@@ -97,7 +90,7 @@ def main(argv: list[str] | None = None) -> int:
                 continue
             for name, box in (("err", top), ("nm", nows[t]), ("det", nows[t + delta])):
                 if box is not None:
-                    r[name].append(float(np.linalg.norm(_centre(box[0], size) - _centre(truth, size))))
+                    r[name].append(float(np.linalg.norm(centre_px(box[0], size) - centre_px(truth, size))))
             seen = nows[t + delta]  # h on the true map of t+Δ: what r's target shows of the hand
             r["det_score"].append(seen[1] if seen else 0.0)
     where = (f"clips of episode seeds {a.seed}-{a.seed + a.episodes - 1}" if a.split == "episodes" else

@@ -21,19 +21,12 @@ import numpy as np
 import torch
 
 from ego_lightning.checkpoints import read, regressor_from
-from ego_lightning.classes import REFERENCE_SIZE
 from ego_lightning.data.features import FeatureCache
 from ego_lightning.data.synthetic import clip_specs
 from ego_lightning.data.videos import split_clips
+from ego_lightning.evaluation.metrics import centre_px
 from ego_lightning.models.regressor import build_regressor, squared_l2
 from ego_lightning.world import make_interaction_clip
-
-REF = np.array(REFERENCE_SIZE, dtype=np.float64)
-
-
-def _centre(box, size) -> np.ndarray:
-    b = np.asarray(box, dtype=np.float64)
-    return np.array([(b[0] + b[2]) / 2, (b[1] + b[3]) / 2]) * REF / np.asarray(size, dtype=np.float64)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -106,7 +99,7 @@ def main(argv: list[str] | None = None) -> int:
                     cell = rows[phase][name]
                     cell["score"].append(top[1] if top else 0.0)
                     if truth is not None and top is not None:
-                        cell["err"].append(float(np.linalg.norm(_centre(top[0], size) - _centre(truth, size))))
+                        cell["err"].append(float(np.linalg.norm(centre_px(top[0], size) - centre_px(truth, size))))
                     cell["loss"].append(float(((pred[j] - y[j]) ** 2).sum()))
     print("\n| phase at t+Δ | windows | stored r: share ≥ thr, median score, top box px, loss | r fitted here: same |")
     print("|---|---|---|---|")

@@ -183,10 +183,13 @@ def _by_class(items: Sequence[dict]) -> dict[str, list[dict]]:
     return out
 
 
-def _centre(box: Sequence[float], image_size: tuple[int, int]) -> np.ndarray:
+def centre_px(box: Sequence[float], image_size: tuple[int, int]) -> np.ndarray:
+    """(2,) centre of an xyxy ``box`` given in pixels of an image of ``image_size`` (W, H), in the 1280×720 plane
+    where every distance is reported (SPEC §5)."""
+    b = np.asarray(box, dtype=np.float64).reshape(-1)
     w, h = image_size
     sx, sy = REFERENCE_SIZE[0] / w, REFERENCE_SIZE[1] / h
-    return np.array([(box[0] + box[2]) / 2 * sx, (box[1] + box[3]) / 2 * sy])
+    return np.array([(b[0] + b[2]) / 2 * sx, (b[1] + b[3]) / 2 * sy])
 
 
 # ------------------------------------------------------------------------------------------ summaries
@@ -273,8 +276,8 @@ def _class_distances(pred: Mapping[str, list[dict]], gt: Mapping[str, list[dict]
     for hand in HAND_CLASSES:
         if pred[hand] and gt[hand]:
             best = max(pred[hand], key=lambda d: float(d["score"]))  # max keeps the first of equal scores
-            gcs = np.stack([_centre(g["box"], image_size) for g in gt[hand]])
-            out[hand] = float(np.min(np.linalg.norm(gcs - _centre(best["box"], image_size), axis=1)))
+            gcs = np.stack([centre_px(g["box"], image_size) for g in gt[hand]])
+            out[hand] = float(np.min(np.linalg.norm(gcs - centre_px(best["box"], image_size), axis=1)))
     return out
 
 

@@ -27,15 +27,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ego_lightning.classes import ARMS, HAND_CLASSES, REFERENCE_SIZE
-from ego_lightning.evaluation.metrics import FrameRecord, evaluate, one_box_per_class
+from ego_lightning.evaluation.metrics import FrameRecord, centre_px, evaluate, one_box_per_class
 
 REF = np.array([float(REFERENCE_SIZE[0]), float(REFERENCE_SIZE[1])])
-
-
-def _centre_px(box, size: tuple[int, int]) -> np.ndarray:
-    """(2,) centre of an xyxy box of an image of ``size`` (W, H), in 1280x720 pixels."""
-    b = np.asarray(box, dtype=np.float64).reshape(-1)[:4]
-    return np.array([(b[0] + b[2]) / 2, (b[1] + b[3]) / 2]) * REF / np.array(size, dtype=np.float64)
 
 
 def _gt(boxes: Mapping[str, np.ndarray]) -> list[dict]:
@@ -93,7 +87,7 @@ class _Pending:
         item = self.items.pop(t, None)
         if item is None or truth_box is None:
             return
-        track.add(_centre_px(truth_box, size), item[0], item[1], item[2])
+        track.add(centre_px(truth_box, size), item[0], item[1], item[2])
 
 
 def _top_centre(det, size, threshold: float, hand: str = "my_right") -> np.ndarray | None:
@@ -101,7 +95,7 @@ def _top_centre(det, size, threshold: float, hand: str = "my_right") -> np.ndarr
         return None
     for d in one_box_per_class(det["boxes"], det["scores"], det["labels"], threshold):
         if d["hand"] == hand:
-            return _centre_px(d["box"], size)
+            return centre_px(d["box"], size)
     return None
 
 
@@ -143,7 +137,7 @@ class _Watcher:
             for arm, off in hand_box_offsets(state, self.size).items():
                 self.offsets[arm].append(off)
             for name, box in truth.items():
-                self.where.setdefault(name, []).append(float(_centre_px(box, self.size)[1] / REF[1]))
+                self.where.setdefault(name, []).append(float(centre_px(box, self.size)[1] / REF[1]))
         return self.inner.predict(obs)
 
 
@@ -215,7 +209,7 @@ def clip_pass(predictor, det_threshold: float, tasks: Sequence[str], episodes: i
                     pred = one_box_per_class(now["boxes"], now["scores"], now["labels"], det_threshold)
                     records.append(FrameRecord(f"{task}_{seed + i}", t, t, size, pred, _gt(truth)))
                     for name, box in truth.items():
-                        where.setdefault(name, []).append(float(_centre_px(box, size)[1] / REF[1]))
+                        where.setdefault(name, []).append(float(centre_px(box, size)[1] / REF[1]))
     return {"detection": detection_table(records), "future": track.summary(),
             "image_y": _spread(where),
             "frames": len(records)}
