@@ -39,6 +39,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--eval-split", choices=("train", "val", "test"), default="train",
                    help="score on the first --eval-clips clips of this split (train: the clips fitted on)")
     p.add_argument("--eval-clips", type=int, default=20)
+    p.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE",
+                   help="change r's config for the r fitted here (model.regressor keys, values as YAML)")
     a = p.parse_args(argv)
     ckpt = read(a.ckpt, expect_stage="regressor")
     stored = regressor_from(ckpt)
@@ -67,7 +69,13 @@ def main(argv: list[str] | None = None) -> int:
     print(f"fitting on {len(fit)} {a.task} training clips ({len(train_w)} windows, K={k}, Δ={delta}), scoring on "
           f"{len(held)} {a.eval_split} clips; r's threshold {thr:.2f}")
     torch.manual_seed(a.seed)
-    r = build_regressor(feats[fit[0][0]].shape[1], k, ckpt["hyper_parameters"]["regressor"])
+    import yaml
+
+    config = dict(ckpt["hyper_parameters"]["regressor"])
+    for item in a.set:
+        key, _, value = item.partition("=")
+        config[key] = yaml.safe_load(value)
+    r = build_regressor(feats[fit[0][0]].shape[1], k, config)
     opt = torch.optim.AdamW(r.parameters(), lr=1e-3, weight_decay=1e-4)
     sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=1e-3, total_steps=a.steps, pct_start=0.1)
     g = torch.Generator().manual_seed(a.seed)

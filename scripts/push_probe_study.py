@@ -16,7 +16,7 @@ from collections import defaultdict
 import numpy as np
 
 from ego_lightning.data.features import FeatureCache
-from ego_lightning.data.probe import DELTA, _window_ends, fit_mlp, folder_labels, map_windows, split
+from ego_lightning.data.probe import DELTA, _window_ends, fit_mlp, folder_labels, map_windows, split, windows
 from ego_lightning.data.synthetic import clip_specs
 from ego_lightning.world import make_interaction_clip
 
@@ -28,6 +28,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--history", type=int, nargs="+", default=[1, 10])
     p.add_argument("--clips", type=int, default=None, help="the first N clips of the task (default: all)")
     p.add_argument("--pool", type=int, default=2, help="average-pool the maps over pool x pool cells (the probe's 2)")
+    p.add_argument("--boxes", choices=["hands", "partner", "objects"], default=None,
+                   help="probe the annotated boxes' feature set (a), (b) or (c) of data.probe instead of the maps")
     a = p.parse_args(argv)
     cache = FeatureCache(a.features)
     size = tuple(int(v) for v in cache.meta["image_size"])
@@ -39,8 +41,11 @@ def main(argv: list[str] | None = None) -> int:
     print(f"{a.task}: {len(train)} training / {len(test)} held-out clips of {cache.meta['data_root']}; my right hand "
           f"{DELTA} frames ahead, px in 1280x720")
     for k in a.history:
-        tr, te = map_windows(train, cache, k, pool=a.pool), map_windows(test, cache, k, pool=a.pool)
-        pred = fit_mlp(tr.features["map"], tr.target, tr.clip)(te.features["map"])
+        if a.boxes:
+            tr, te, fs = windows(train, k), windows(test, k), a.boxes
+        else:
+            tr, te, fs = map_windows(train, cache, k, pool=a.pool), map_windows(test, cache, k, pool=a.pool), "map"
+        pred = fit_mlp(tr.features[fs], tr.target, tr.clip)(te.features[fs])
         phases = []
         for c in test:
             n, seed = specs[c.clip_id]
@@ -54,7 +59,7 @@ def main(argv: list[str] | None = None) -> int:
         by: dict[str, list[int]] = defaultdict(list)
         for i, ph in enumerate(phases):
             by[ph].append(i)
-        print(f"\nK={k}: | phase at t+Δ | windows | MLP on the maps, median px | no motion, median px |")
+        print(f"\nK={k}: | phase at t+Δ | windows | MLP on the {fs}, median px | no motion, median px |")
         print("|---|---|---|---|")
         for ph, idx in sorted(by.items(), key=lambda kv: -len(kv[1])):
             print(f"| {ph} | {len(idx)} | {np.median(err[idx]):.1f} | {np.median(still[idx]):.1f} |")

@@ -472,3 +472,34 @@ def test_coordinate_maps_tell_r_where_it_is_and_are_off_by_default():
         with torch.no_grad():
             y = r(x)[inner]
         assert (y.std(dim=(2, 3)).max() > 1e-6) == varies
+
+
+def test_cell_attention_starts_as_identity_and_reads_the_whole_map_in_one_block():
+    """``attention_heads``: one self-attention block over the cells after the 5×5 layers. It starts as the identity
+    (r's output is that of r without it, given the same conv weights), once trained a cell's output depends on a cell
+    at the far corner within that one block, and its queries know the cells' places (a uniform map gives a varying
+    output); a head count that does not divide r's channels is a clear error."""
+    from ego_lightning.models.regressor import CellAttention
+
+    torch.manual_seed(0)
+    plain = FutureRegressor(C_F, 2, width=0.0625)
+    attn = FutureRegressor(C_F, 2, width=0.0625, attention_heads=4)
+    blocks = [m for m in attn.body if isinstance(m, CellAttention)]
+    assert len(blocks) == 1
+    convs = lambda r: [m for m in [*r.body, r.out] if isinstance(m, torch.nn.Conv2d)]  # noqa: E731
+    for a, b in zip(convs(attn), convs(plain), strict=True):
+        a.load_state_dict(b.state_dict())
+    x = torch.randn(2, 2, C_F, H_F, W_F)
+    with torch.no_grad():
+        assert torch.allclose(attn(x), plain(x), atol=1e-6)
+    block = CellAttention(16, 4)
+    torch.nn.init.normal_(block.attn.out_proj.weight)
+    z = torch.randn(1, 16, 9, 16)
+    z2 = z.clone()
+    z2[0, :, 0, 0] += 3.0
+    with torch.no_grad():
+        assert (block(z2) - block(z))[0, :, 8, 15].abs().max() > 1e-4
+        flat = block(torch.ones(1, 16, 9, 16))
+    assert flat.std(dim=(2, 3)).max() > 1e-6
+    with pytest.raises(ValueError, match="attention_heads"):
+        FutureRegressor(C_F, 2, width=0.0625, attention_heads=3)

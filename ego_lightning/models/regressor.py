@@ -20,6 +20,11 @@ more to learn than K=1; ``history_init="zero"`` starts the first layer's weights
 starts as the K=1 network and learns only what the history adds. The newest map F_t always enters whole: K=1 is the
 plain r, and every K sees F_t alike.
 
+``attention_heads=n`` (0 by default, off; not in the paper) puts one self-attention block over the map's cells after the
+5×5 layers (a non-local block; Wang et al., CVPR 2018), its queries and keys told each cell's place: where a hand
+goes is set by things far from it on the map (the trivet, the partner's hands), and a conv must carry that across
+its layers cell by cell, where attention reads it in one step. Its output starts at zero, so r starts as without it.
+
 ``hypotheses=M`` (1 by default, the paper) makes r give M futures and a selector that scores them (not in the paper;
 Rupprecht et al., ICCV 2017, "Learning in an Uncertain World: Representing Ambiguity Through Multiple Hypotheses").
 Trained by the paper's L2 alone, r answers an uncertain future (will my hand go now, or in half a second?) with the
@@ -61,6 +66,8 @@ class FutureRegressor(nn.Module):
         history_init: ``"default"`` (PyTorch's) or ``"zero"``: the first layer's weights on the older frames.
         hypotheses: M futures with a selector (1: the paper's single F̂).
         coords: two coordinate maps beside the first layer's input (:func:`coordinate_maps`; not in the paper).
+        attention_heads: heads of a self-attention block over the cells after the 5×5 layers (0: none;
+            :class:`CellAttention`).
     """
 
     def __init__(
@@ -80,6 +87,7 @@ class FutureRegressor(nn.Module):
         history_init: str = "default",
         hypotheses: int = 1,
         coords: bool = False,
+        attention_heads: int = 0,
     ):
         super().__init__()
         if int(k) < 1:
@@ -108,6 +116,11 @@ class FutureRegressor(nn.Module):
             layers += _block(nn.Conv2d(cin, hid, kernel_size, padding=kernel_size // 2, bias=not batch_norm), hid,
                              batch_norm)
             cin = hid
+        if int(attention_heads) < 0 or (int(attention_heads) and hid % int(attention_heads)):
+            raise ValueError(f"model.regressor.attention_heads must be >= 0 and divide r's {hid} hidden channels, "
+                             f"got {attention_heads}")
+        if int(attention_heads):
+            layers.append(CellAttention(hid, int(attention_heads)))
         if wide_kernel == "dense":
             wide_conv = nn.Conv2d(cin, wid, 13, padding=6, bias=not batch_norm)
         else:
@@ -181,6 +194,27 @@ def coordinate_maps(x: Tensor) -> Tensor:
     return torch.cat([x, grid.expand(b, 2, h, w)], dim=1)
 
 
+class CellAttention(nn.Module):
+    """Self-attention over the cells of ``[B, C, H, W]`` → ``[B, C, H, W]``, added to its input. Each cell is its
+    features plus a learned embedding of its place (:func:`coordinate_maps`' x, y), so a cell can ask where a thing
+    is as well as what is there: the answer carries the place of the cells it attends to. The output projection
+    starts at zero, so the block starts as the identity."""
+
+    def __init__(self, channels: int, heads: int):
+        super().__init__()
+        self.place = nn.Conv2d(2, channels, 1)
+        self.attn = nn.MultiheadAttention(channels, heads, batch_first=True)
+        nn.init.zeros_(self.attn.out_proj.weight)
+        nn.init.zeros_(self.attn.out_proj.bias)
+
+    def forward(self, x: Tensor) -> Tensor:
+        b, c, h, w = x.shape
+        where = self.place(coordinate_maps(x[:, :0]))
+        q = (x + where).flatten(2).transpose(1, 2)  # [B, HW, C]
+        out, _ = self.attn(q, q, q, need_weights=False)
+        return x + out.transpose(1, 2).reshape(b, c, h, w)
+
+
 class HypothesisSelector(nn.Module):
     """Scores r's M hypotheses from its last hidden maps ``[B, C, H, W]`` → logits ``[B, M]``: a 3×3 conv, then the
     mean and the max over the map (where a hand is matters, and whether one is anywhere), then a linear layer."""
@@ -239,7 +273,6 @@ def receptive_field(num_convs: int = 7, kernel_size: int = 5) -> int:
 
 
 __all__: Sequence[str] = (
-    "HISTORY_INITS", "WIDE_KERNELS", "FutureRegressor", "HypothesisSelector", "build_regressor", "coordinate_maps",
-    "hypotheses_loss",
-    "receptive_field", "squared_l2",
+    "HISTORY_INITS", "WIDE_KERNELS", "CellAttention", "FutureRegressor", "HypothesisSelector", "build_regressor",
+    "coordinate_maps", "hypotheses_loss", "receptive_field", "squared_l2",
 )
