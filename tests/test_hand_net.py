@@ -348,9 +348,9 @@ def test_loss_falls_and_tiny_preset_overfits_8_images():
     assert time.time() - t0 < 60
 
 
-def test_warm_start_phases_train_the_parts_they_say():
-    """bypass epochs leave the auto-encoder out; recon epochs train only the auto-encoder; then all train."""
-    import torch
+def _tiny_module_config(recon_weight: float) -> dict:
+    """The tiny scale's ``model`` node of ``+experiment=hand_net`` as keyword arguments, with one epoch of each warm
+    start phase."""
     from hydra import compose, initialize_config_dir
     from hydra.core.global_hydra import GlobalHydra
     from omegaconf import OmegaConf
@@ -362,8 +362,17 @@ def test_warm_start_phases_train_the_parts_they_say():
         cfg = compose(config_name="train", overrides=["+experiment=hand_net", "scale=tiny"])
     mcfg = OmegaConf.to_container(cfg.model, resolve=True)
     mcfg.pop("_target_"), mcfg.pop("_convert_", None)
-    mcfg["warm_start"] = {"bypass_epochs": 1, "recon_epochs": 1, "recon_weight": 1.0}
+    mcfg["warm_start"] = {"bypass_epochs": 1, "recon_epochs": 1, "recon_weight": recon_weight}
+    return mcfg
+
+
+def test_warm_start_phases_train_the_parts_they_say():
+    """bypass epochs leave the auto-encoder out; recon epochs train only the auto-encoder; then all train."""
+    import torch
+
     from ego_lightning.modules.hand_net import HandNetModule
+
+    mcfg = _tiny_module_config(1.0)
 
     m = HandNetModule(**mcfg)
     assert [m.training_phase(e) for e in range(3)] == ["bypass", "recon", "joint"]
@@ -379,3 +388,33 @@ def test_warm_start_phases_train_the_parts_they_say():
         assert any(p.grad is not None and p.grad.abs().sum() > 0 for p in ae) == ae_grads, epoch
         assert any(p.grad is not None and p.grad.abs().sum() > 0 for p in rest) == rest_grads, epoch
     assert m.net.body.bypass_autoencoder is False  # evaluation always runs the full f = h∘g
+
+
+def test_image_reconstruction_trains_g_in_the_joint_phase_only_and_stays_out_of_f():
+    """``image_recon_weight``: a training-only decoder from F to the image. Off by default (no decoder); on, its
+    loss reaches g (trunk and encoder) in the joint phase and not before, and f = h∘g holds none of it."""
+    import torch
+
+    from ego_lightning.modules.hand_net import HandNetModule
+
+    mcfg = _tiny_module_config(0.0)
+    plain = HandNetModule(**mcfg)
+    assert plain.image_decoder is None
+    with pytest.raises(ValueError, match="image_recon_weight"):
+        HandNetModule(**mcfg, image_recon_weight=-1.0)
+    m = HandNetModule(**mcfg, image_recon_weight=1.0)
+    assert set(m.net.state_dict()) == set(plain.net.state_dict())
+    images = torch.rand(2, 3, 72, 128)
+    targets = [{"boxes": torch.tensor([[10.0, 10.0, 40.0, 40.0]]), "labels": torch.tensor([2])} for _ in range(2)]
+    logged = {}
+    m.log = lambda name, value, **k: logged.__setitem__(name, float(value))
+    for epoch, decoder_trains in ((0, False), (1, False), (2, True)):
+        m.zero_grad(set_to_none=True)
+        m.training_phase = lambda e=None, _ep=epoch: HandNetModule.training_phase(m, _ep)
+        m.training_step((images, targets), 0).backward()
+        assert any(p.grad is not None for p in m.image_decoder.parameters()) == decoder_trains, epoch
+    assert logged["train/loss_image"] > 0
+    # the joint phase's image loss alone reaches the trunk
+    m.zero_grad(set_to_none=True)
+    m.image_decoder.loss(m.net.g(images), m.net.normalized_input(images)).backward()
+    assert any(p.grad is not None and p.grad.abs().sum() > 0 for p in m.net.backbone.trunk.parameters())

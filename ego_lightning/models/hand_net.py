@@ -67,6 +67,28 @@ class HandFeatureBody(nn.Module):
         return self.backbone.sources(self.autoencoder.decode(self.autoencoder.encode(t), t.shape[-2:]))
 
 
+class ImageDecoder(nn.Module):
+    """A training-only head: F ``[B, C_F, H_F, W_F]`` → the image ``[B, 3, 4·H_F, 4·W_F]`` (two 3×3 convs, each after
+    a ×2 upsampling, then a 3×3 conv to RGB). Its loss makes g keep the whole scene in F, objects included."""
+
+    def __init__(self, feature_channels: int, hidden: int = 32):
+        super().__init__()
+        self.layers = nn.Sequential(
+            nn.Conv2d(feature_channels, hidden, 3, padding=1), nn.ReLU(inplace=True),
+            nn.Upsample(scale_factor=2, mode="nearest"), nn.Conv2d(hidden, hidden, 3, padding=1), nn.ReLU(inplace=True),
+            nn.Upsample(scale_factor=2, mode="nearest"), nn.Conv2d(hidden, 3, 3, padding=1),
+        )
+
+    def forward(self, features: Tensor) -> Tensor:
+        return self.layers(features)
+
+    def loss(self, features: Tensor, image: Tensor) -> Tensor:
+        """Mean squared error against ``image`` ``[B, 3, H, W]`` (g's normalised input) averaged down to the output's
+        size."""
+        pred = self(features)
+        return F.mse_loss(pred, F.adaptive_avg_pool2d(image, pred.shape[-2:]))
+
+
 class _HandSSD(SSD):
     """torchvision's SSD, whose loss optionally mines negatives in images without any positive prior."""
 
@@ -360,6 +382,11 @@ class HandNet(nn.Module):
             with torch.no_grad():
                 dets = self._rescale(self.ssd.postprocess_detections(head_outputs, anchors, [hw] * x.shape[0]), scale)
         return losses, dets
+
+    def normalized_input(self, images: Tensor) -> Tensor:
+        """What g's trunk reads: ``images`` ``[B, 3, H, W]`` resized to :attr:`image_size` and normalised."""
+        x, _ = self._prepare(images)
+        return self._normalize(x)
 
     # ------------------------------------------------------------------------------------------ helpers
     def _normalize(self, x: Tensor) -> Tensor:

@@ -36,7 +36,7 @@ from ego_lightning.evaluation.metrics import (
     map50,
     one_box_per_class,
 )
-from ego_lightning.models.hand_net import HandNet
+from ego_lightning.models.hand_net import HandNet, ImageDecoder
 from ego_lightning.modules.common import configure_adamw, gather_records
 from ego_lightning.modules.common import plain as _plain
 
@@ -64,6 +64,11 @@ class HandNetModule(L.LightningModule):
             reconstruct the trunk map, and the rest train everything on the detection loss plus
             ``recon_weight`` × the reconstruction loss. Validation and test always run the full f = h∘g, so the
             best checkpoint is one with the auto-encoder. All zeros: plain end-to-end training.
+        image_recon_weight: > 0 (off by default; not in the paper's training): a small decoder from F to the image at
+            a quarter of its size (:class:`~ego_lightning.models.hand_net.ImageDecoder`, used only in training)
+            adds this × its error to the joint phase's loss, with gradients into g. Trained for hands alone, a
+            trunk from scratch keeps little of the objects, where the paper's ImageNet-initialised SSD kept them
+            in F ("what objects/hands are currently in the scene and where they are", §III-B).
         hand_net, hand_net_ckpt: a trained network to start from (``pipeline.upstream.hand_net`` of a fine-tuning
             experiment, e.g. ``hand_net_future1``); null trains from scratch.
     """
@@ -82,6 +87,7 @@ class HandNetModule(L.LightningModule):
         threshold_candidates: Sequence[float] | None = None,
         log_images: int = 4,
         warm_start: Mapping[str, Any] | None = None,
+        image_recon_weight: float = 0.0,
         hand_net: HandNet | None = None,
         hand_net_ckpt: str | None = None,
     ):
@@ -95,6 +101,10 @@ class HandNetModule(L.LightningModule):
         self.recon_epochs = int(ws.get("recon_epochs", 0))
         self.recon_weight = float(ws.get("recon_weight", 0.0))
         self.net = HandNet.from_config(backbone, autoencoder, detector, image_size)
+        self.image_recon_weight = float(image_recon_weight)
+        if self.image_recon_weight < 0:
+            raise ValueError(f"model.image_recon_weight must be >= 0, got {image_recon_weight}")
+        self.image_decoder = (ImageDecoder(self.net.feature_shape()[0]) if self.image_recon_weight > 0 else None)
         if hand_net is not None:  # fine-tuning (the SSD-future baselines): start from the upstream's weights
             try:
                 self.net.load_state_dict(hand_net.state_dict())
@@ -144,6 +154,10 @@ class HandNetModule(L.LightningModule):
             recon = self.net.reconstruction_loss(images)
             self.log("train/loss_recon", recon, on_step=False, on_epoch=True, batch_size=b)
             loss = loss + self.recon_weight * recon
+        if phase == "joint" and self.image_decoder is not None:
+            image_recon = self.image_decoder.loss(self.net.g(images), self.net.normalized_input(images))
+            self.log("train/loss_image", image_recon, on_step=False, on_epoch=True, batch_size=b)
+            loss = loss + self.image_recon_weight * image_recon
         self.log("train/loss", loss, on_step=True, on_epoch=True, prog_bar=True, batch_size=b)
         self.log("train/loss_bbox", losses["bbox_regression"], on_step=False, on_epoch=True, batch_size=b)
         self.log("train/loss_cls", losses["classification"], on_step=False, on_epoch=True, batch_size=b)
