@@ -19,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
+import yaml
 
 from ego_lightning.checkpoints import read, regressor_from
 from ego_lightning.data.features import FeatureCache
@@ -69,8 +70,6 @@ def main(argv: list[str] | None = None) -> int:
     print(f"fitting on {len(fit)} {a.task} training clips ({len(train_w)} windows, K={k}, Δ={delta}), scoring on "
           f"{len(held)} {a.eval_split} clips; r's threshold {thr:.2f}")
     torch.manual_seed(a.seed)
-    import yaml
-
     config = dict(ckpt["hyper_parameters"]["regressor"])
     for item in a.set:
         key, _, value = item.partition("=")

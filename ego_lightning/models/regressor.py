@@ -21,7 +21,7 @@ starts as the K=1 network and learns only what the history adds. The newest map 
 plain r, and every K sees F_t alike.
 
 ``attention_heads=n`` (0 by default, off; not in the paper) puts one self-attention block over the map's cells after the
-5×5 layers (a non-local block; Wang et al., CVPR 2018), its queries and keys told each cell's place: where a hand
+5×5 layers (a non-local block; Wang et al., CVPR 2018), each cell told its place: where a hand
 goes is set by things far from it on the map (the trivet, the partner's hands), and a conv must carry that across
 its layers cell by cell, where attention reads it in one step. Its output starts at zero, so r starts as without it.
 

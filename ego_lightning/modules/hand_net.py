@@ -68,7 +68,8 @@ class HandNetModule(L.LightningModule):
             a quarter of its size (:class:`~ego_lightning.models.hand_net.ImageDecoder`, used only in training)
             adds this × its error to the joint phase's loss, with gradients into g. Trained for hands alone, a
             trunk from scratch keeps little of the objects, where the paper's ImageNet-initialised SSD kept them
-            in F ("what objects/hands are currently in the scene and where they are", §III-B).
+            in F ("what objects/hands are currently in the scene and where they are", §III-B). Tried at the default
+            scale, it does not place the trivet better (README); kept for that measurement.
         hand_net, hand_net_ckpt: a trained network to start from (``pipeline.upstream.hand_net`` of a fine-tuning
             experiment, e.g. ``hand_net_future1``); null trains from scratch.
     """
