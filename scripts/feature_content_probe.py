@@ -7,6 +7,10 @@ The paper's F "abstracts the scene configuration by internally representing what
 scene and where they are" (§III-B); r can only put the pushing hand where the trivet goes if F says where the trivet is.
 
     python scripts/feature_content_probe.py data/cache/features/<key> [--every 5]
+
+``--trunk CKPT`` probes the map that the auto-encoder compresses instead (the trunk's output of the hand network in
+CKPT, the one that made the cache, on the clips' frames drawn again from their seeds, pooled to F's pooled grid): is
+the trivet lost in the trunk or in the auto-encoder?
 """
 
 from __future__ import annotations
@@ -38,6 +42,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("features", help="a feature cache folder (data/cache/features/<key>) of the default scale's clips")
     p.add_argument("--task", default="push_trivet")
     p.add_argument("--every", type=int, default=5, help="every n-th frame of a clip")
+    p.add_argument("--trunk", default=None, metavar="CKPT", help="probe this hand network's trunk map instead of F")
     a = p.parse_args(argv)
     cache = FeatureCache(a.features)
     size = tuple(int(v) for v in cache.meta["image_size"])
@@ -46,11 +51,16 @@ def main(argv: list[str] | None = None) -> int:
     print(f"{a.task}: {len(train)} training / {len(test)} held-out clips of {cache.meta['data_root']}; "
           f"F of {a.features}")
 
+    maps = _trunk_maps(a.trunk, size, a.every) if a.trunk else None
+
     def rows(cs):
         out: dict[str, tuple[list, list, list]] = {}
         for ci, c in enumerate(cs):
-            f = torch.nn.functional.avg_pool2d(torch.as_tensor(np.asarray(cache.features(c.clip_id), np.float32)), 2,
-                                               ceil_mode=True).flatten(1).numpy()
+            if maps is None:
+                f = torch.nn.functional.avg_pool2d(torch.as_tensor(np.asarray(cache.features(c.clip_id), np.float32)),
+                                                   2, ceil_mode=True).flatten(1).numpy()
+            else:
+                f = maps(c.clip_id, len(c.hands))
             for t in range(0, len(c.hands), a.every):
                 for name, y in targets(c, t).items():
                     if y is not None:
@@ -59,7 +69,8 @@ def main(argv: list[str] | None = None) -> int:
         return {k: tuple(np.array(v) for v in vs) for k, vs in out.items()}
 
     tr, te = rows(train), rows(test)
-    print("\n| where, at t | held-out frames | ridge on F_t, median px | MLP on F_t | the mean position |")
+    what = "the trunk map" if a.trunk else "F_t"
+    print(f"\n| where, at t | held-out frames | ridge on {what}, median px | MLP on {what} | the mean position |")
     print("|---|---|---|---|---|")
     for name in tr:
         (x, y, g), (x2, y2, _) = tr[name], te[name]
@@ -69,6 +80,36 @@ def main(argv: list[str] | None = None) -> int:
         mlp = med(fit_mlp(x, y - mu, g)(x2) + mu)
         print(f"| {name} | {len(y2)} | {ridge:.1f} | {mlp:.1f} | {med(np.broadcast_to(mu, y2.shape)):.1f} |")
     return 0
+
+
+def _trunk_maps(ckpt_path: str, size: tuple[int, int], every: int):
+    """``maps(clip_id, n)`` → ``[n, D]``: the trunk map of every ``every``-th frame (zeros elsewhere) of the default
+    scale's clip, drawn again from its seed, average-pooled to the grid of F pooled 2×2."""
+    from ego_lightning.checkpoints import hand_net_from, read
+    from ego_lightning.config import load_scale
+    from ego_lightning.data.synthetic import clip_specs
+    from ego_lightning.world import make_interaction_clip
+
+    net = hand_net_from(read(ckpt_path, expect_stage="hand_net"))
+    _, fh, fw = net.feature_shape()
+    grid = ((fh + 1) // 2, (fw + 1) // 2)
+    specs = {c: (task, n, s) for c, task, n, s in clip_specs(load_scale("default"), 0)}
+
+    def maps(clip_id: str, n: int) -> np.ndarray:
+        task, num, seed = specs[clip_id]
+        if num != n:
+            raise SystemExit(f"{clip_id}: {n} frames in the folder, {num} in the default scale's spec")
+        ep = make_interaction_clip(seed, task, n, size)
+        ts = list(range(0, n, every))
+        x = torch.stack([torch.from_numpy(np.ascontiguousarray(ep.frame(t).image)).permute(2, 0, 1) for t in ts])
+        with torch.no_grad():
+            m = net.backbone.trunk(net.normalized_input(x.float() / 255.0))
+            m = torch.nn.functional.adaptive_avg_pool2d(m, grid).flatten(1).numpy()
+        out = np.zeros((n, m.shape[1]), np.float32)
+        out[ts] = m
+        return out
+
+    return maps
 
 
 if __name__ == "__main__":
