@@ -9,7 +9,7 @@ scene and where they are" (§III-B); r can only put the pushing hand where the t
     python scripts/feature_content_probe.py data/cache/features/<key> [--every 5]
 
 ``--trunk CKPT`` probes the map that the auto-encoder compresses instead (the trunk's output of the hand network in
-CKPT, the one that made the cache, on the clips' frames drawn again from their seeds, pooled to F's pooled grid): is
+CKPT, the one that made the cache, on the clips' frames as the cache read them, pooled to F's pooled grid): is
 the trivet lost in the trunk or in the auto-encoder?
 """
 
@@ -51,7 +51,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"{a.task}: {len(train)} training / {len(test)} held-out clips of {cache.meta['data_root']}; "
           f"F of {a.features}")
 
-    maps = _trunk_maps(a.trunk, size, a.every) if a.trunk else None
+    maps = _trunk_maps(a.trunk, cache.meta["data_root"], size, a.every) if a.trunk else None
 
     def rows(cs):
         out: dict[str, tuple[list, list, list]] = {}
@@ -82,31 +82,26 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
-def _trunk_maps(ckpt_path: str, size: tuple[int, int], every: int):
-    """``maps(clip_id, n)`` → ``[n, D]``: the trunk map of every ``every``-th frame (zeros elsewhere) of the default
-    scale's clip, drawn again from its seed, average-pooled to the grid of F pooled 2×2."""
+def _trunk_maps(ckpt_path: str, root: str, size: tuple[int, int], every: int):
+    """``maps(clip_id, n)`` → ``[n, D]``: the trunk map of every ``every``-th frame (zeros elsewhere) of a clip of the
+    video folder ``root``, its frames read as the feature cache reads them, average-pooled to F's 2×2-pooled grid."""
     from ego_lightning.checkpoints import hand_net_from, read
-    from ego_lightning.config import load_scale
-    from ego_lightning.data.synthetic import clip_specs
-    from ego_lightning.world import make_interaction_clip
+    from ego_lightning.data.features import clip_array, compute_clip_features
+    from ego_lightning.data.videos import InteractionVideos
 
     net = hand_net_from(read(ckpt_path, expect_stage="hand_net"))
     _, fh, fw = net.feature_shape()
     grid = ((fh + 1) // 2, (fw + 1) // 2)
-    specs = {c: (task, n, s) for c, task, n, s in clip_specs(load_scale("default"), 0)}
+    videos = InteractionVideos(root, size)
+
+    def trunk(x: torch.Tensor) -> torch.Tensor:
+        with torch.no_grad():
+            return torch.nn.functional.adaptive_avg_pool2d(net.backbone.trunk(net.normalized_input(x)), grid)
 
     def maps(clip_id: str, n: int) -> np.ndarray:
-        task, num, seed = specs[clip_id]
-        if num != n:
-            raise SystemExit(f"{clip_id}: {n} frames in the folder, {num} in the default scale's spec")
-        ep = make_interaction_clip(seed, task, n, size)
-        ts = list(range(0, n, every))
-        x = torch.stack([torch.from_numpy(np.ascontiguousarray(ep.frame(t).image)).permute(2, 0, 1) for t in ts])
-        with torch.no_grad():
-            m = net.backbone.trunk(net.normalized_input(x.float() / 255.0))
-            m = torch.nn.functional.adaptive_avg_pool2d(m, grid).flatten(1).numpy()
-        out = np.zeros((n, m.shape[1]), np.float32)
-        out[ts] = m
+        m = compute_clip_features(trunk, clip_array(videos.frames(clip_id))[::every])
+        out = np.zeros((n, int(np.prod(m.shape[1:]))), np.float32)
+        out[::every] = m.reshape(len(m), -1)
         return out
 
     return maps

@@ -116,11 +116,12 @@ class FutureRegressor(nn.Module):
             layers += _block(nn.Conv2d(cin, hid, kernel_size, padding=kernel_size // 2, bias=not batch_norm), hid,
                              batch_norm)
             cin = hid
-        if int(attention_heads) < 0 or (int(attention_heads) and hid % int(attention_heads)):
+        heads = int(attention_heads)
+        if heads < 0 or (heads and hid % heads):
             raise ValueError(f"model.regressor.attention_heads must be >= 0 and divide r's {hid} hidden channels, "
                              f"got {attention_heads}")
-        if int(attention_heads):
-            layers.append(CellAttention(hid, int(attention_heads)))
+        if heads:
+            layers.append(CellAttention(hid, heads))
         if wide_kernel == "dense":
             wide_conv = nn.Conv2d(cin, wid, 13, padding=6, bias=not batch_norm)
         else:
