@@ -43,6 +43,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--task", default="push_trivet")
     p.add_argument("--every", type=int, default=5, help="every n-th frame of a clip")
     p.add_argument("--trunk", default=None, metavar="CKPT", help="probe this hand network's trunk map instead of F")
+    p.add_argument("--trunk-weights", default=None, metavar="PT",
+                   help="with --trunk: that network's trunk with these weights (scripts/pretrain_trunk_objects.py)")
     a = p.parse_args(argv)
     cache = FeatureCache(a.features)
     size = tuple(int(v) for v in cache.meta["image_size"])
@@ -51,14 +53,18 @@ def main(argv: list[str] | None = None) -> int:
     print(f"{a.task}: {len(train)} training / {len(test)} held-out clips of {cache.meta['data_root']}; "
           f"F of {a.features}")
 
-    maps = _trunk_maps(a.trunk, cache.meta["data_root"], size, a.every) if a.trunk else None
+    maps = _trunk_maps(a.trunk, cache.meta["data_root"], size, a.every, a.trunk_weights) if a.trunk else None
+
+    shape: list[int] = list(maps.shape) if maps is not None else []
 
     def rows(cs):
         out: dict[str, tuple[list, list, list]] = {}
         for ci, c in enumerate(cs):
             if maps is None:
                 f = torch.nn.functional.avg_pool2d(torch.as_tensor(np.asarray(cache.features(c.clip_id), np.float32)),
-                                                   2, ceil_mode=True).flatten(1).numpy()
+                                                   2, ceil_mode=True)
+                shape[:] = f.shape[1:]
+                f = f.flatten(1).numpy()
             else:
                 f = maps(c.clip_id, len(c.hands))
             for t in range(0, len(c.hands), a.every):
@@ -70,26 +76,72 @@ def main(argv: list[str] | None = None) -> int:
 
     tr, te = rows(train), rows(test)
     what = "the trunk map" if a.trunk else "F_t"
-    print(f"\n| where, at t | held-out frames | ridge on {what}, median px | MLP on {what} | the mean position |")
-    print("|---|---|---|---|---|")
+    print(f"\n| where, at t | held-out frames | ridge on {what}, median px | MLP on {what} | cell readout on {what} "
+          "| the mean position |")
+    print("|---|---|---|---|---|---|")
     for name in tr:
         (x, y, g), (x2, y2, _) = tr[name], te[name]
         mu = y.mean(0)
         med = lambda pred, truth=y2: float(np.median(np.linalg.norm(pred - truth, axis=1)))  # noqa: E731
         ridge = med(fit_ridge(x, y - mu, g)(x2) + mu)
         mlp = med(fit_mlp(x, y - mu, g)(x2) + mu)
-        print(f"| {name} | {len(y2)} | {ridge:.1f} | {mlp:.1f} | {med(np.broadcast_to(mu, y2.shape)):.1f} |")
+        cells = med(fit_cells(x, y, g, tuple(shape))(x2))
+        print(f"| {name} | {len(y2)} | {ridge:.1f} | {mlp:.1f} | {cells:.1f} | "
+              f"{med(np.broadcast_to(mu, y2.shape)):.1f} |")
     return 0
 
 
-def _trunk_maps(ckpt_path: str, root: str, size: tuple[int, int], every: int):
+def fit_cells(x: np.ndarray, y: np.ndarray, groups: np.ndarray, shape: tuple[int, int, int], epochs: int = 30,
+              seed: int = 0):
+    """A readout that looks where a convolution would: two 1×1 convolutions (32 ReLU units) score every cell of the ``shape`` = (C, h, w)
+    map, a softmax over the cells weighs the cells' centres (1280×720 px) into a position. Trained (Adam, mean distance)
+    on ``x`` [N, C*h*w] → ``y`` [N, 2], early-stopped on 15 % of the clips in ``groups``; returns the predictor."""
+    from ego_lightning.classes import REFERENCE_SIZE
+    from ego_lightning.data.probe import _held_clips
+
+    c, h, w = shape
+    torch.manual_seed(seed)
+    gy, gx = torch.meshgrid((torch.arange(h) + 0.5) / h * REFERENCE_SIZE[1],
+                            (torch.arange(w) + 0.5) / w * REFERENCE_SIZE[0], indexing="ij")
+    centres = torch.stack([gx.flatten(), gy.flatten()], 1)
+    mu = torch.as_tensor(x.reshape(len(x), c, h * w).mean((0, 2)), dtype=torch.float32).view(1, c, 1)
+    sd = torch.as_tensor(x.reshape(len(x), c, h * w).std((0, 2)) + 1e-6, dtype=torch.float32).view(1, c, 1)
+    score = torch.nn.Sequential(torch.nn.Conv1d(c, 32, 1), torch.nn.ReLU(), torch.nn.Conv1d(32, 1, 1))
+    opt = torch.optim.Adam(score.parameters(), lr=1e-2)
+
+    def predict(xs: np.ndarray) -> torch.Tensor:
+        z = (torch.as_tensor(xs, dtype=torch.float32).view(len(xs), c, h * w) - mu) / sd
+        return torch.softmax(score(z)[:, 0], 1) @ centres
+
+    val = _held_clips(groups, seed)
+    yt = torch.as_tensor(y, dtype=torch.float32)
+    tr, va = np.flatnonzero(~val), np.flatnonzero(val)
+    best, best_state = float("inf"), None
+    for _ in range(epochs):
+        for idx in np.array_split(np.random.default_rng(seed).permutation(tr), max(1, len(tr) // 256)):
+            loss = torch.linalg.vector_norm(predict(x[idx]) - yt[idx], dim=1).mean()
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+        with torch.no_grad():
+            err = float(torch.linalg.vector_norm(predict(x[va]) - yt[va], dim=1).mean())
+        if err < best:
+            best, best_state = err, {k: v.clone() for k, v in score.state_dict().items()}
+    score.load_state_dict(best_state)
+    return lambda xs: predict(xs).detach().numpy()
+
+
+def _trunk_maps(ckpt_path: str, root: str, size: tuple[int, int], every: int, weights: str | None = None):
     """``maps(clip_id, n)`` → ``[n, D]``: the trunk map of every ``every``-th frame (zeros elsewhere) of a clip of the
     video folder ``root``, its frames read as the feature cache reads them, average-pooled to F's 2×2-pooled grid."""
     from ego_lightning.checkpoints import hand_net_from, read
     from ego_lightning.data.features import clip_array, compute_clip_features
     from ego_lightning.data.videos import InteractionVideos
+    from ego_lightning.models.backbones import load_trunk_weights
 
     net = hand_net_from(read(ckpt_path, expect_stage="hand_net"))
+    if weights:
+        load_trunk_weights(net.backbone.trunk, weights)
     _, fh, fw = net.feature_shape()
     grid = ((fh + 1) // 2, (fw + 1) // 2)
     videos = InteractionVideos(root, size)
@@ -99,11 +151,13 @@ def _trunk_maps(ckpt_path: str, root: str, size: tuple[int, int], every: int):
             return torch.nn.functional.adaptive_avg_pool2d(net.backbone.trunk(net.normalized_input(x)), grid)
 
     def maps(clip_id: str, n: int) -> np.ndarray:
+        """``[n, C*h*w]``; ``maps.shape`` is (C, h, w)."""
         m = compute_clip_features(trunk, clip_array(videos.frames(clip_id))[::every])
         out = np.zeros((n, int(np.prod(m.shape[1:]))), np.float32)
         out[::every] = m.reshape(len(m), -1)
         return out
 
+    maps.shape = (net.backbone.out_channels, *grid)
     return maps
 
 

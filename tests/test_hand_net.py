@@ -418,3 +418,62 @@ def test_image_reconstruction_trains_g_in_the_joint_phase_only_and_stays_out_of_
     m.zero_grad(set_to_none=True)
     m.image_decoder.loss(m.net.g(images), m.net.normalized_input(images)).backward()
     assert any(p.grad is not None and p.grad.abs().sum() > 0 for p in m.net.backbone.trunk.parameters())
+
+
+def test_trunk_weights_start_the_trunk_and_bad_files_are_clear_errors(tmp_path):
+    """``model.backbone.trunk_weights`` starts the trunk from a file's ``trunk`` state (the object-pretrained trunk of
+    ``scripts/pretrain_trunk_objects.py``); a missing file, a file without a trunk and a trunk of other layers are
+    each an error naming the key."""
+    torch.manual_seed(1)
+    donor = narrow_vgg_backbone(CPU_BACKBONE["trunk_layers"]).trunk
+    path = tmp_path / "trunk.pt"
+    torch.save({"trunk": donor.state_dict()}, path)
+    net = HandNet.from_config({**CPU_BACKBONE, "trunk_weights": str(path)}, CPU_AE, {}, (128, 72))
+    for k, v in donor.state_dict().items():
+        assert torch.equal(net.backbone.trunk.state_dict()[k], v), k
+    plain = tiny_net()
+    assert not torch.equal(plain.backbone.trunk[0].weight, donor[0].weight)
+
+    with pytest.raises(FileNotFoundError, match="trunk_weights"):
+        HandNet.from_config({**CPU_BACKBONE, "trunk_weights": str(tmp_path / "none.pt")}, CPU_AE, {}, (128, 72))
+    torch.save({"state_dict": {}}, tmp_path / "other.pt")
+    with pytest.raises(ValueError, match="no 'trunk'"):
+        HandNet.from_config({**CPU_BACKBONE, "trunk_weights": str(tmp_path / "other.pt")}, CPU_AE, {}, (128, 72))
+    wide = {**CPU_BACKBONE, "trunk_layers": [[16, 2], [32, 2], [32, 1], [64, 2], [128, 1]],
+            "trunk_weights": str(path)}
+    with pytest.raises(ValueError, match="does not fit this trunk"):
+        HandNet.from_config(wide, CPU_AE, {}, (128, 72))
+
+
+def test_frozen_trunk_keeps_its_weights_and_statistics_through_lightning_fit():
+    """``trunk_lr_scale=0``: through the trainer's own loop (validation included), the trunk's weights and BatchNorm
+    statistics stay as they came while the rest learns; a fraction gives the trunk that share of the rate."""
+    import lightning as L
+    from torch.utils.data import DataLoader
+
+    from ego_lightning.modules.hand_net import HandNetModule
+
+    mcfg = _tiny_module_config(1.0)
+    mcfg["warm_start"] = {"bypass_epochs": 0, "recon_epochs": 0, "recon_weight": 0.0}
+    mcfg["log_images"] = 0
+    x, targets = skin_blob_images(4)
+    batches = [(x[i:i + 2], targets[i:i + 2]) for i in (0, 2)]
+    loader = DataLoader(batches, batch_size=None)
+    with pytest.raises(ValueError, match="trunk_lr_scale"):
+        HandNetModule(**mcfg, trunk_lr_scale=-1)
+    m = HandNetModule(**mcfg, trunk_lr_scale=0.0)
+    before = {k: v.clone() for k, v in m.net.backbone.trunk.state_dict().items()}
+    rest_before = next(m.net.autoencoder.parameters()).detach().clone()
+    trainer = L.Trainer(max_epochs=2, accelerator="cpu", logger=False, enable_checkpointing=False,
+                        enable_progress_bar=False, enable_model_summary=False, num_sanity_val_steps=0)
+    trainer.fit(m, loader, loader)
+    for k, v in m.net.backbone.trunk.state_dict().items():
+        assert torch.equal(v, before[k]), k
+    assert not torch.equal(next(m.net.autoencoder.parameters()).detach(), rest_before)
+
+    half = HandNetModule(**mcfg, trunk_lr_scale=0.5)
+    trainer = L.Trainer(max_steps=1, accelerator="cpu", logger=False, enable_checkpointing=False,
+                        enable_progress_bar=False, enable_model_summary=False, num_sanity_val_steps=0)
+    trainer.fit(half, loader)
+    rest_lr, trunk_lr = (g["lr"] for g in trainer.optimizers[0].param_groups)
+    assert trunk_lr == pytest.approx(0.5 * rest_lr)

@@ -217,8 +217,34 @@ def narrow_vgg_backbone(
 BACKBONES = {"vgg16": vgg16_backbone, "narrow_vgg": narrow_vgg_backbone}
 
 
-def build_backbone(name: str, **kwargs) -> Backbone:
-    """The backbone called ``name`` (``vgg16`` or ``narrow_vgg``) with its config keys as ``kwargs``."""
+def build_backbone(name: str, trunk_weights: str | None = None, **kwargs) -> Backbone:
+    """The backbone called ``name`` (``vgg16`` or ``narrow_vgg``) with its config keys as ``kwargs``.
+
+    ``trunk_weights``: a file holding ``{"trunk": state_dict}`` of this trunk (``scripts/pretrain_trunk_objects.py``
+    writes one) to start the trunk from; it must match the trunk's layers exactly.
+    """
     if name not in BACKBONES:
         raise ValueError(f"model.backbone.name: unknown backbone {name!r}; choose one of {sorted(BACKBONES)}")
-    return BACKBONES[name](**kwargs)
+    back = BACKBONES[name](**kwargs)
+    if trunk_weights:
+        load_trunk_weights(back.trunk, trunk_weights)
+    return back
+
+
+def load_trunk_weights(trunk: nn.Module, path: str | os.PathLike) -> None:
+    """Load ``{"trunk": state_dict}`` from ``path`` into ``trunk``; a clear error if it is missing or does not fit."""
+    p = Path(os.path.expanduser(str(path)))
+    if not p.is_file():
+        raise FileNotFoundError(f"model.backbone.trunk_weights: {p} does not exist")
+    try:
+        state = torch.load(p, map_location="cpu", weights_only=True)
+    except Exception as e:  # noqa: BLE001 - any unreadable file is the user's input error
+        raise ValueError(f"model.backbone.trunk_weights: {p} is not a torch file ({e})") from e
+    if not isinstance(state, dict) or not isinstance(state.get("trunk"), dict):
+        raise ValueError(f"model.backbone.trunk_weights: {p} holds no 'trunk' state dict")
+    try:
+        trunk.load_state_dict(state["trunk"], strict=True)
+    except RuntimeError as e:
+        raise ValueError(f"model.backbone.trunk_weights: {p} does not fit this trunk "
+                         f"(model.backbone's layers): {str(e).splitlines()[0]}") from e
+    log.info("trunk: initial weights from %s", p)

@@ -17,16 +17,23 @@ def configure_adamw(module: L.LightningModule, params: Iterable[torch.nn.Paramet
                     scheduler: Mapping[str, Any], default_lr: float, default_weight_decay: float,
                     default_pct_start: float):
     """AdamW over ``params`` (``optimizer``: ``lr``, ``weight_decay``) and, with ``scheduler.name: onecycle``, a
-    per-step OneCycleLR over the trainer's estimated steps; ``none`` keeps the learning rate constant."""
+    per-step OneCycleLR over the trainer's estimated steps; ``none`` keeps the learning rate constant. ``params`` may
+    be parameter groups (dicts) with an ``lr_scale``: that group's rate is ``lr × lr_scale`` throughout."""
     lr = float(optimizer.get("lr", default_lr))
-    opt = torch.optim.AdamW(params, lr=lr, weight_decay=float(optimizer.get("weight_decay", default_weight_decay)))
+    groups = list(params)
+    if groups and isinstance(groups[0], dict):
+        groups = [{**{k: v for k, v in g.items() if k != "lr_scale"}, "lr": lr * float(g.get("lr_scale", 1.0))}
+                  for g in groups]
+    else:
+        groups = [{"params": groups, "lr": lr}]
+    opt = torch.optim.AdamW(groups, lr=lr, weight_decay=float(optimizer.get("weight_decay", default_weight_decay)))
     name = str(scheduler.get("name", "onecycle")).lower()
     if name in ("none", "null", "constant"):
         return opt
     if name != "onecycle":
         raise ValueError(f"model.scheduler.name: {name!r} is not one of onecycle, none")
     total = max(1, int(module.trainer.estimated_stepping_batches))
-    sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=lr, total_steps=total,
+    sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=[g["lr"] for g in groups], total_steps=total,
                                                 pct_start=float(scheduler.get("pct_start", default_pct_start)))
     return {"optimizer": opt, "lr_scheduler": {"scheduler": sched, "interval": "step"}}
 

@@ -1,0 +1,194 @@
+"""Pretrain the hand network's trunk on where the scene's things are: the ImageNet stand-in of the `cpu` preset.
+
+The paper's trunk came from ImageNet; ours cannot be downloaded, and trained from scratch on hands alone it hardly
+places the trivet (``scripts/feature_content_probe.py``). This draws a labelled object set with the world's
+renderer, from clip seeds no dataset uses (``--seed-base``, 2**31 and up: the datasets' clip seeds are below 2**31), and trains the
+trunk with a small dense head: for every object kind and hand class a heat map of the things' centres at the
+trunk's stride (CenterNet's focal loss) and their sizes. It writes ``{"trunk": state_dict, ...}``, which the hand
+network loads with ``++model.backbone.trunk_weights=PATH``.
+
+    python scripts/pretrain_trunk_objects.py --out outputs/pretrain/trunk_objects.pt
+
+It prints, on held-out frames, how far each kind's strongest cell lies from the nearest such thing (1280×720 px).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from omegaconf import OmegaConf
+from torch import nn
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from ego_lightning.classes import HAND_CLASSES, REFERENCE_SIZE, TASKS  # noqa: E402
+from ego_lightning.models.backbones import build_backbone  # noqa: E402
+from ego_lightning.world import make_interaction_clip  # noqa: E402
+from ego_lightning.world.state import OBJECT_KINDS  # noqa: E402
+
+CLASSES = tuple(OBJECT_KINDS) + tuple(HAND_CLASSES)
+
+
+def render_set(n_clips: int, per_clip: int, seed_base: int, size: tuple[int, int]):
+    """Images ``[N, H, W, 3]`` uint8 and per frame a list of (class index, x1, y1, x2, y2)."""
+    rng = np.random.default_rng(seed_base)
+    images, labels = [], []
+    for i in range(n_clips):
+        n = int(rng.integers(120, 241))
+        ep = make_interaction_clip(seed_base + i, TASKS[i % len(TASKS)], n, size)
+        for t in np.sort(rng.choice(n, size=per_clip, replace=False)):
+            fr = ep.frame(int(t))
+            rows = [(CLASSES.index(o["kind"]), *o["box"]) for o in fr.context["objects"] if o.get("box") is not None]
+            rows += [(CLASSES.index(k), *b) for k, b in fr.boxes(size).items() if b[2] > b[0] and b[3] > b[1]]
+            images.append(fr.image)
+            labels.append(rows)
+    return np.stack(images), labels
+
+
+def targets(labels, grid_hw: tuple[int, int], stride: float, num_classes: int):
+    """Heat maps ``[N, C, Hg, Wg]`` (a Gaussian per thing, CenterNet style), sizes ``[N, 2, Hg, Wg]`` (log of the
+    box's width and height in cells) and the mask of cells that carry a size."""
+    hg, wg = grid_hw
+    n = len(labels)
+    heat = np.zeros((n, num_classes, hg, wg), np.float32)
+    wh = np.zeros((n, 2, hg, wg), np.float32)
+    mask = np.zeros((n, 1, hg, wg), np.float32)
+    ys, xs = np.mgrid[0:hg, 0:wg].astype(np.float32)
+    for i, rows in enumerate(labels):
+        for c, x1, y1, x2, y2 in rows:
+            cx, cy = (x1 + x2) / 2 / stride - 0.5, (y1 + y2) / 2 / stride - 0.5
+            bw, bh = max(x2 - x1, 1.0) / stride, max(y2 - y1, 1.0) / stride
+            sx, sy = max(0.5, bw / 6), max(0.5, bh / 6)
+            g = np.exp(-((xs - cx) ** 2 / (2 * sx**2) + (ys - cy) ** 2 / (2 * sy**2)))
+            heat[i, c] = np.maximum(heat[i, c], g)
+            ix, iy = int(np.clip(round(cx), 0, wg - 1)), int(np.clip(round(cy), 0, hg - 1))
+            heat[i, c, iy, ix] = 1.0
+            wh[i, :, iy, ix] = (math.log(bw), math.log(bh))
+            mask[i, 0, iy, ix] = 1.0
+    return torch.from_numpy(heat), torch.from_numpy(wh), torch.from_numpy(mask)
+
+
+def focal_loss(logits: torch.Tensor, heat: torch.Tensor) -> torch.Tensor:
+    """CenterNet's penalty-reduced focal loss, averaged over the things."""
+    p = torch.sigmoid(logits).clamp(1e-4, 1 - 1e-4)
+    pos = heat.eq(1).float()
+    pos_loss = -(torch.log(p) * (1 - p) ** 2 * pos).sum()
+    neg_loss = -(torch.log(1 - p) * p**2 * (1 - heat) ** 4 * (1 - pos)).sum()
+    return (pos_loss + neg_loss) / pos.sum().clamp(min=1)
+
+
+class DenseHead(nn.Module):
+    """Trunk map ``[B, C_t, H_t, W_t]`` → class heat logits ``[B, num_classes, H_t, W_t]`` and sizes ``[B, 2, ...]``."""
+
+    def __init__(self, channels: int, num_classes: int):
+        super().__init__()
+        self.body = nn.Sequential(nn.Conv2d(channels, channels, 3, padding=1), nn.ReLU(inplace=True))
+        self.heat = nn.Conv2d(channels, num_classes, 1)
+        self.size = nn.Conv2d(channels, 2, 1)
+        nn.init.constant_(self.heat.bias, -2.19)  # CenterNet: start at p = 0.1
+
+    def forward(self, x):
+        x = self.body(x)
+        return self.heat(x), self.size(x)
+
+
+def peak_errors(logits: torch.Tensor, labels, stride: float, size) -> dict[str, list[float]]:
+    """Per class present: distance (1280×720 px) from the class map's strongest cell to the nearest such thing."""
+    sx, sy = REFERENCE_SIZE[0] / size[0], REFERENCE_SIZE[1] / size[1]
+    out: dict[str, list[float]] = {}
+    wg = logits.shape[-1]
+    for i, rows in enumerate(labels):
+        for c in sorted({r[0] for r in rows}):
+            k = int(logits[i, c].flatten().argmax())
+            px, py = ((k % wg) + 0.5) * stride, ((k // wg) + 0.5) * stride
+            d = min(math.hypot(((x1 + x2) / 2 - px) * sx, ((y1 + y2) / 2 - py) * sy)
+                    for cc, x1, y1, x2, y2 in rows if cc == c)
+            out.setdefault(CLASSES[c], []).append(d)
+    return out
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--out", type=Path, required=True)
+    ap.add_argument("--backbone", type=Path, default=ROOT / "conf/model/backbone/cpu.yaml")
+    ap.add_argument("--image-size", type=int, nargs=2, default=(256, 144), metavar=("W", "H"))
+    ap.add_argument("--clips", type=int, default=1000)
+    ap.add_argument("--per-clip", type=int, default=8)
+    ap.add_argument("--val-clips", type=int, default=60)
+    ap.add_argument("--seed-base", type=int, default=2**31, help="first clip seed of the object set")
+    ap.add_argument("--epochs", type=int, default=6)
+    ap.add_argument("--batch", type=int, default=32)
+    ap.add_argument("--lr", type=float, default=2e-3)
+    args = ap.parse_args()
+    torch.manual_seed(0)
+    torch.set_num_threads(int(os.environ.get("OMP_NUM_THREADS", 2)))
+    size = tuple(args.image_size)
+
+    t0 = time.time()
+    imgs, labels = render_set(args.clips, args.per_clip, args.seed_base, size)
+    vimgs, vlabels = render_set(args.val_clips, 4, args.seed_base + 10_000_000, size)
+    print(f"rendered {len(imgs)} training and {len(vimgs)} held-out frames in {time.time() - t0:.0f} s", flush=True)
+
+    cfg = {k: v for k, v in OmegaConf.to_container(OmegaConf.load(args.backbone)).items()
+           if k not in ("preset", "default_boxes")}
+    name = cfg.pop("name")
+    back = build_backbone(name, **cfg)
+    trunk = back.trunk
+    hg, wg = back.trunk_size((size[1], size[0]))
+    stride = size[0] / wg
+    head = DenseHead(back.out_channels, len(CLASSES))
+    mean = torch.tensor(back.image_mean).view(1, 3, 1, 1)
+    std = torch.tensor(back.image_std).view(1, 3, 1, 1)
+
+    def prep(batch: np.ndarray) -> torch.Tensor:
+        return (torch.from_numpy(batch).permute(0, 3, 1, 2).float() / 255.0 - mean) / std
+
+    heat, wh, mask = targets(labels, (hg, wg), stride, len(CLASSES))
+    params = list(trunk.parameters()) + list(head.parameters())
+    opt = torch.optim.AdamW(params, lr=args.lr, weight_decay=1e-4)
+    steps = args.epochs * math.ceil(len(imgs) / args.batch)
+    sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=args.lr, total_steps=steps, pct_start=0.15)
+    for epoch in range(args.epochs):
+        trunk.train(), head.train()
+        perm = torch.randperm(len(imgs))
+        tot = 0.0
+        for s in range(0, len(imgs), args.batch):
+            idx = perm[s:s + args.batch]
+            x = prep(imgs[idx.numpy()])
+            logits, sz = head(trunk(x))
+            m = mask[idx]
+            loss = focal_loss(logits, heat[idx]) + 0.1 * (F.l1_loss(sz * m, wh[idx] * m, reduction="sum")
+                                                          / m.sum().clamp(min=1))
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+            sched.step()
+            tot += float(loss.detach()) * len(idx)
+        trunk.eval(), head.eval()
+        with torch.no_grad():
+            vlog = torch.cat([head(trunk(prep(vimgs[s:s + 64])))[0] for s in range(0, len(vimgs), 64)])
+        errs = peak_errors(vlog, vlabels, stride, size)
+        line = ", ".join(f"{k} {np.median(v):.0f}" for k, v in sorted(errs.items()) if len(v) >= 20)
+        print(f"epoch {epoch}: loss {tot / len(imgs):.3f}; held-out peak error, median px: {line}"
+              f" ({time.time() - t0:.0f} s)", flush=True)
+
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = args.out.with_suffix(args.out.suffix + ".tmp")
+    torch.save({"trunk": trunk.state_dict(), "backbone": cfg | {"name": name},
+                "classes": CLASSES, "image_size": list(size), "seed_base": args.seed_base}, tmp)
+    os.replace(tmp, args.out)
+    print(f"wrote {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
