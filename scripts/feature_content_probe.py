@@ -94,8 +94,9 @@ def main(argv: list[str] | None = None) -> int:
 def fit_cells(x: np.ndarray, y: np.ndarray, groups: np.ndarray, shape: tuple[int, int, int], epochs: int = 30,
               seed: int = 0):
     """A readout that looks where a convolution would: two 1×1 convolutions (32 ReLU units) score every cell of the
-    ``shape`` = (C, h, w) map, a softmax over the cells weighs the cells' centres (1280×720 px) into a position. Trained (Adam, mean distance)
-    on ``x`` [N, C*h*w] → ``y`` [N, 2], early-stopped on 15 % of the clips in ``groups``; returns the predictor."""
+    ``shape`` = (C, h, w) map, a softmax over the cells weighs the cells' centres (1280×720 px) into a position.
+    Trained (Adam, mean distance) on ``x`` [N, C*h*w] → ``y`` [N, 2], early-stopped on 15 % of the clips in
+    ``groups``; returns the predictor."""
     from ego_lightning.classes import REFERENCE_SIZE
     from ego_lightning.data.probe import _held_clips
 

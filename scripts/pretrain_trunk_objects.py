@@ -4,8 +4,8 @@ The paper's trunk came from ImageNet; ours cannot be downloaded, and trained fro
 places the trivet (``scripts/feature_content_probe.py``). This draws a labelled object set with the world's
 renderer, from clip seeds no dataset uses (``--seed-base``, 2**31 and up: the datasets' clip seeds are below
 2**31), and trains the trunk with a small dense head: for every object kind and hand class a heat map of the
-things' centres at the trunk's stride (CenterNet's focal loss) and their sizes. It writes ``{"trunk": state_dict, ...}``, which the hand
-network loads with ``++model.backbone.trunk_weights=PATH``.
+things' centres at the trunk's stride (CenterNet's focal loss) and their sizes. It writes
+``{"trunk": state_dict, ...}``, which the hand network loads with ``++model.backbone.trunk_weights=PATH``.
 
     python scripts/pretrain_trunk_objects.py --out outputs/pretrain/trunk_objects.pt
 
