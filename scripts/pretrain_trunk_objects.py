@@ -31,6 +31,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from ego_lightning.classes import HAND_CLASSES, REFERENCE_SIZE, TASKS  # noqa: E402
+from ego_lightning.models.autoencoder import ConvAutoEncoder  # noqa: E402
 from ego_lightning.models.backbones import build_backbone  # noqa: E402
 from ego_lightning.world import make_interaction_clip  # noqa: E402
 from ego_lightning.world.state import OBJECT_KINDS  # noqa: E402
@@ -38,7 +39,7 @@ from ego_lightning.world.state import OBJECT_KINDS  # noqa: E402
 CLASSES = tuple(OBJECT_KINDS) + tuple(HAND_CLASSES)
 
 
-def render_set(n_clips: int, per_clip: int, seed_base: int, size: tuple[int, int]):
+def render_set(n_clips: int, per_clip: int, seed_base: int, size: tuple[int, int], hands: bool = True):
     """Images ``[N, H, W, 3]`` uint8 and per frame a list of (class index, x1, y1, x2, y2)."""
     rng = np.random.default_rng(seed_base)
     images, labels = [], []
@@ -48,7 +49,8 @@ def render_set(n_clips: int, per_clip: int, seed_base: int, size: tuple[int, int
         for t in np.sort(rng.choice(n, size=per_clip, replace=False)):
             fr = ep.frame(int(t))
             rows = [(CLASSES.index(o["kind"]), *o["box"]) for o in fr.context["objects"] if o.get("box") is not None]
-            rows += [(CLASSES.index(k), *b) for k, b in fr.boxes(size).items() if b[2] > b[0] and b[3] > b[1]]
+            if hands:
+                rows += [(CLASSES.index(k), *b) for k, b in fr.boxes(size).items() if b[2] > b[0] and b[3] > b[1]]
             images.append(fr.image)
             labels.append(rows)
     return np.stack(images), labels
@@ -125,6 +127,11 @@ def main() -> int:
     ap.add_argument("--per-clip", type=int, default=8)
     ap.add_argument("--val-clips", type=int, default=60)
     ap.add_argument("--seed-base", type=int, default=2**31, help="first clip seed of the object set")
+    ap.add_argument("--encoder", type=Path, default=None, metavar="AE_YAML",
+                    help="pretrain g whole: the trunk and this auto-encoder's encoder "
+                         "(conf/model/autoencoder/cpu.yaml), the head on F")
+    ap.add_argument("--objects-only", action="store_true",
+                    help="no hand boxes in the object set: the trunk learns the objects alone (as from ImageNet)")
     ap.add_argument("--epochs", type=int, default=6)
     ap.add_argument("--batch", type=int, default=32)
     ap.add_argument("--lr", type=float, default=2e-3)
@@ -134,7 +141,7 @@ def main() -> int:
     size = tuple(args.image_size)
 
     t0 = time.time()
-    imgs, labels = render_set(args.clips, args.per_clip, args.seed_base, size)
+    imgs, labels = render_set(args.clips, args.per_clip, args.seed_base, size, hands=not args.objects_only)
     vimgs, vlabels = render_set(args.val_clips, 4, args.seed_base + 10_000_000, size)
     print(f"rendered {len(imgs)} training and {len(vimgs)} held-out frames in {time.time() - t0:.0f} s", flush=True)
 
@@ -144,8 +151,16 @@ def main() -> int:
     back = build_backbone(name, **cfg)
     trunk = back.trunk
     hg, wg = back.trunk_size((size[1], size[0]))
+    channels = back.out_channels
+    parts = {"trunk": back.trunk}
+    if args.encoder:
+        ae_cfg = {k: v for k, v in OmegaConf.to_container(OmegaConf.load(args.encoder)).items() if k != "preset"}
+        ae = ConvAutoEncoder(back.out_channels, **ae_cfg)
+        parts["encoder"] = ae.encoder
+        trunk = nn.Sequential(back.trunk, ae.encoder)
+        hg, wg, channels = (hg + 1) // 2, (wg + 1) // 2, ae.bottleneck_channels
     stride = size[0] / wg
-    head = DenseHead(back.out_channels, len(CLASSES))
+    head = DenseHead(channels, len(CLASSES))
     mean = torch.tensor(back.image_mean).view(1, 3, 1, 1)
     std = torch.tensor(back.image_std).view(1, 3, 1, 1)
 
@@ -183,8 +198,9 @@ def main() -> int:
 
     args.out.parent.mkdir(parents=True, exist_ok=True)
     tmp = args.out.with_suffix(args.out.suffix + ".tmp")
-    torch.save({"trunk": trunk.state_dict(), "backbone": cfg | {"name": name},
-                "classes": CLASSES, "image_size": list(size), "seed_base": args.seed_base}, tmp)
+    torch.save({**{k: m.state_dict() for k, m in parts.items()}, "backbone": cfg | {"name": name},
+                "classes": CLASSES, "hands": not args.objects_only, "image_size": list(size),
+                "seed_base": args.seed_base}, tmp)
     os.replace(tmp, args.out)
     print(f"wrote {args.out}")
     return 0

@@ -421,7 +421,7 @@ def test_image_reconstruction_trains_g_in_the_joint_phase_only_and_stays_out_of_
 
 
 def test_trunk_weights_start_the_trunk_and_bad_files_are_clear_errors(tmp_path):
-    """``model.backbone.trunk_weights`` starts the trunk from a file's ``trunk`` state (the object-pretrained trunk of
+    """``model.backbone.trunk_weights`` starts the trunk from a file's ``trunk`` state (the object-pretrained g of
     ``scripts/pretrain_trunk_objects.py``); a missing file, a file without a trunk and a trunk of other layers are
     each an error naming the key."""
     torch.manual_seed(1)
@@ -441,13 +441,14 @@ def test_trunk_weights_start_the_trunk_and_bad_files_are_clear_errors(tmp_path):
         HandNet.from_config({**CPU_BACKBONE, "trunk_weights": str(tmp_path / "other.pt")}, CPU_AE, {}, (128, 72))
     wide = {**CPU_BACKBONE, "trunk_layers": [[16, 2], [32, 2], [32, 1], [64, 2], [128, 1]],
             "trunk_weights": str(path)}
-    with pytest.raises(ValueError, match="does not fit this trunk"):
+    with pytest.raises(ValueError, match="its trunk does not fit this trunk"):
         HandNet.from_config(wide, CPU_AE, {}, (128, 72))
 
 
-def test_frozen_trunk_keeps_its_weights_and_statistics_through_lightning_fit():
-    """``trunk_lr_scale=0``: through the trainer's own loop (validation included), the trunk's weights and BatchNorm
-    statistics stay as they came while the rest learns; a fraction gives the trunk that share of the rate."""
+def test_frozen_pretrained_g_keeps_its_weights_and_statistics_through_lightning_fit(tmp_path):
+    """``pretrained_lr_scale=0``: through the trainer's own loop, the parts of g that came from ``trunk_weights`` (here
+    trunk and encoder) keep their weights and BatchNorm statistics while the rest learns; a fraction gives them that
+    share of the rate; a scale without pretrained parts, or below 0, is a clear error."""
     import lightning as L
     from torch.utils.data import DataLoader
 
@@ -456,24 +457,32 @@ def test_frozen_trunk_keeps_its_weights_and_statistics_through_lightning_fit():
     mcfg = _tiny_module_config(1.0)
     mcfg["warm_start"] = {"bypass_epochs": 0, "recon_epochs": 0, "recon_weight": 0.0}
     mcfg["log_images"] = 0
+    with pytest.raises(ValueError, match="needs a pretrained g"):
+        HandNetModule(**mcfg, pretrained_lr_scale=0.0)
+    donor = HandNetModule(**mcfg).net
+    path = tmp_path / "g.pt"
+    torch.save({"trunk": donor.backbone.trunk.state_dict(), "encoder": donor.autoencoder.encoder.state_dict()}, path)
+    mcfg["backbone"] = {**mcfg["backbone"], "trunk_weights": str(path)}
+    with pytest.raises(ValueError, match="pretrained_lr_scale"):
+        HandNetModule(**mcfg, pretrained_lr_scale=-1)
+
     x, targets = skin_blob_images(4)
-    batches = [(x[i:i + 2], targets[i:i + 2]) for i in (0, 2)]
-    loader = DataLoader(batches, batch_size=None)
-    with pytest.raises(ValueError, match="trunk_lr_scale"):
-        HandNetModule(**mcfg, trunk_lr_scale=-1)
-    m = HandNetModule(**mcfg, trunk_lr_scale=0.0)
-    before = {k: v.clone() for k, v in m.net.backbone.trunk.state_dict().items()}
-    rest_before = next(m.net.autoencoder.parameters()).detach().clone()
+    loader = DataLoader([(x[i:i + 2], targets[i:i + 2]) for i in (0, 2)], batch_size=None)
+    m = HandNetModule(**mcfg, pretrained_lr_scale=0.0)
+    assert len(m.net.pretrained_parts) == 2
+    before = {k: v.clone() for k, v in m.net.state_dict().items()}
     trainer = L.Trainer(max_epochs=2, accelerator="cpu", logger=False, enable_checkpointing=False,
                         enable_progress_bar=False, enable_model_summary=False, num_sanity_val_steps=0)
     trainer.fit(m, loader, loader)
-    for k, v in m.net.backbone.trunk.state_dict().items():
-        assert torch.equal(v, before[k]), k
-    assert not torch.equal(next(m.net.autoencoder.parameters()).detach(), rest_before)
+    after = m.net.state_dict()
+    frozen = [k for k in after if ".trunk." in k or ".autoencoder.encoder." in k]
+    assert frozen and all(torch.equal(after[k], before[k]) for k in frozen)
+    assert any(not torch.equal(after[k], before[k]) for k in after if "decoder" in k)
+    assert "trunk_weights" not in m.net.config["backbone"]  # the checkpoint holds the weights, not the file's path
 
-    half = HandNetModule(**mcfg, trunk_lr_scale=0.5)
+    half = HandNetModule(**mcfg, pretrained_lr_scale=0.5)
     trainer = L.Trainer(max_steps=1, accelerator="cpu", logger=False, enable_checkpointing=False,
                         enable_progress_bar=False, enable_model_summary=False, num_sanity_val_steps=0)
     trainer.fit(half, loader)
-    rest_lr, trunk_lr = (g["lr"] for g in trainer.optimizers[0].param_groups)
-    assert trunk_lr == pytest.approx(0.5 * rest_lr)
+    rest_lr, pretrained_lr = (g["lr"] for g in trainer.optimizers[0].param_groups)
+    assert pretrained_lr == pytest.approx(0.5 * rest_lr)

@@ -217,22 +217,17 @@ def narrow_vgg_backbone(
 BACKBONES = {"vgg16": vgg16_backbone, "narrow_vgg": narrow_vgg_backbone}
 
 
-def build_backbone(name: str, trunk_weights: str | None = None, **kwargs) -> Backbone:
-    """The backbone called ``name`` (``vgg16`` or ``narrow_vgg``) with its config keys as ``kwargs``.
-
-    ``trunk_weights``: a file holding ``{"trunk": state_dict}`` of this trunk (``scripts/pretrain_trunk_objects.py``
-    writes one) to start the trunk from; it must match the trunk's layers exactly.
-    """
+def build_backbone(name: str, **kwargs) -> Backbone:
+    """The backbone called ``name`` (``vgg16`` or ``narrow_vgg``) with its config keys as ``kwargs``."""
     if name not in BACKBONES:
         raise ValueError(f"model.backbone.name: unknown backbone {name!r}; choose one of {sorted(BACKBONES)}")
-    back = BACKBONES[name](**kwargs)
-    if trunk_weights:
-        load_trunk_weights(back.trunk, trunk_weights)
-    return back
+    return BACKBONES[name](**kwargs)
 
 
-def load_trunk_weights(trunk: nn.Module, path: str | os.PathLike) -> None:
-    """Load ``{"trunk": state_dict}`` from ``path`` into ``trunk``; a clear error if it is missing or does not fit."""
+def load_pretrained_g(path: str | os.PathLike, parts: dict[str, nn.Module]) -> list[str]:
+    """Load a pretrained g from ``path`` (``scripts/pretrain_trunk_objects.py`` writes one): a torch file of
+    ``{"trunk": state_dict, "encoder": state_dict (optional)}``. ``parts`` maps those names to the modules; each
+    state the file holds must fit its module exactly. Returns the names loaded; a clear error otherwise."""
     p = Path(os.path.expanduser(str(path)))
     if not p.is_file():
         raise FileNotFoundError(f"model.backbone.trunk_weights: {p} does not exist")
@@ -242,9 +237,15 @@ def load_trunk_weights(trunk: nn.Module, path: str | os.PathLike) -> None:
         raise ValueError(f"model.backbone.trunk_weights: {p} is not a torch file ({e})") from e
     if not isinstance(state, dict) or not isinstance(state.get("trunk"), dict):
         raise ValueError(f"model.backbone.trunk_weights: {p} holds no 'trunk' state dict")
-    try:
-        trunk.load_state_dict(state["trunk"], strict=True)
-    except RuntimeError as e:
-        raise ValueError(f"model.backbone.trunk_weights: {p} does not fit this trunk "
-                         f"(model.backbone's layers): {str(e).splitlines()[0]}") from e
-    log.info("trunk: initial weights from %s", p)
+    loaded = []
+    for name, module in parts.items():
+        if name not in state:
+            continue
+        try:
+            module.load_state_dict(state[name], strict=True)
+        except RuntimeError as e:
+            raise ValueError(f"model.backbone.trunk_weights: {p}: its {name} does not fit this {name} "
+                             f"(model.backbone / model.autoencoder): {str(e).splitlines()[0]}") from e
+        loaded.append(name)
+    log.info("g: initial weights of %s from %s", " and ".join(loaded), p)
+    return loaded

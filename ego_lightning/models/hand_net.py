@@ -34,7 +34,7 @@ from torchvision.ops import box_iou, clip_boxes_to_image
 from ego_lightning.classes import HAND_CLASSES
 from ego_lightning.models.anchors import HandDefaultBoxes
 from ego_lightning.models.autoencoder import ConvAutoEncoder
-from ego_lightning.models.backbones import Backbone, build_backbone
+from ego_lightning.models.backbones import Backbone, build_backbone, load_pretrained_g
 
 log = logging.getLogger(__name__)
 
@@ -189,6 +189,7 @@ class HandNet(nn.Module):
                 f"{len(backbone.source_channels)} source maps; give one list per map"
             )
         self._size = (int(image_size[0]), int(image_size[1]))
+        self.pretrained_parts: list[nn.Module] = []  # the parts of g loaded pretrained (from_config's trunk_weights)
         self.ssd = _HandSSD(
             HandFeatureBody(backbone, autoencoder),
             anchors,
@@ -225,15 +226,20 @@ class HandNet(nn.Module):
         ``autoencoder``: :class:`ConvAutoEncoder` keys. ``detector``: the remaining :class:`HandNet` keys
         (``nms_thresh``, ``negatives_per_empty_image``, ...). A ``preset`` key (a label) is ignored.
         """
-        config = {"backbone": dict(backbone), "autoencoder": dict(autoencoder), "detector": dict(detector or {}),
+        # trunk_weights is where g started; the state dict holds the weights, so a checkpoint needs no other file
+        config = {"backbone": {k: v for k, v in dict(backbone).items() if k != "trunk_weights"},
+                  "autoencoder": dict(autoencoder), "detector": dict(detector or {}),
                   "image_size": [int(v) for v in image_size]}
         bb = {k: v for k, v in dict(backbone).items() if k != "preset"}
         if "name" not in bb:
             raise ValueError("model.backbone.name is missing (vgg16 or narrow_vgg)")
         name = bb.pop("name")
         boxes = dict(bb.pop("default_boxes", None) or {})
+        trunk_weights = bb.pop("trunk_weights", None)
         back = build_backbone(name, **bb)
         ae = ConvAutoEncoder(back.out_channels, **{k: v for k, v in dict(autoencoder).items() if k != "preset"})
+        pretrained = (load_pretrained_g(trunk_weights, {"trunk": back.trunk, "encoder": ae.encoder})
+                      if trunk_weights else [])
         if "aspect_ratios" not in boxes:
             raise ValueError("model.backbone.default_boxes.aspect_ratios is missing (one list per source map)")
         anchors = HandDefaultBoxes(
@@ -246,6 +252,7 @@ class HandNet(nn.Module):
         if boxes:
             raise ValueError(f"model.backbone.default_boxes: unknown keys {sorted(boxes)}")
         net = cls(back, ae, anchors, image_size, **dict(detector or {}))
+        net.pretrained_parts = [back.trunk if n == "trunk" else ae.encoder for n in pretrained]
         net.config = config  # what rebuilds it (stored by the regressor, whose checkpoint then needs no other file)
         return net
 

@@ -70,10 +70,10 @@ class HandNetModule(L.LightningModule):
             trunk from scratch keeps little of the objects, where the paper's ImageNet-initialised SSD kept them
             in F ("what objects/hands are currently in the scene and where they are", §III-B). Tried at the default
             scale, it does not place the trivet better (README); kept for that measurement.
-        trunk_lr_scale: the trunk's learning rate as a fraction of ``optimizer.lr`` (1: all alike, the default);
-            0 freezes the trunk, its BatchNorm statistics included: for a trunk that comes trained
-            (``model.backbone.trunk_weights``, the object-pretrained trunk), so that learning hands does not wash out
-            what it knows of the objects.
+        pretrained_lr_scale: the learning rate of the parts of g that come pretrained (``model.backbone.trunk_weights``:
+            the trunk, and the auto-encoder's encoder when the file holds one) as a fraction of ``optimizer.lr``;
+            0 freezes them, their BatchNorm statistics included, so that learning hands does not wash out what
+            they know of the objects. 1 (the default) trains them as the rest.
         hand_net, hand_net_ckpt: a trained network to start from (``pipeline.upstream.hand_net`` of a fine-tuning
             experiment, e.g. ``hand_net_future1``); null trains from scratch.
     """
@@ -93,7 +93,7 @@ class HandNetModule(L.LightningModule):
         log_images: int = 4,
         warm_start: Mapping[str, Any] | None = None,
         image_recon_weight: float = 0.0,
-        trunk_lr_scale: float = 1.0,
+        pretrained_lr_scale: float = 1.0,
         hand_net: HandNet | None = None,
         hand_net_ckpt: str | None = None,
     ):
@@ -117,11 +117,15 @@ class HandNetModule(L.LightningModule):
             except RuntimeError as e:
                 raise ValueError(f"the upstream hand network {hand_net_ckpt} does not fit this architecture: "
                                  f"{str(e)[:300]}") from None
-        self.trunk_lr_scale = float(trunk_lr_scale)
-        if self.trunk_lr_scale < 0:
-            raise ValueError(f"model.trunk_lr_scale must be >= 0, got {trunk_lr_scale}")
-        if self.trunk_lr_scale == 0:
-            self.net.backbone.trunk.requires_grad_(False)
+        self.pretrained_lr_scale = float(pretrained_lr_scale)
+        if self.pretrained_lr_scale < 0:
+            raise ValueError(f"model.pretrained_lr_scale must be >= 0, got {pretrained_lr_scale}")
+        if self.pretrained_lr_scale != 1 and not self.net.pretrained_parts:
+            raise ValueError(f"model.pretrained_lr_scale={pretrained_lr_scale} needs a pretrained g: set "
+                             "model.backbone.trunk_weights")
+        if self.pretrained_lr_scale == 0:
+            for part in self.net.pretrained_parts:
+                part.requires_grad_(False)
         self.optimizer_cfg = dict(optimizer or {"lr": 2e-3, "weight_decay": 5e-4})
         self.scheduler_cfg = dict(scheduler or {"name": "onecycle", "pct_start": 0.15})
         self.fixed_threshold = score_threshold
@@ -175,23 +179,25 @@ class HandNetModule(L.LightningModule):
         return loss
 
     def on_train_epoch_start(self) -> None:
-        self._hold_frozen_trunk()
+        self._hold_frozen_parts()
 
     def on_validation_model_train(self) -> None:
         super().on_validation_model_train()
-        self._hold_frozen_trunk()
+        self._hold_frozen_parts()
 
-    def _hold_frozen_trunk(self) -> None:
-        if self.trunk_lr_scale == 0:
-            self.net.backbone.trunk.eval()  # a frozen trunk keeps its BatchNorm statistics too
+    def _hold_frozen_parts(self) -> None:
+        if self.pretrained_lr_scale == 0:
+            for part in self.net.pretrained_parts:
+                part.eval()  # a frozen part keeps its BatchNorm statistics too
 
     def configure_optimizers(self):
         groups = self.parameters()  # one group, as a checkpoint's optimizer state of a plain run expects
-        if self.trunk_lr_scale != 1:
-            trunk = {id(p) for p in self.net.backbone.trunk.parameters()}
-            groups = [{"params": [p for p in self.parameters() if id(p) not in trunk]}]
-            if self.trunk_lr_scale > 0:
-                groups.append({"params": list(self.net.backbone.trunk.parameters()), "lr_scale": self.trunk_lr_scale})
+        if self.pretrained_lr_scale != 1:
+            held = [p for part in self.net.pretrained_parts for p in part.parameters()]
+            ids = {id(p) for p in held}
+            groups = [{"params": [p for p in self.parameters() if id(p) not in ids]}]
+            if self.pretrained_lr_scale > 0:
+                groups.append({"params": held, "lr_scale": self.pretrained_lr_scale})
         return configure_adamw(self, groups, self.optimizer_cfg, self.scheduler_cfg,
                                default_lr=2e-3, default_weight_decay=5e-4, default_pct_start=0.15)
 
