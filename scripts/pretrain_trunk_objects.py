@@ -8,6 +8,9 @@ things' centres at the trunk's stride (CenterNet's focal loss) and their sizes. 
 ``{"trunk": state_dict, ...}``, which the hand network loads with ``++model.backbone.trunk_weights=PATH``.
 
     python scripts/pretrain_trunk_objects.py --out outputs/pretrain/trunk_objects.pt
+    python scripts/pretrain_trunk_objects.py --encoder conf/model/autoencoder/cpu.yaml --out outputs/pretrain/g.pt
+
+``--encoder`` pretrains g whole (the trunk and the auto-encoder's encoder, the head on F); the file then holds both.
 
 It prints, on held-out frames, how far each kind's strongest cell lies from the nearest such thing (1280×720 px).
 """

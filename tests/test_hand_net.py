@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import logging
+import os
 import time
 
 import numpy as np
@@ -486,3 +487,33 @@ def test_frozen_pretrained_g_keeps_its_weights_and_statistics_through_lightning_
     trainer.fit(half, loader)
     rest_lr, pretrained_lr = (g["lr"] for g in trainer.optimizers[0].param_groups)
     assert pretrained_lr == pytest.approx(0.5 * rest_lr)
+
+
+def test_pretraining_script_writes_a_g_the_hand_network_starts_from(tmp_path):
+    """``scripts/pretrain_trunk_objects.py --encoder`` on a few rendered frames writes a file whose trunk and encoder
+    the hand network of the same presets loads as they are (the real path from the script to ``trunk_weights``)."""
+    import subprocess
+    import sys
+
+    from omegaconf import OmegaConf
+
+    from ego_lightning.config import CONF_DIR
+
+    out = tmp_path / "g.pt"
+    ae_yaml = CONF_DIR / "model" / "autoencoder" / "cpu.yaml"
+    res = subprocess.run([sys.executable, "scripts/pretrain_trunk_objects.py", "--out", str(out), "--clips", "2",
+                          "--per-clip", "2", "--val-clips", "1", "--epochs", "1", "--image-size", "128", "72",
+                          "--encoder", str(ae_yaml)],
+                         capture_output=True, text=True, cwd=CONF_DIR.parent,
+                         env={**os.environ, "OMP_NUM_THREADS": "1"})
+    assert res.returncode == 0, res.stderr[-2000:]
+    assert "held-out peak error" in res.stdout
+    saved = torch.load(out, weights_only=True)
+    bb = OmegaConf.to_container(OmegaConf.load(CONF_DIR / "model" / "backbone" / "cpu.yaml"))
+    ae = OmegaConf.to_container(OmegaConf.load(ae_yaml))
+    net = HandNet.from_config({**bb, "trunk_weights": str(out)}, ae, {}, (128, 72))
+    assert len(net.pretrained_parts) == 2
+    for k, v in saved["trunk"].items():
+        assert torch.equal(net.backbone.trunk.state_dict()[k], v), k
+    for k, v in saved["encoder"].items():
+        assert torch.equal(net.autoencoder.encoder.state_dict()[k], v), k
