@@ -138,11 +138,11 @@ def _trunk_maps(ckpt_path: str, root: str, size: tuple[int, int], every: int, we
     from ego_lightning.checkpoints import hand_net_from, read
     from ego_lightning.data.features import clip_array, compute_clip_features
     from ego_lightning.data.videos import InteractionVideos
-    from ego_lightning.models.backbones import load_trunk_weights
+    from ego_lightning.models.hand_net import load_pretrained_g
 
     net = hand_net_from(read(ckpt_path, expect_stage="hand_net"))
     if weights:
-        load_trunk_weights(net.backbone.trunk, weights)
+        load_pretrained_g(weights, {"trunk": net.backbone.trunk})  # the file's trunk only: the trunk map is probed
     _, fh, fw = net.feature_shape()
     grid = ((fh + 1) // 2, (fw + 1) // 2)
     videos = InteractionVideos(root, size)

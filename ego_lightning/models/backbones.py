@@ -223,29 +223,3 @@ def build_backbone(name: str, **kwargs) -> Backbone:
         raise ValueError(f"model.backbone.name: unknown backbone {name!r}; choose one of {sorted(BACKBONES)}")
     return BACKBONES[name](**kwargs)
 
-
-def load_pretrained_g(path: str | os.PathLike, parts: dict[str, nn.Module]) -> list[str]:
-    """Load a pretrained g from ``path`` (``scripts/pretrain_trunk_objects.py`` writes one): a torch file of
-    ``{"trunk": state_dict, "encoder": state_dict (optional)}``. ``parts`` maps those names to the modules; each
-    state the file holds must fit its module exactly. Returns the names loaded; a clear error otherwise."""
-    p = Path(os.path.expanduser(str(path)))
-    if not p.is_file():
-        raise FileNotFoundError(f"model.backbone.trunk_weights: {p} does not exist")
-    try:
-        state = torch.load(p, map_location="cpu", weights_only=True)
-    except Exception as e:  # noqa: BLE001 - any unreadable file is the user's input error
-        raise ValueError(f"model.backbone.trunk_weights: {p} is not a torch file ({e})") from e
-    if not isinstance(state, dict) or not isinstance(state.get("trunk"), dict):
-        raise ValueError(f"model.backbone.trunk_weights: {p} holds no 'trunk' state dict")
-    loaded = []
-    for name, module in parts.items():
-        if name not in state:
-            continue
-        try:
-            module.load_state_dict(state[name], strict=True)
-        except RuntimeError as e:
-            raise ValueError(f"model.backbone.trunk_weights: {p}: its {name} does not fit this {name} "
-                             f"(model.backbone / model.autoencoder): {str(e).splitlines()[0]}") from e
-        loaded.append(name)
-    log.info("g: initial weights of %s from %s", " and ".join(loaded), p)
-    return loaded

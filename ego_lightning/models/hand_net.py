@@ -21,8 +21,10 @@ Labels: 0 background, ``i + 1`` = ``HAND_CLASSES[i]``. Boxes: xyxy pixels.
 from __future__ import annotations
 
 import logging
+import os
 from collections import OrderedDict
 from collections.abc import Mapping, Sequence
+from pathlib import Path
 from typing import Any
 
 import torch
@@ -34,12 +36,39 @@ from torchvision.ops import box_iou, clip_boxes_to_image
 from ego_lightning.classes import HAND_CLASSES
 from ego_lightning.models.anchors import HandDefaultBoxes
 from ego_lightning.models.autoencoder import ConvAutoEncoder
-from ego_lightning.models.backbones import Backbone, build_backbone, load_pretrained_g
+from ego_lightning.models.backbones import Backbone, build_backbone
 
 log = logging.getLogger(__name__)
 
 NUM_CLASSES = len(HAND_CLASSES) + 1  # + background
 MIN_BOX_SIDE = 1.0  # pixels: after clipping, a ground-truth box narrower or lower than this is dropped
+
+
+def load_pretrained_g(path: str | os.PathLike, parts: dict[str, nn.Module]) -> list[str]:
+    """Load a pretrained g from ``path`` (``scripts/pretrain_trunk_objects.py`` writes one): a torch file of
+    ``{"trunk": state_dict, "encoder": state_dict (optional)}``. ``parts`` maps those names to the modules; each
+    state the file holds must fit its module exactly. Returns the names loaded; a clear error otherwise."""
+    p = Path(os.path.expanduser(str(path)))
+    if not p.is_file():
+        raise FileNotFoundError(f"model.backbone.trunk_weights: {p} does not exist")
+    try:
+        state = torch.load(p, map_location="cpu", weights_only=True)
+    except Exception as e:  # noqa: BLE001 - any unreadable file is the user's input error
+        raise ValueError(f"model.backbone.trunk_weights: {p} is not a torch file ({e})") from e
+    if not isinstance(state, dict) or not isinstance(state.get("trunk"), dict):
+        raise ValueError(f"model.backbone.trunk_weights: {p} holds no 'trunk' state dict")
+    loaded = []
+    for name, module in parts.items():
+        if name not in state:
+            continue
+        try:
+            module.load_state_dict(state[name], strict=True)
+        except RuntimeError as e:
+            raise ValueError(f"model.backbone.trunk_weights: {p}: its {name} does not fit this {name} "
+                             f"(model.backbone / model.autoencoder): {str(e).splitlines()[0]}") from e
+        loaded.append(name)
+    log.info("g: initial weights of %s from %s", " and ".join(loaded), p)
+    return loaded
 
 
 class HandFeatureBody(nn.Module):
