@@ -21,7 +21,6 @@ Labels: 0 background, ``i + 1`` = ``HAND_CLASSES[i]``. Boxes: xyxy pixels.
 from __future__ import annotations
 
 import logging
-import os
 from collections import OrderedDict
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -44,11 +43,11 @@ NUM_CLASSES = len(HAND_CLASSES) + 1  # + background
 MIN_BOX_SIDE = 1.0  # pixels: after clipping, a ground-truth box narrower or lower than this is dropped
 
 
-def load_pretrained_g(path: str | os.PathLike, parts: dict[str, nn.Module]) -> list[str]:
+def load_pretrained_g(path: str | Path, parts: dict[str, nn.Module]) -> list[str]:
     """Load a pretrained g from ``path`` (``scripts/pretrain_trunk_objects.py`` writes one): a torch file of
     ``{"trunk": state_dict, "encoder": state_dict (optional)}``. ``parts`` maps those names to the modules; each
     state the file holds must fit its module exactly. Returns the names loaded; a clear error otherwise."""
-    p = Path(os.path.expanduser(str(path)))
+    p = Path(path).expanduser()
     if not p.is_file():
         raise FileNotFoundError(f"model.backbone.trunk_weights: {p} does not exist")
     try:
