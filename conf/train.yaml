@@ -23,6 +23,10 @@ seed: 0
 # Seed of the synthetic world and of the seeded splits (SPEC §3): a seed sweep trains and tests on the same data.
 data_seed: 0
 
+# The hand network that the regressor and the baselines read (their pipeline.upstream.hand_net): hand_net, or
+# hand_net_pg (its g pretrained on the scene's objects, +experiment=pretrain_g, and frozen).
+hand_net_experiment: hand_net
+
 # The chaining of stages (ego_lightning.pipeline.prepare): upstream stages to reuse or train first, the feature
 # cache, the run's stage-store key. Regressor experiments set `pipeline.upstream.hand_net`.
 pipeline:

@@ -31,6 +31,7 @@ TRAINED_BY = {
     "hand_net": "+experiment=hand_net",
     "regressor": "+experiment=k10",
     "manipulation": "+experiment=manipulation",
+    "scene_pretrain": "+experiment=pretrain_g",
 }
 """The experiment that writes each stage's checkpoints (for the error messages)."""
 
@@ -127,9 +128,12 @@ def hand_net_config_of(ckpt: dict) -> dict:
     _expect(ckpt, "hand_net")
     hp = ckpt.get("hyper_parameters") or {}
     try:
-        return {k: hp[k] for k in ("backbone", "autoencoder", "detector", "image_size")}
+        config = {k: hp[k] for k in ("backbone", "autoencoder", "detector", "image_size")}
     except KeyError as e:
         raise CheckpointError(f"{meta_of(ckpt).get('path')}: hyper_parameters lack {e}") from None
+    # where g started (model.backbone.trunk_weights) is not needed: the checkpoint's weights are g's
+    config["backbone"] = {k: v for k, v in dict(config["backbone"]).items() if k != "trunk_weights"}
+    return config
 
 
 def hand_net_from(ckpt: dict):

@@ -44,7 +44,7 @@ log = logging.getLogger(__name__)
 IGNORED_KEYS = frozenset({"cache_dir", "data_dir", "num_workers", "persistent_workers", "pin_memory", "log_images",
                           "output_dir", "log_dir", "root_dir", "default_root_dir", "enable_progress_bar",
                           "synthetic", "features_dir", "hand_net_ckpt", "logs_dir", "method_logs_dir",
-                          "future_hand_net_ckpt", "kaze_cache"})
+                          "future_hand_net_ckpt", "kaze_cache", "pretrained_g_ckpt"})
 """Key names dropped (at any depth) before hashing: where things are written or read from, not what is computed
 (the data a stage reads counts through its version and scale subtree, the upstream through its key)."""
 COMMON_SCALE_KEYS = ("name", "image_size", "batch_size", "limit_batches")
@@ -53,10 +53,11 @@ TRAINER_SCHEDULE_KEYS = ("max_epochs", "min_epochs", "max_steps", "precision", "
                          "devices", "num_nodes", "limit_val_batches", "check_val_every_n_epoch", "val_check_interval")
 """The trainer keys that change what is trained: the schedule, the number of processes (global batch, steps) and
 when validation picks the best checkpoint."""
-UPSTREAM_STAGES = ("hand_net", "regressor", "future_hand_net")
+UPSTREAM_STAGES = ("hand_net", "regressor", "future_hand_net", "pretrained_g")
 """What ``pipeline.upstream`` may name: a hand network (the regressor's g and h), a future regressor (the
-closed loop's perception, ``+experiment=table4``) and a hand network trained on future annotations (the SSD-future
-baselines: its detections of frame t are its prediction of t+Δ)."""
+closed loop's perception, ``+experiment=table4``), a hand network trained on future annotations (the SSD-future
+baselines: its detections of frame t are its prediction of t+Δ) and g's pretraining on the scene's objects (where
+``+experiment=hand_net_pg`` starts its g: ``model.backbone.trunk_weights: stage``)."""
 CHOICE_GROUPS = ("trainer", "callbacks", "logger")
 
 
@@ -89,6 +90,8 @@ def store_key(cfg: DictConfig, upstream_keys: Mapping[str, str] | None = None) -
     versions = {kind: data_version(cfg, kind)} if kind else {}
     extra = ["robot_frames"] if OmegaConf.select(cfg, "data.robot_frames") else []  # always synthetic
     versions.update({k: kind_version(k) for k in extra})
+    # data drawn in memory by a world generator (g's object set): that generator's version, not its scale subtree
+    versions.update({k: kind_version(k) for k in getattr(get_class(cfg.data._target_), "generator_versions", ())})
     scale = _plain(cfg, "scale") or {}
     trainer = _plain(cfg, "trainer") or {}
     deciding = strip_keys({
@@ -390,6 +393,12 @@ def prepare(cfg: DictConfig, upstream: Mapping[str, Mapping] | None = None,
             if OmegaConf.select(cfg, "callbacks.sim_rollout") is not None:
                 with open_dict(cfg):
                     cfg.callbacks.sim_rollout.perception_ckpt = got["ckpt"]
+            continue
+        if name == "pretrained_g":  # g's initial weights (hand_net_pg): the checkpoint goes to the model
+            got = resolve_stage_ckpt(cfg, cfg.get("pretrained_g_ckpt"), spec.get("experiment", "pretrain_g"),
+                                     list(spec.get("overrides") or []), expect_stage="scene_pretrain")
+            infos[name], up_keys[name], timing[name] = got["info"], got["key"], got["seconds"]
+            model_kwargs["pretrained_g"] = got["ckpt"]
             continue
         if name == "future_hand_net":  # the SSD-future baselines: its detections of t are the method's t+Δ
             got = resolve_stage_ckpt(cfg, cfg.get("future_hand_net_ckpt"), spec.get("experiment", "hand_net_future1"),

@@ -13,6 +13,8 @@ things' centres at the trunk's stride (CenterNet's focal loss) and their sizes. 
 ``--encoder`` pretrains g whole (the trunk and the auto-encoder's encoder, the head on F); the file then holds both.
 
 It prints, on held-out frames, how far each kind's strongest cell lies from the nearest such thing (1280×720 px).
+The same training as a stage of the pipeline, in the stage store: ``python -m ego_lightning.train
++experiment=pretrain_g`` (g whole), which ``+experiment=hand_net_pg`` starts from.
 """
 
 from __future__ import annotations
@@ -33,92 +35,16 @@ from torch import nn
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from ego_lightning.classes import HAND_CLASSES, REFERENCE_SIZE, TASKS  # noqa: E402
+from ego_lightning.data.scene_objects import render_scene_set  # noqa: E402
 from ego_lightning.models.autoencoder import ConvAutoEncoder  # noqa: E402
 from ego_lightning.models.backbones import build_backbone  # noqa: E402
-from ego_lightning.world import make_interaction_clip  # noqa: E402
-from ego_lightning.world.state import OBJECT_KINDS  # noqa: E402
-
-CLASSES = tuple(OBJECT_KINDS) + tuple(HAND_CLASSES)
-
-
-def render_set(n_clips: int, per_clip: int, seed_base: int, size: tuple[int, int], hands: bool = True):
-    """Images ``[N, H, W, 3]`` uint8 and per frame a list of (class index, x1, y1, x2, y2)."""
-    rng = np.random.default_rng(seed_base)
-    images, labels = [], []
-    for i in range(n_clips):
-        n = int(rng.integers(120, 241))
-        ep = make_interaction_clip(seed_base + i, TASKS[i % len(TASKS)], n, size)
-        for t in np.sort(rng.choice(n, size=per_clip, replace=False)):
-            fr = ep.frame(int(t))
-            rows = [(CLASSES.index(o["kind"]), *o["box"]) for o in fr.context["objects"] if o.get("box") is not None]
-            if hands:
-                rows += [(CLASSES.index(k), *b) for k, b in fr.boxes(size).items() if b[2] > b[0] and b[3] > b[1]]
-            images.append(fr.image)
-            labels.append(rows)
-    return np.stack(images), labels
-
-
-def targets(labels, grid_hw: tuple[int, int], stride: float, num_classes: int):
-    """Heat maps ``[N, C, Hg, Wg]`` (a Gaussian per thing, CenterNet style), sizes ``[N, 2, Hg, Wg]`` (log of the
-    box's width and height in cells) and the mask of cells that carry a size."""
-    hg, wg = grid_hw
-    n = len(labels)
-    heat = np.zeros((n, num_classes, hg, wg), np.float32)
-    wh = np.zeros((n, 2, hg, wg), np.float32)
-    mask = np.zeros((n, 1, hg, wg), np.float32)
-    ys, xs = np.mgrid[0:hg, 0:wg].astype(np.float32)
-    for i, rows in enumerate(labels):
-        for c, x1, y1, x2, y2 in rows:
-            cx, cy = (x1 + x2) / 2 / stride - 0.5, (y1 + y2) / 2 / stride - 0.5
-            bw, bh = max(x2 - x1, 1.0) / stride, max(y2 - y1, 1.0) / stride
-            sx, sy = max(0.5, bw / 6), max(0.5, bh / 6)
-            g = np.exp(-((xs - cx) ** 2 / (2 * sx**2) + (ys - cy) ** 2 / (2 * sy**2)))
-            heat[i, c] = np.maximum(heat[i, c], g)
-            ix, iy = int(np.clip(round(cx), 0, wg - 1)), int(np.clip(round(cy), 0, hg - 1))
-            heat[i, c, iy, ix] = 1.0
-            wh[i, :, iy, ix] = (math.log(bw), math.log(bh))
-            mask[i, 0, iy, ix] = 1.0
-    return torch.from_numpy(heat), torch.from_numpy(wh), torch.from_numpy(mask)
-
-
-def focal_loss(logits: torch.Tensor, heat: torch.Tensor) -> torch.Tensor:
-    """CenterNet's penalty-reduced focal loss, averaged over the things."""
-    p = torch.sigmoid(logits).clamp(1e-4, 1 - 1e-4)
-    pos = heat.eq(1).float()
-    pos_loss = -(torch.log(p) * (1 - p) ** 2 * pos).sum()
-    neg_loss = -(torch.log(1 - p) * p**2 * (1 - heat) ** 4 * (1 - pos)).sum()
-    return (pos_loss + neg_loss) / pos.sum().clamp(min=1)
-
-
-class DenseHead(nn.Module):
-    """Trunk map ``[B, C_t, H_t, W_t]`` → class heat logits ``[B, num_classes, H_t, W_t]`` and sizes ``[B, 2, ...]``."""
-
-    def __init__(self, channels: int, num_classes: int):
-        super().__init__()
-        self.body = nn.Sequential(nn.Conv2d(channels, channels, 3, padding=1), nn.ReLU(inplace=True))
-        self.heat = nn.Conv2d(channels, num_classes, 1)
-        self.size = nn.Conv2d(channels, 2, 1)
-        nn.init.constant_(self.heat.bias, -2.19)  # CenterNet: start at p = 0.1
-
-    def forward(self, x):
-        x = self.body(x)
-        return self.heat(x), self.size(x)
-
-
-def peak_errors(logits: torch.Tensor, labels, stride: float, size) -> dict[str, list[float]]:
-    """Per class present: distance (1280×720 px) from the class map's strongest cell to the nearest such thing."""
-    sx, sy = REFERENCE_SIZE[0] / size[0], REFERENCE_SIZE[1] / size[1]
-    out: dict[str, list[float]] = {}
-    wg = logits.shape[-1]
-    for i, rows in enumerate(labels):
-        for c in sorted({r[0] for r in rows}):
-            k = int(logits[i, c].flatten().argmax())
-            px, py = ((k % wg) + 0.5) * stride, ((k // wg) + 0.5) * stride
-            d = min(math.hypot(((x1 + x2) / 2 - px) * sx, ((y1 + y2) / 2 - py) * sy)
-                    for cc, x1, y1, x2, y2 in rows if cc == c)
-            out.setdefault(CLASSES[c], []).append(d)
-    return out
+from ego_lightning.models.scene_head import (  # noqa: E402
+    SCENE_CLASSES,
+    SceneHeatHead,
+    focal_loss,
+    heat_targets,
+    peak_errors,
+)
 
 
 def main() -> int:
@@ -144,8 +70,8 @@ def main() -> int:
     size = tuple(args.image_size)
 
     t0 = time.time()
-    imgs, labels = render_set(args.clips, args.per_clip, args.seed_base, size, hands=not args.objects_only)
-    vimgs, vlabels = render_set(args.val_clips, 4, args.seed_base + 10_000_000, size)
+    imgs, labels = render_scene_set(args.clips, args.per_clip, args.seed_base, size, hands=not args.objects_only)
+    vimgs, vlabels = render_scene_set(args.val_clips, 4, args.seed_base + 10_000_000, size)
     print(f"rendered {len(imgs)} training and {len(vimgs)} held-out frames in {time.time() - t0:.0f} s", flush=True)
 
     cfg = {k: v for k, v in OmegaConf.to_container(OmegaConf.load(args.backbone)).items()
@@ -163,14 +89,14 @@ def main() -> int:
         trunk = nn.Sequential(back.trunk, ae.encoder)
         hg, wg, channels = (hg + 1) // 2, (wg + 1) // 2, ae.bottleneck_channels
     stride = size[0] / wg
-    head = DenseHead(channels, len(CLASSES))
+    head = SceneHeatHead(channels)
     mean = torch.tensor(back.image_mean).view(1, 3, 1, 1)
     std = torch.tensor(back.image_std).view(1, 3, 1, 1)
 
     def prep(batch: np.ndarray) -> torch.Tensor:
         return (torch.from_numpy(batch).permute(0, 3, 1, 2).float() / 255.0 - mean) / std
 
-    heat, wh, mask = targets(labels, (hg, wg), stride, len(CLASSES))
+    heat, wh, mask = heat_targets(labels, (hg, wg), stride)
     params = list(trunk.parameters()) + list(head.parameters())
     opt = torch.optim.AdamW(params, lr=args.lr, weight_decay=1e-4)
     steps = args.epochs * math.ceil(len(imgs) / args.batch)
@@ -202,7 +128,7 @@ def main() -> int:
     args.out.parent.mkdir(parents=True, exist_ok=True)
     tmp = args.out.with_suffix(args.out.suffix + ".tmp")
     torch.save({**{k: m.state_dict() for k, m in parts.items()}, "backbone": cfg | {"name": name},
-                "classes": CLASSES, "hands": not args.objects_only, "image_size": list(size),
+                "classes": SCENE_CLASSES, "hands": not args.objects_only, "image_size": list(size),
                 "seed_base": args.seed_base}, tmp)
     os.replace(tmp, args.out)
     print(f"wrote {args.out}")

@@ -13,7 +13,7 @@ hand_net_ckpt: null
 pipeline:
   upstream:
     hand_net:
-      experiment: hand_net
+      experiment: ${hand_net_experiment}
       overrides: []
 data:
   k: 10

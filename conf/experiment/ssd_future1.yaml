@@ -13,7 +13,7 @@ future_hand_net_ckpt: null
 pipeline:
   upstream:
     hand_net:
-      experiment: hand_net
+      experiment: ${hand_net_experiment}
       overrides: []
     future_hand_net:
       experiment: hand_net_future1

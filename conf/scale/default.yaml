@@ -33,6 +33,12 @@ hand_crafted:
   train_stride: 1              # every window (KAZE runs on every kaze_every-th frame only)
   kaze_upscale: 2               # KAZE works at 2x the frame (benchmarks/kaze_recall.py)
   kaze_every: 30               # KAZE once a second of a clip, the latest find held in between (a pass: 0.4-1.3 s)
+scene_pretrain:                # g's pretraining on the object set (+experiment=pretrain_g; hand_net_pg starts from it)
+  epochs: 6
+  clips: 1000                  # x per_clip training frames
+  per_clip: 8
+  val_clips: 60                # x 4 frames each
+  test_clips: 60
 ssd_future:
   finetune_epochs: 4           # hand_net_future1/2: fine-tuning on future annotations
 manipulation:

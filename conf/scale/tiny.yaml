@@ -32,6 +32,12 @@ hand_crafted:
   train_stride: 1              # every window (KAZE runs on every kaze_every-th frame only)
   kaze_upscale: 4               # KAZE works at 4x the frame (benchmarks/kaze_recall.py)
   kaze_every: 5
+scene_pretrain:                # g's pretraining on the object set (+experiment=pretrain_g; hand_net_pg starts from it)
+  epochs: 1
+  clips: 6                     # x per_clip training frames
+  per_clip: 4
+  val_clips: 2                 # x 4 frames each
+  test_clips: 2
 ssd_future:
   finetune_epochs: 1           # hand_net_future1/2: fine-tuning on future annotations
 manipulation:

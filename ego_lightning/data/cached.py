@@ -5,7 +5,20 @@ from __future__ import annotations
 from pathlib import Path
 
 
-class SyntheticOrRoot:
+class SplitLoaders:
+    """Mixin: the three loaders of a LightningDataModule from its ``_loader(split, shuffle)`` (train shuffled)."""
+
+    def train_dataloader(self):
+        return self._loader("train", True)
+
+    def val_dataloader(self):
+        return self._loader("val", False)
+
+    def test_dataloader(self):
+        return self._loader("test", False)
+
+
+class SyntheticOrRoot(SplitLoaders):
     """Mixin for a LightningDataModule with attributes ``root`` (a folder, or None), ``synthetic`` (the keyword
     arguments of :func:`ego_lightning.data.synthetic.ensure_synthetic`) and ``generation_s``.
 
@@ -28,12 +41,3 @@ class SyntheticOrRoot:
         out, secs = ensure_synthetic(self.synthetic_kind, return_seconds=True, **self.synthetic)
         self.generation_s += secs
         return out
-
-    def train_dataloader(self):
-        return self._loader("train", True)
-
-    def val_dataloader(self):
-        return self._loader("val", False)
-
-    def test_dataloader(self):
-        return self._loader("test", False)

@@ -44,16 +44,27 @@ MIN_BOX_SIDE = 1.0  # pixels: after clipping, a ground-truth box narrower or low
 
 
 def load_pretrained_g(path: str | Path, parts: dict[str, nn.Module]) -> list[str]:
-    """Load a pretrained g from ``path`` (``scripts/pretrain_trunk_objects.py`` writes one): a torch file of
-    ``{"trunk": state_dict, "encoder": state_dict (optional)}``. ``parts`` maps those names to the modules; each
-    state the file holds must fit its module exactly. Returns the names loaded; a clear error otherwise."""
+    """Load a pretrained g from ``path``: a checkpoint of the ``pretrain_g`` stage (its ``trunk.*`` and
+    ``encoder.*`` weights), or a torch file of ``{"trunk": state_dict, "encoder": state_dict (optional)}``
+    (``scripts/pretrain_trunk_objects.py``). ``parts`` maps those names to the modules; each state the file holds
+    must fit its module exactly. Returns the names loaded; a clear error otherwise."""
     p = Path(path).expanduser()
     if not p.is_file():
         raise FileNotFoundError(f"model.backbone.trunk_weights: {p} does not exist")
     try:
-        state = torch.load(p, map_location="cpu", weights_only=True)
+        state = torch.load(p, map_location="cpu", weights_only=False)
     except Exception as e:  # noqa: BLE001 - any unreadable file is the user's input error
         raise ValueError(f"model.backbone.trunk_weights: {p} is not a torch file ({e})") from e
+    if isinstance(state, dict) and isinstance(state.get("state_dict"), dict) and "ego_lightning" in state:  # a run's
+        stage = (state.get("ego_lightning") or {}).get("stage")
+        if stage != "scene_pretrain":
+            raise ValueError(f"model.backbone.trunk_weights: {p} is a checkpoint of stage {stage!r}; g's initial "
+                             "weights come from `python -m ego_lightning.train +experiment=pretrain_g` "
+                             "(stage 'scene_pretrain')")
+        sd = state["state_dict"]
+        state = {name: {k[len(name) + 1:]: v for k, v in sd.items() if k.startswith(name + ".")}
+                 for name in ("trunk", "encoder")}
+        state = {k: v for k, v in state.items() if v}
     if not isinstance(state, dict) or not isinstance(state.get("trunk"), dict):
         raise ValueError(f"model.backbone.trunk_weights: {p} holds no 'trunk' state dict")
     loaded = []

@@ -76,6 +76,8 @@ class HandNetModule(L.LightningModule):
             they know of the objects. 1 (the default) trains them as the rest.
         hand_net, hand_net_ckpt: a trained network to start from (``pipeline.upstream.hand_net`` of a fine-tuning
             experiment, e.g. ``hand_net_future1``); null trains from scratch.
+        pretrained_g: the ``pretrain_g`` checkpoint that ``model.backbone.trunk_weights: stage`` stands for (the
+            pipeline's ``pretrained_g`` upstream gives it, as in ``+experiment=hand_net_pg``).
     """
 
     stage = STAGE
@@ -96,9 +98,15 @@ class HandNetModule(L.LightningModule):
         pretrained_lr_scale: float = 1.0,
         hand_net: HandNet | None = None,
         hand_net_ckpt: str | None = None,
+        pretrained_g: str | None = None,
     ):
         super().__init__()
         backbone, autoencoder, detector = _plain(backbone), _plain(autoencoder), _plain(detector)
+        if dict(backbone).get("trunk_weights") == "stage":  # g starts from the pipeline's pretrain_g run
+            if not pretrained_g:
+                raise ValueError("model.backbone.trunk_weights=stage needs g's pretraining stage: run "
+                                 "+experiment=hand_net_pg (pipeline.upstream.pretrained_g), or give a file path")
+            backbone = {**dict(backbone), "trunk_weights": str(pretrained_g)}
         image_size, optimizer, scheduler = _plain(image_size), _plain(optimizer), _plain(scheduler)
         threshold_candidates, warm_start = _plain(threshold_candidates), _plain(warm_start)
         self.save_hyperparameters(ignore=["hand_net"])
