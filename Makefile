@@ -21,7 +21,7 @@ train: install
 	$(PY) -m ego_lightning.train +experiment=k10
 
 test: install
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q --durations=15
 
 lint: install
 	$(VENV)/bin/ruff check ego_lightning tests benchmarks

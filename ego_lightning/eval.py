@@ -44,6 +44,8 @@ def module_from(ckpt: dict, **overrides) -> L.LightningModule:
     module_cls = get_class(run_cfg["model"]["_target_"])
     hp = dict(ckpt.get("hyper_parameters") or {})
     hp.update({k: v for k, v in overrides.items() if k in hp})
+    # a module may rebuild itself around the weights differently than it trained (e.g. not re-reading where g started)
+    hp = getattr(module_cls, "checkpoint_hparams", lambda h: h)(hp)
     model = module_cls(**hp)
     model.on_load_checkpoint(ckpt)
     try:

@@ -129,6 +129,8 @@ def compose_upstream(cfg: DictConfig, experiment: str, overrides: Sequence[str] 
     choices = dict(_plain(cfg, "pipeline.choices") or _hydra_choices())
     choices.update(o.split("=", 1) for o in overrides if o.split("=", 1)[0] in CHOICE_GROUPS)
     ovr = [f"+experiment={experiment}", f"scale={cfg.scale.name}", f"seed={cfg.seed}", f"data_seed={cfg.data_seed}"]
+    if cfg.get("hand_net_experiment"):  # the hand network every stage of the chain reads (e.g. table4's perception's)
+        ovr.append(f"hand_net_experiment={cfg.hand_net_experiment}")
     ovr += [f"{g}={choices[g]}" for g in CHOICE_GROUPS if choices.get(g)]
     ovr += [o for o in overrides if o.split("=", 1)[0] not in CHOICE_GROUPS]
     try:

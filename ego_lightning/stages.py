@@ -41,11 +41,11 @@ def main(argv: list[str] | None = None) -> int:
 
     if args.command == "list":
         recs = store.entries(root)
-        print(f"{'stage':<13}{'key':<18}{'finished':<18}{'ckpt':<6}{'run dir':<60} status")
+        print(f"{'stage':<16}{'key':<18}{'finished':<18}{'ckpt':<6}{'run dir':<60} status")
         for r in recs:
             when = time.strftime("%Y-%m-%d %H:%M", time.localtime(r["finished"])) if r.get("finished") else "-"
             reason = store.stale_reason(r, current_version)
-            print(f"{r.get('stage', '?'):<13}{r.get('key', '?'):<18}{when:<18}{'yes' if r['ckpt_exists'] else 'NO':<6}"
+            print(f"{r.get('stage', '?'):<16}{r.get('key', '?'):<18}{when:<18}{'yes' if r['ckpt_exists'] else 'NO':<6}"
                   f"{r.get('run_dir', '-'):<60} {reason or 'ok'}")
         print(f"{len(recs)} entries in {root}")
         return 0

@@ -32,7 +32,7 @@ def test_heat_targets_mark_each_thing_at_its_centre_cell_and_peaks_are_measured_
     heat, wh, mask = heat_targets(labels, (9, 16), 8.0)
     t = SCENE_CLASSES.index("trivet")
     assert heat.shape == (2, len(SCENE_CLASSES), 9, 16) and heat[1].sum() == 0
-    assert heat[0, t, 2, 5] == 1.0 and heat[0, t].max() == 1.0  # centre (44, 20) px: cell (5, 2) at stride 8
+    assert heat[0, t, 2, 5] == 1.0 and heat[0, t].sum() < 9  # centre (44, 20) px: cell (5, 2) at stride 8
     assert mask[0, 0, 2, 5] == 1.0 and wh[0, :, 2, 5].tolist() == pytest.approx([math.log(2.0)] * 2)
     logits = torch.full((1, len(SCENE_CLASSES), 9, 16), -5.0)
     logits[0, t, 2, 7] = 5.0  # two cells (16 px of 128) right of the trivet: 160 px of 1280
@@ -59,11 +59,25 @@ def test_hand_net_pg_trains_the_pretraining_first_keeps_its_g_and_a_regressor_fi
         for k, v in part.state_dict().items():
             assert torch.equal(v, pre_state[prefix + k]), prefix + k
 
-    # the regressor's upstream key, found without training, is this registered run's; the default is another
-    keys = pipeline.upstream_keys(_cfg(tmp_path, "+experiment=k10", "hand_net_experiment=hand_net_pg"))
+    # the regressor's upstream key, found without training, is this registered run's, and so is that of table4's
+    # perception (the choice reaches the upstream's own upstream)
+    k10 = _cfg(tmp_path, "+experiment=k10", "hand_net_experiment=hand_net_pg")
+    keys = pipeline.upstream_keys(k10)
     rec = store.lookup(tmp_path / "outputs" / "stages", "hand_net", keys["hand_net"])
     assert rec is not None and rec["run_dir"] == str(run_json.parent)
-    assert pipeline.upstream_keys(_cfg(tmp_path, "+experiment=k10"))["hand_net"] != keys["hand_net"]
+    table4 = pipeline.upstream_keys(_cfg(tmp_path, "+experiment=table4", "hand_net_experiment=hand_net_pg"))
+    assert table4["regressor"] == pipeline.store_key(k10, keys)["key"]
+
+    # eval rebuilds the hand network from its checkpoint alone, the pretraining's file gone
+    from ego_lightning.eval import module_from
+
+    hn_ckpt = checkpoints.read(run["extra"]["checkpoint"], expect_stage="hand_net")
+    moved = tmp_path / "moved.ckpt"
+    (tmp_path / got["ckpt"]).rename(moved)
+    rebuilt = module_from(hn_ckpt)
+    for k, v in rebuilt.net.backbone.trunk.state_dict().items():
+        assert torch.equal(v, pre_state["trunk." + k]), k
+    moved.rename(got["ckpt"])
 
     # a checkpoint of another stage as g's start is a clear error naming the key and the stage it needs
     bb = OmegaConf.to_container(OmegaConf.load(CONF_DIR / "model" / "backbone" / "cpu.yaml"))

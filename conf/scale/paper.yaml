@@ -33,8 +33,8 @@ hand_crafted:
   kaze_every: 30               # KAZE once a second of a clip, the latest find held in between (a pass: 0.4-1.3 s)
 scene_pretrain:                # g's pretraining on the object set (+experiment=pretrain_g; hand_net_pg starts from it)
   epochs: 6
-  clips: 1000                  # x per_clip training frames
-  per_clip: 8
+  clips: 500                   # x per_clip training frames, held in memory: 2,000 1280x720 frames are 5.5 GB
+  per_clip: 4
   val_clips: 60                # x 4 frames each
   test_clips: 60
 ssd_future:

@@ -35,11 +35,10 @@ def render_scene_set(n_clips: int, per_clip: int, seed_base: int, image_size: tu
     ``hands``). ``image_size``: (W, H)."""
     from ego_lightning.world import make_interaction_clip
 
-    if n_clips < 1 or per_clip < 1:
-        raise ValueError(f"the object set needs clips >= 1 and per_clip >= 1, got {n_clips} and {per_clip}")
     lo, hi = int(clip_frames[0]), int(clip_frames[1])
-    if per_clip > lo:
-        raise ValueError(f"per_clip={per_clip} frames cannot be drawn from clips of {lo} frames")
+    if n_clips < 1 or not 1 <= per_clip <= lo:
+        raise ValueError(f"the object set needs clips >= 1 and 1 <= frames per clip <= the shortest clip "
+                         f"({lo} frames), got {n_clips} clips of {per_clip} frames")
     rng = np.random.default_rng(seed_base)
     size = (int(image_size[0]), int(image_size[1]))
     images, labels = [], []
@@ -57,7 +56,8 @@ def render_scene_set(n_clips: int, per_clip: int, seed_base: int, image_size: tu
 
 
 class SceneFrames(Dataset):
-    """``(image [3, H, W] uint8, labels)`` of a rendered object set."""
+    """``(image [3, H, W] uint8, labels, index)`` of a rendered object set (the index names the frame when the
+    processes of a DDP run gather what they scored)."""
 
     def __init__(self, images: np.ndarray, labels: list[list[tuple]]):
         self.images, self.labels = images, labels
@@ -66,12 +66,12 @@ class SceneFrames(Dataset):
         return len(self.images)
 
     def __getitem__(self, i: int):
-        return torch.from_numpy(self.images[i]).permute(2, 0, 1).contiguous(), self.labels[i]
+        return torch.from_numpy(self.images[i]).permute(2, 0, 1).contiguous(), self.labels[i], int(i)
 
 
 def collate_scene(batch):
-    """Images ``[B, 3, H, W]`` uint8 and the list of their label lists."""
-    return torch.stack([b[0] for b in batch]), [b[1] for b in batch]
+    """Images ``[B, 3, H, W]`` uint8, the list of their label lists and their indices in the set."""
+    return torch.stack([b[0] for b in batch]), [b[1] for b in batch], [b[2] for b in batch]
 
 
 class SceneObjectsDataModule(SplitLoaders, L.LightningDataModule):
@@ -95,6 +95,12 @@ class SceneObjectsDataModule(SplitLoaders, L.LightningDataModule):
         if self.datasets:
             return
         hp = self.hparams
+        for field in ("clips", "val_clips", "test_clips"):
+            if int(hp[field]) < 1:
+                raise ValueError(f"data.{field} (scale.scene_pretrain.{field}) must be >= 1, got {hp[field]}")
+        if not (4 <= self.clip_frames[0] and 1 <= int(hp.per_clip) <= self.clip_frames[0]):
+            raise ValueError(f"data.per_clip={hp.per_clip} (scale.scene_pretrain.per_clip) and the 4 held-out frames "
+                             f"per clip must fit the shortest clip, data.clip_frames={list(self.clip_frames)}")
         t0 = time.perf_counter()
         for split, n, per in (("train", hp.clips, hp.per_clip), ("val", hp.val_clips, 4), ("test", hp.test_clips, 4)):
             imgs, labels = render_scene_set(int(n), int(per), int(hp.seed_base) + SPLIT_SEED_OFFSETS[split],

@@ -75,7 +75,9 @@ def load_pretrained_g(path: str | Path, parts: dict[str, nn.Module]) -> list[str
             module.load_state_dict(state[name], strict=True)
         except RuntimeError as e:
             raise ValueError(f"model.backbone.trunk_weights: {p}: its {name} does not fit this {name} "
-                             f"(model.backbone / model.autoencoder): {str(e).splitlines()[0]}") from e
+                             f"(model.backbone / model.autoencoder; for +experiment=hand_net_pg give the pretraining "
+                             f"the same presets: pipeline.upstream.pretrained_g.overrides=[...]): "
+                             f"{str(e).splitlines()[0]}") from e
         loaded.append(name)
     log.info("g: initial weights of %s from %s", " and ".join(loaded), p)
     return loaded

@@ -55,6 +55,8 @@ def heat_targets(labels: Sequence[Sequence[Label]], grid_hw: tuple[int, int], st
     ys, xs = np.mgrid[0:hg, 0:wg].astype(np.float32)
     for i, rows in enumerate(labels):
         for name, x1, y1, x2, y2 in rows:
+            if name not in SCENE_CLASSES:
+                raise ValueError(f"heat_targets: unknown kind {name!r}; expected one of {SCENE_CLASSES}")
             c = SCENE_CLASSES.index(name)
             cx, cy = (x1 + x2) / 2 / stride - 0.5, (y1 + y2) / 2 / stride - 0.5
             bw, bh = max(x2 - x1, 1.0) / stride, max(y2 - y1, 1.0) / stride

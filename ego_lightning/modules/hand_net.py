@@ -82,6 +82,17 @@ class HandNetModule(L.LightningModule):
 
     stage = STAGE
 
+    @staticmethod
+    def checkpoint_hparams(hp: dict) -> dict:
+        """The hyper-parameters that rebuild this module around a checkpoint's weights (``eval``): where g started
+        (``backbone.trunk_weights``, e.g. a pretraining run that may be pruned since) is not read again, since the
+        state dict holds g, and nothing is frozen."""
+        backbone = dict(hp.get("backbone") or {})
+        if "trunk_weights" not in backbone:
+            return hp
+        backbone.pop("trunk_weights")
+        return {**hp, "backbone": backbone, "pretrained_lr_scale": 1.0, "pretrained_g": None}
+
     def __init__(
         self,
         backbone: Mapping[str, Any],

@@ -25,7 +25,7 @@ from ego_lightning.checkpoints import stamp
 from ego_lightning.models.autoencoder import ConvAutoEncoder
 from ego_lightning.models.backbones import build_backbone
 from ego_lightning.models.scene_head import SceneHeatHead, focal_loss, heat_targets, peak_errors
-from ego_lightning.modules.common import configure_adamw, plain
+from ego_lightning.modules.common import configure_adamw, gather_unique, plain
 
 STAGE = "scene_pretrain"
 SIZE_WEIGHT = 0.1
@@ -73,7 +73,7 @@ class ScenePretrainModule(L.LightningModule):
         self.register_buffer("_std", torch.tensor(back.image_std).view(1, 3, 1, 1), persistent=False)
         self.optimizer_cfg = dict(optimizer or {"lr": 2e-3, "weight_decay": 1e-4})
         self.scheduler_cfg = dict(scheduler or {"name": "onecycle", "pct_start": 0.15})
-        self._errors: dict[str, list[float]] = {}
+        self._scored: list[tuple[int, str, float]] = []  # (frame index, kind, peak error) of this process
         self.test_report: dict = {}
 
     def g(self, images: Tensor) -> Tensor:
@@ -98,7 +98,7 @@ class ScenePretrainModule(L.LightningModule):
         return loss, logits
 
     def training_step(self, batch, batch_idx: int) -> Tensor:
-        images, labels = batch
+        images, labels, _ = batch
         loss, _ = self._loss(images, labels)
         self.log("train/loss", loss, on_step=True, on_epoch=True, prog_bar=True, batch_size=len(labels))
         return loss
@@ -109,16 +109,18 @@ class ScenePretrainModule(L.LightningModule):
 
     # ------------------------------------------------------------------------------------------ evaluation
     def on_validation_epoch_start(self) -> None:
-        self._errors = {}
+        self._scored = []
 
     on_test_epoch_start = on_validation_epoch_start
 
     def _eval_step(self, batch, split: str) -> None:
-        images, labels = batch
+        images, labels, index = batch
         loss, logits = self._loss(images, labels)
         self.log(f"{split}/loss", loss, on_epoch=True, batch_size=len(labels), sync_dist=True)
-        for name, errs in peak_errors(logits.detach().cpu(), labels, self.stride, self.image_size).items():
-            self._errors.setdefault(name, []).extend(errs)
+        logits = logits.detach().cpu()
+        for j, i in enumerate(index):
+            for name, errs in peak_errors(logits[j:j + 1], labels[j:j + 1], self.stride, self.image_size).items():
+                self._scored.append((int(i), name, errs[0]))
 
     def validation_step(self, batch, batch_idx: int) -> None:
         self._eval_step(batch, "val")
@@ -126,22 +128,27 @@ class ScenePretrainModule(L.LightningModule):
     def test_step(self, batch, batch_idx: int) -> None:
         self._eval_step(batch, "test")
 
-    def _summary(self, split: str) -> dict[str, float]:
-        medians = {name: float(np.median(v)) for name, v in sorted(self._errors.items()) if v}
+    def _summary(self, split: str) -> tuple[dict[str, float], dict[str, int]]:
+        """Per kind the median peak error over every process's frames (gathered, so each rank logs the same) and
+        the count; ``"mean"``: the mean of the medians (the monitored ``<split>/peak_px``)."""
+        errors: dict[str, list[float]] = {}
+        for _, name, err in gather_unique(self, self._scored, key=lambda it: (it[0], it[1])):
+            errors.setdefault(name, []).append(err)
+        medians = {name: float(np.median(v)) for name, v in sorted(errors.items())}
         for name, m in medians.items():
             self.log(f"{split}/peak_px_{name}", m)
         mean = float(np.mean(list(medians.values()))) if medians else math.nan
         self.log(f"{split}/peak_px", mean, prog_bar=split == "val")
-        return {**medians, "mean": mean}
+        counts = {name: len(v) for name, v in errors.items()}
+        return {**medians, "mean": mean}, {**counts, "mean": sum(counts.values())}
 
     def on_validation_epoch_end(self) -> None:
         self._summary("val")
 
     def on_test_epoch_end(self) -> None:
-        medians = self._summary("test")
-        n = {name: len(v) for name, v in self._errors.items()}
+        medians, n = self._summary("test")
         self.test_report = {
-            "metrics": {f"peak_px_{k}" if k != "mean" else "peak_px": {"mean": v, "n": n.get(k, sum(n.values()))}
+            "metrics": {f"peak_px_{k}" if k != "mean" else "peak_px": {"mean": v, "n": n[k]}
                         for k, v in medians.items()},
             "table": "g pretraining, held-out frames: median distance of each kind's strongest cell from the nearest "
                      "such thing (1280x720 px)\n" + "\n".join(f"  {k}: {v:.1f}" for k, v in medians.items()),
