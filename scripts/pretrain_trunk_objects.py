@@ -28,22 +28,21 @@ from pathlib import Path
 
 import numpy as np
 import torch
-import torch.nn.functional as F
 from omegaconf import OmegaConf
 from torch import nn
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from ego_lightning.data.scene_objects import render_scene_set  # noqa: E402
+from ego_lightning.data.scene_objects import SPLIT_SEED_OFFSETS, render_scene_set  # noqa: E402
 from ego_lightning.models.autoencoder import ConvAutoEncoder  # noqa: E402
 from ego_lightning.models.backbones import build_backbone  # noqa: E402
 from ego_lightning.models.scene_head import (  # noqa: E402
     SCENE_CLASSES,
     SceneHeatHead,
-    focal_loss,
     heat_targets,
     peak_errors,
+    scene_loss,
 )
 
 
@@ -71,7 +70,7 @@ def main() -> int:
 
     t0 = time.time()
     imgs, labels = render_scene_set(args.clips, args.per_clip, args.seed_base, size, hands=not args.objects_only)
-    vimgs, vlabels = render_scene_set(args.val_clips, 4, args.seed_base + 10_000_000, size)
+    vimgs, vlabels = render_scene_set(args.val_clips, 4, args.seed_base + SPLIT_SEED_OFFSETS["val"], size)
     print(f"rendered {len(imgs)} training and {len(vimgs)} held-out frames in {time.time() - t0:.0f} s", flush=True)
 
     cfg = {k: v for k, v in OmegaConf.to_container(OmegaConf.load(args.backbone)).items()
@@ -109,9 +108,7 @@ def main() -> int:
             idx = perm[s:s + args.batch]
             x = prep(imgs[idx.numpy()])
             logits, sz = head(trunk(x))
-            m = mask[idx]
-            loss = focal_loss(logits, heat[idx]) + 0.1 * (F.l1_loss(sz * m, wh[idx] * m, reduction="sum")
-                                                          / m.sum().clamp(min=1))
+            loss = scene_loss(logits, sz, heat[idx], wh[idx], mask[idx])
             opt.zero_grad()
             loss.backward()
             opt.step()

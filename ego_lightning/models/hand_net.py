@@ -56,7 +56,7 @@ def load_pretrained_g(path: str | Path, parts: dict[str, nn.Module]) -> list[str
     except Exception as e:  # noqa: BLE001 - any unreadable file is the user's input error
         raise ValueError(f"model.backbone.trunk_weights: {p} is not a torch file ({e})") from e
     if isinstance(state, dict) and isinstance(state.get("state_dict"), dict) and "ego_lightning" in state:  # a run's
-        stage = (state.get("ego_lightning") or {}).get("stage")
+        stage = dict(state["ego_lightning"]).get("stage")
         if stage != "scene_pretrain":
             raise ValueError(f"model.backbone.trunk_weights: {p} is a checkpoint of stage {stage!r}; g's initial "
                              "weights come from `python -m ego_lightning.train +experiment=pretrain_g` "

@@ -14,6 +14,7 @@ from collections.abc import Sequence
 
 import numpy as np
 import torch
+import torch.nn.functional as F
 from torch import Tensor, nn
 
 from ego_lightning.classes import HAND_CLASSES, REFERENCE_SIZE
@@ -21,6 +22,9 @@ from ego_lightning.world.state import OBJECT_KINDS
 
 SCENE_CLASSES: tuple[str, ...] = tuple(OBJECT_KINDS) + tuple(HAND_CLASSES)
 """The heat maps' classes: the world's object kinds, then the four hand classes."""
+
+SIZE_WEIGHT = 0.1
+"""The size regression's weight beside the focal loss (CenterNet's)."""
 
 Label = tuple[str, float, float, float, float]
 """(a name of :data:`SCENE_CLASSES`, x1, y1, x2, y2) in the frame's pixels."""
@@ -79,6 +83,13 @@ def focal_loss(logits: Tensor, heat: Tensor) -> Tensor:
     return (pos_loss + neg_loss) / pos.sum().clamp(min=1)
 
 
+def scene_loss(logits: Tensor, size: Tensor, heat: Tensor, wh: Tensor, mask: Tensor) -> Tensor:
+    """The pretraining loss of :class:`SceneHeatHead`'s outputs against :func:`heat_targets`: the focal loss plus
+    :data:`SIZE_WEIGHT` × the L1 error of the log sizes at the things' centre cells."""
+    return focal_loss(logits, heat) + SIZE_WEIGHT * (F.l1_loss(size * mask, wh * mask, reduction="sum")
+                                                     / mask.sum().clamp(min=1))
+
+
 def peak_errors(logits: Tensor, labels: Sequence[Sequence[Label]], stride: float,
                 image_size: Sequence[int]) -> dict[str, list[float]]:
     """Per class present in a frame: how far (1280×720 px) its map's strongest cell lies from the nearest such
@@ -96,4 +107,4 @@ def peak_errors(logits: Tensor, labels: Sequence[Sequence[Label]], stride: float
     return out
 
 
-__all__ = ["SCENE_CLASSES", "SceneHeatHead", "focal_loss", "heat_targets", "peak_errors"]
+__all__ = ["SCENE_CLASSES", "SIZE_WEIGHT", "SceneHeatHead", "focal_loss", "heat_targets", "peak_errors", "scene_loss"]

@@ -18,18 +18,15 @@ from typing import Any
 import lightning as L
 import numpy as np
 import torch
-import torch.nn.functional as F
 from torch import Tensor, nn
 
 from ego_lightning.checkpoints import stamp
 from ego_lightning.models.autoencoder import ConvAutoEncoder
 from ego_lightning.models.backbones import build_backbone
-from ego_lightning.models.scene_head import SceneHeatHead, focal_loss, heat_targets, peak_errors
+from ego_lightning.models.scene_head import SceneHeatHead, heat_targets, peak_errors, scene_loss
 from ego_lightning.modules.common import configure_adamw, gather_unique, plain
 
 STAGE = "scene_pretrain"
-SIZE_WEIGHT = 0.1
-"""The size regression's weight beside the focal loss (CenterNet's)."""
 
 
 class ScenePretrainModule(L.LightningModule):
@@ -77,25 +74,21 @@ class ScenePretrainModule(L.LightningModule):
         self.test_report: dict = {}
 
     def g(self, images: Tensor) -> Tensor:
-        """``[B, 3, H, W]`` uint8 (or float in [0, 255]) → g's map ``[B, C, H_g, W_g]``."""
-        x = images.float() / 255.0
-        if tuple(x.shape[-2:]) != (self.image_size[1], self.image_size[0]):
-            x = F.interpolate(x, size=(self.image_size[1], self.image_size[0]), mode="bilinear", align_corners=False)
-        f = self.trunk((x - self._mean) / self._std)
+        """``[B, 3, H, W]`` uint8 (or float in [0, 255]) frames of :attr:`image_size` → g's map
+        ``[B, C, H_g, W_g]`` (the targets are drawn on that grid, so another size is an error)."""
+        if tuple(images.shape[-2:]) != (self.image_size[1], self.image_size[0]):
+            raise ValueError(f"object-set frames are {tuple(images.shape[-2:])} (H, W); this g reads "
+                             f"{self.image_size[::-1]}: set data.image_size and model.image_size alike")
+        f = self.trunk((images.float() / 255.0 - self._mean) / self._std)
         return self.encoder(f) if self.encoder is not None else f
 
     def forward(self, images: Tensor) -> tuple[Tensor, Tensor]:
         return self.head(self.g(images))
 
     def _loss(self, images: Tensor, labels) -> tuple[Tensor, Tensor]:
-        if tuple(images.shape[-2:]) != (self.image_size[1], self.image_size[0]):
-            raise ValueError(f"object-set frames are {tuple(images.shape[-2:])} (H, W); this g reads "
-                             f"{self.image_size[::-1]}: set data.image_size and model.image_size alike")
         logits, size = self(images)
         heat, wh, mask = (t.to(logits.device) for t in heat_targets(labels, self.grid, self.stride))
-        loss = focal_loss(logits, heat) + SIZE_WEIGHT * (F.l1_loss(size * mask, wh * mask, reduction="sum")
-                                                         / mask.sum().clamp(min=1))
-        return loss, logits
+        return scene_loss(logits, size, heat, wh, mask), logits
 
     def training_step(self, batch, batch_idx: int) -> Tensor:
         images, labels, _ = batch
