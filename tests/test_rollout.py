@@ -141,6 +141,49 @@ def test_hold_future_keeps_a_prediction_as_the_goal_until_the_step_it_was_made_f
         assert control.steps == expected, hold
 
 
+def test_follow_on_time_makes_each_prediction_the_goal_when_its_time_comes(robot):
+    """``sim.follow=on_time``: one prediction at step 5 (for 5+Δ) is the goal from step 5+Δ-lead until it is Δ steps
+    old there (step 5+2Δ-lead-1), as it was made; ``ahead`` acts on it at step 5 only."""
+    from ego_lightning.sim.policies import IKControl
+
+    class Once:
+        name, needs_frames = "once", False
+
+        def reset(self, scene):
+            self.scene = scene
+
+        def predict(self, obs):
+            return {"right": self.scene.demo_px(40)["right"]} if obs.t == 5 else {}
+
+    class Counting(IKControl):
+        def act(self, arm, z_t, y_t, y_future, t=None):
+            self.steps.append(t)
+            self.goals.append(np.asarray(y_future).copy())
+            return super().act(arm, z_t, y_t, y_future, t)
+
+    for follow, expected in (("on_time", list(range(25, 55))), ("ahead", [5])):
+        control = Counting()
+        control.steps, control.goals = [], []
+        run_episode(robot, "push_trivet", 1000, Once(), control, num_frames=70, delta=30, follow=follow, lead=10)
+        assert control.steps == expected, follow
+        assert all(np.allclose(g, control.goals[0]) for g in control.goals)
+    with pytest.raises(ValueError, match="follow"):
+        run_episode(robot, "push_trivet", 1000, Once(), IKControl(), num_frames=5, follow="later")
+
+
+def test_follow_on_time_walks_the_oracle_path(robot):
+    """The oracle's path followed on time (its prediction for t+Δ the goal at t+Δ-lead) keeps the gripper much
+    nearer the demonstrator than the same prediction followed at once, which leads the path; both push."""
+    from ego_lightning.sim.policies import IKControl, OraclePerception
+
+    err = {}
+    for follow in ("ahead", "on_time"):
+        r = run_episode(robot, "push_trivet", 1001, OraclePerception(30), IKControl(), delta=30, follow=follow)
+        assert r.scores["success"] == 1.0, follow
+        err[follow] = r.hand_path_error_px
+    assert err["on_time"] < 0.5 * err["ahead"], err
+
+
 def test_robot_camera_draws_grippers_as_my_hands(robot):
     cam = baxter_head_camera()
     lay = sample_layout("clear_table", 2, 120, cam, (256, 144))

@@ -22,3 +22,7 @@ demo_speed: 1.0             # the scripted demonstrator's pace (the oracle's pat
 # ("Drawn gripper box centre minus palm"): these are its means over oracle + IK episodes of both tasks.
 box_offset_px: {left: [18.0, -18.0], right: [-17.0, -21.0]}
 hold_future: false          # true: an arm with no prediction keeps its last one as the goal until the step it was made for
+# how a prediction made at step s for s+Δ becomes the goal: ahead (at once: the command leads the predicted path) |
+# on_time (it waits for its step, less `lead` steps for the low-pass's lag: the arm walks the path at the predicted pace)
+follow: ahead
+lead: 10

@@ -28,6 +28,8 @@ from ego_lightning.sim.scene import DEFAULT_CLEAR_PLAN, TaskScene, sample_layout
 
 ACTIVE_ARMS = {"push_trivet": ("right",), "clear_table": ("left", "right")}
 DEFAULT_FRAMES = {"push_trivet": 300, "clear_table": 700}
+FOLLOW_MODES = ("ahead", "on_time")
+"""How a predicted future location becomes the goal (:func:`run_episode`'s ``follow``)."""
 LABELLED_EPISODES = {"frames": {"push_trivet": 300, "clear_table": 450}, "clear_plan": "together",
                      "reset_other_joints": False}
 """The episodes that drew the labelled robot-camera frames (robot-camera-3): their length and clearing plan stay as
@@ -63,7 +65,7 @@ def run_episode(robot: Baxter, task: str, seed: int, perception, control, *, num
                 delta: int = 30, alpha: float = 0.1, record: bool = False,
                 perception_every: int = 1, timings: dict | None = None, demo_speed: float = 1.0,
                 hold_future: bool = False, clear_plan: str = DEFAULT_CLEAR_PLAN,
-                reset_other_joints: bool = True) -> EpisodeResult:
+                reset_other_joints: bool = True, follow: str = "ahead", lead: int = 10) -> EpisodeResult:
     """Run one seeded episode of ``task`` on a loaded ``robot`` (its table on; reused across episodes).
 
     ``perception_every`` = n runs the perception on every n-th control step and keeps its last prediction in
@@ -76,7 +78,14 @@ def run_episode(robot: Baxter, task: str, seed: int, perception, control, *, num
     what it holds (``render`` (the robot-camera frame), ``perception``, ``control``, ``physics`` (stepping, joint and
     gripper read-out, path error)). Recorded frames carry the perception's predicted ``my_*``
     boxes where it lists them (``perception.shown``). ``reset_other_joints``: see
-    :class:`~ego_lightning.sim.scene.TaskScene` (off only for the labelled episodes, :data:`LABELLED_EPISODES`)."""
+    :class:`~ego_lightning.sim.scene.TaskScene` (off only for the labelled episodes, :data:`LABELLED_EPISODES`).
+
+    ``follow`` (:data:`FOLLOW_MODES`): how a prediction made at step s for s+Δ becomes the goal. ``ahead`` (the
+    default) makes it the goal at once, so the command leads the predicted path by Δ less the low-pass's lag; ``on_time``
+    keeps each prediction until its own time comes: at step t the goal is the newest prediction made for a step no
+    later than ``t + lead`` (made at most Δ steps before that; ``lead`` makes up for the low-pass's lag, 1/alpha
+    steps), so the arm walks the predicted path at the pace it was predicted at, and holds until the first
+    prediction's time (Δ - lead steps after it is made)."""
     if int(perception_every) < 1:
         raise ValueError(f"perception_every must be >= 1, got {perception_every}")
     if int(perception_every) > 1 and int(getattr(perception, "k", 1)) > 1:
@@ -85,6 +94,12 @@ def run_episode(robot: Baxter, task: str, seed: int, perception, control, *, num
                          "use sim.perception_every=1")
     if task not in TASKS:
         raise ValueError(f"task must be one of {TASKS}, got {task!r}")
+    if follow not in FOLLOW_MODES:
+        raise ValueError(f"follow must be one of {FOLLOW_MODES}, got {follow!r}")
+    if follow == "on_time" and hold_future:
+        raise ValueError("follow='on_time' keeps every prediction until its time already: leave hold_future off")
+    if not 0 <= int(lead) <= int(delta):
+        raise ValueError(f"lead must be in [0, delta={delta}], got {lead}")
     camera = (camera or baxter_head_camera()).resized(1280, 720)
     num_frames = int(num_frames or DEFAULT_FRAMES[task])
     alpha = float(alpha)
@@ -101,6 +116,7 @@ def run_episode(robot: Baxter, task: str, seed: int, perception, control, *, num
         errors = []
         future: dict = {}
         made: dict = {}  # arm -> the step its prediction in ``future`` was made
+        planned: dict = {a: {} for a in ARMS}  # follow="on_time": arm -> {step made: prediction for step + Δ}
         clock = time.perf_counter
         spent = {"render": 0.0, "perception": 0.0, "control": 0.0, "physics": 0.0}
         t0 = clock()
@@ -119,7 +135,10 @@ def run_episode(robot: Baxter, task: str, seed: int, perception, control, *, num
             c2 = clock()
             if perceive:
                 new = perception.predict(obs)
-                if hold_future:  # a prediction for t+Δ stays the goal until t+Δ or a newer one
+                if follow == "on_time":
+                    for a, y in new.items():
+                        planned[a][t] = y
+                elif hold_future:  # a prediction for t+Δ stays the goal until t+Δ or a newer one
                     future = {a: y for a, y in future.items() if a not in new and t < made[a] + delta}
                     future.update(new)
                     made.update({a: t for a in new})
@@ -128,6 +147,15 @@ def run_episode(robot: Baxter, task: str, seed: int, perception, control, *, num
             c3 = clock()
             if record and perceive and getattr(perception, "shown", None):
                 frames[-1] = _draw_targets(frames[-1], perception.shown)
+            if follow == "on_time":  # the newest prediction made at s <= t + lead - Δ (and s > t + lead - 2Δ)
+                due = t + int(lead) - int(delta)
+                future = {}
+                for a, plan in planned.items():
+                    for s_ in [s_ for s_ in plan if s_ <= due - int(delta)]:
+                        del plan[s_]
+                    ready = [s_ for s_ in plan if s_ <= due]
+                    if ready:
+                        future[a] = plan[max(ready)]
             for arm in ACTIVE_ARMS[task]:
                 yf = future.get(arm)
                 if yf is None or not np.all(np.isfinite(yf)):
@@ -247,5 +275,5 @@ def write_mp4(path: str | Path, frames: np.ndarray, fps: int = 30) -> Path:
     return path
 
 
-__all__ = ["ACTIVE_ARMS", "DEFAULT_FRAMES", "EpisodeResult", "LABELLED_EPISODES", "demonstration_frames", "run_episode",
+__all__ = ["ACTIVE_ARMS", "DEFAULT_FRAMES", "FOLLOW_MODES", "EpisodeResult", "LABELLED_EPISODES", "demonstration_frames", "run_episode",
            "scene_state", "summarise", "write_mp4"]

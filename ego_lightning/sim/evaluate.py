@@ -21,7 +21,7 @@ from pathlib import Path
 from typing import Any
 
 from ego_lightning.classes import ARMS, TASKS
-from ego_lightning.sim.episode import DEFAULT_FRAMES, run_episode, summarise, write_mp4
+from ego_lightning.sim.episode import DEFAULT_FRAMES, FOLLOW_MODES, run_episode, summarise, write_mp4
 from ego_lightning.sim.policies import PREDICTOR_PERCEPTIONS, NetworkControl, make_control, make_perception
 from ego_lightning.sim.scene import CLEAR_PLANS, DEFAULT_CLEAR_PLAN
 from ego_lightning.utils.errors import UserError
@@ -53,7 +53,8 @@ class EpisodeSettings:
     reference; the labelled robot-camera frames always use 1); ``future_threshold``: perception ``ours`` /
     ``no_motion`` / ``ssd_future``, the score a predicted ``my_*`` box needs to be a target (None: the checkpoint's
     own validation threshold); ``hold_future``: a prediction stays the goal until the step it was made for when
-    the next ones give nothing (:func:`~ego_lightning.sim.episode.run_episode`)."""
+    the next ones give nothing; ``follow``: ``ahead`` (a prediction is the goal at once) or ``on_time`` (each waits
+    for its time, less ``lead`` steps; both :func:`~ego_lightning.sim.episode.run_episode`)."""
 
     image_size: tuple[int, int] = (256, 144)
     delta: int = 30
@@ -68,6 +69,8 @@ class EpisodeSettings:
     future_threshold: float | None = None
     hold_future: bool = False
     clear_plan: str = DEFAULT_CLEAR_PLAN
+    follow: str = "ahead"
+    lead: int = 10
 
     def __post_init__(self) -> None:
         set_ = object.__setattr__  # frozen: normalise the types once, here
@@ -90,6 +93,15 @@ class EpisodeSettings:
         set_(self, "demo_speed", float(self.demo_speed))
         set_(self, "hold_future", bool(self.hold_future))
         set_(self, "clear_plan", str(self.clear_plan))
+        set_(self, "follow", str(self.follow))
+        set_(self, "lead", int(self.lead))
+        if self.follow not in FOLLOW_MODES:
+            raise ValueError(f"sim.follow must be one of {FOLLOW_MODES}, got {self.follow!r}")
+        if self.follow == "on_time" and self.hold_future:
+            raise ValueError("sim.follow=on_time keeps every prediction until its time already: leave sim.hold_future "
+                             "false")
+        if not 0 <= self.lead <= self.delta:
+            raise ValueError(f"sim.lead must be in [0, sim.delta={self.delta}], got {self.lead}")
         if self.clear_plan not in CLEAR_PLANS:
             raise ValueError(f"sim.clear_plan must be one of {tuple(CLEAR_PLANS)}, got {self.clear_plan!r}")
         if self.future_threshold is not None:
@@ -123,7 +135,7 @@ class EpisodeSettings:
                 "ik_plane_height": self.ik_plane_height, "frames": dict(self.frames),
                 "box_offset_px": {k: list(v) for k, v in self.box_offset_px.items()}, "demo_speed": self.demo_speed,
                 "future_threshold": self.future_threshold, "hold_future": self.hold_future,
-                "clear_plan": self.clear_plan}
+                "clear_plan": self.clear_plan, "follow": self.follow, "lead": self.lead}
 
 
 def make_combination(perception: str, control: str, settings: EpisodeSettings | Mapping | None = None, *,
@@ -175,7 +187,8 @@ def evaluate(perception, control, tasks: Sequence[str], episodes: int, seed: int
                 r = run_episode(robot, task, int(seed) + i, perception, control, num_frames=s.frames.get(task),
                                 image_size=s.image_size, camera=camera, delta=s.delta, alpha=s.alpha,
                                 record=i < int(record_videos), perception_every=s.perception_every,
-                                demo_speed=s.demo_speed, hold_future=s.hold_future, clear_plan=s.clear_plan)
+                                demo_speed=s.demo_speed, hold_future=s.hold_future, clear_plan=s.clear_plan,
+                                follow=s.follow, lead=s.lead)
                 results.append(r)
                 log.info("%s %s+%s seed %d: %s", task, getattr(perception, "name", "?"), getattr(control, "name", "?"),
                          r.seed, {k: round(v, 3) for k, v in r.record().items() if isinstance(v, float)})
