@@ -81,11 +81,11 @@ def run_episode(robot: Baxter, task: str, seed: int, perception, control, *, num
     :class:`~ego_lightning.sim.scene.TaskScene` (off only for the labelled episodes, :data:`LABELLED_EPISODES`).
 
     ``follow`` (:data:`FOLLOW_MODES`): how a prediction made at step s for s+Δ becomes the goal. ``ahead`` (the
-    default) makes it the goal at once, so the command leads the predicted path by Δ less the low-pass's lag; ``on_time``
-    keeps each prediction until its own time comes: at step t the goal is the newest prediction made for a step no
-    later than ``t + lead`` (made at most Δ steps before that; ``lead`` makes up for the low-pass's lag, 1/alpha
-    steps), so the arm walks the predicted path at the pace it was predicted at, and holds until the first
-    prediction's time (Δ - lead steps after it is made)."""
+    default) makes it the goal at once, so the command leads the predicted path by Δ less the low-pass's lag;
+    ``on_time`` keeps each prediction until its own time comes: at step t the goal is the newest prediction made
+    for a step no later than ``t + lead`` (made at most Δ steps before that; ``lead`` makes up for the low-pass's
+    lag, about 1/alpha steps), so the arm walks the predicted path at the pace it was predicted at, and holds
+    until the first prediction's time (Δ - lead steps after it is made)."""
     if int(perception_every) < 1:
         raise ValueError(f"perception_every must be >= 1, got {perception_every}")
     if int(perception_every) > 1 and int(getattr(perception, "k", 1)) > 1:
@@ -275,5 +275,5 @@ def write_mp4(path: str | Path, frames: np.ndarray, fps: int = 30) -> Path:
     return path
 
 
-__all__ = ["ACTIVE_ARMS", "DEFAULT_FRAMES", "FOLLOW_MODES", "EpisodeResult", "LABELLED_EPISODES", "demonstration_frames", "run_episode",
-           "scene_state", "summarise", "write_mp4"]
+__all__ = ["ACTIVE_ARMS", "DEFAULT_FRAMES", "FOLLOW_MODES", "EpisodeResult", "LABELLED_EPISODES",
+           "demonstration_frames", "run_episode", "scene_state", "summarise", "write_mp4"]
