@@ -115,29 +115,39 @@ def test_demo_speed_changes_the_demonstrators_timing_only():
         sample_layout("push_trivet", 1003, 300, cam, demo_speed=0.0)
 
 
-def test_hold_future_keeps_a_prediction_as_the_goal_until_the_step_it_was_made_for(robot):
-    """``sim.hold_future``: one prediction at step 5 (for 5+Δ) drives the control on steps 5…5+Δ-1 and then stops;
-    without it, only on step 5 (the command then stays where the low-pass has it)."""
+class _PredictsOnce:
+    """A perception that predicts the right hand once, at step 5 (the demonstrator's point of step 40)."""
+
+    name, needs_frames = "once", False
+
+    def reset(self, scene):
+        self.scene = scene
+
+    def predict(self, obs):
+        return {"right": self.scene.demo_px(40)["right"]} if obs.t == 5 else {}
+
+
+def _counting_ik():
+    """IK control that records the steps it is asked to act on and the goals it is given."""
     from ego_lightning.sim.policies import IKControl
-
-    class Once:
-        name, needs_frames = "once", False
-
-        def reset(self, scene):
-            self.scene = scene
-
-        def predict(self, obs):
-            return {"right": self.scene.demo_px(40)["right"]} if obs.t == 5 else {}
 
     class Counting(IKControl):
         def act(self, arm, z_t, y_t, y_future, t=None):
             self.steps.append(t)
+            self.goals.append(np.asarray(y_future).copy())
             return super().act(arm, z_t, y_t, y_future, t)
 
+    control = Counting()
+    control.steps, control.goals = [], []
+    return control
+
+
+def test_hold_future_keeps_a_prediction_as_the_goal_until_the_step_it_was_made_for(robot):
+    """``sim.hold_future``: one prediction at step 5 (for 5+Δ) drives the control on steps 5…5+Δ-1 and then stops;
+    without it, only on step 5 (the command then stays where the low-pass has it)."""
     for hold, expected in ((True, list(range(5, 35))), (False, [5])):
-        control = Counting()
-        control.steps = []
-        run_episode(robot, "push_trivet", 1000, Once(), control, num_frames=60, delta=30, hold_future=hold)
+        control = _counting_ik()
+        run_episode(robot, "push_trivet", 1000, _PredictsOnce(), control, num_frames=60, delta=30, hold_future=hold)
         assert control.steps == expected, hold
 
 
@@ -146,29 +156,14 @@ def test_follow_on_time_makes_each_prediction_the_goal_when_its_time_comes(robot
     old there (step 5+2Δ-lead-1), as it was made; ``ahead`` acts on it at step 5 only."""
     from ego_lightning.sim.policies import IKControl
 
-    class Once:
-        name, needs_frames = "once", False
-
-        def reset(self, scene):
-            self.scene = scene
-
-        def predict(self, obs):
-            return {"right": self.scene.demo_px(40)["right"]} if obs.t == 5 else {}
-
-    class Counting(IKControl):
-        def act(self, arm, z_t, y_t, y_future, t=None):
-            self.steps.append(t)
-            self.goals.append(np.asarray(y_future).copy())
-            return super().act(arm, z_t, y_t, y_future, t)
-
     for follow, expected in (("on_time", list(range(25, 55))), ("ahead", [5])):
-        control = Counting()
-        control.steps, control.goals = [], []
-        run_episode(robot, "push_trivet", 1000, Once(), control, num_frames=70, delta=30, follow=follow, lead=10)
+        control = _counting_ik()
+        run_episode(robot, "push_trivet", 1000, _PredictsOnce(), control, num_frames=70, delta=30, follow=follow,
+                    lead=10)
         assert control.steps == expected, follow
         assert all(np.allclose(g, control.goals[0]) for g in control.goals)
     with pytest.raises(ValueError, match="follow"):
-        run_episode(robot, "push_trivet", 1000, Once(), IKControl(), num_frames=5, follow="later")
+        run_episode(robot, "push_trivet", 1000, _PredictsOnce(), IKControl(), num_frames=5, follow="later")
 
 
 def test_follow_on_time_walks_the_oracle_path(robot):
