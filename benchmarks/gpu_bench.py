@@ -96,7 +96,7 @@ def bench(preset: str, size, k: int, reps: int, device: torch.device, bf16: bool
         with torch.autocast(device.type, dtype=torch.bfloat16, enabled=bf16):
             newest = pred.features(frame)
             window = torch.cat([ring[:, 1:], newest.unsqueeze(1).to(ring.dtype)], 1)
-            pred.hand_net.top_per_class(pred.regress(window))
+            pred.future_reader.top_per_class(pred.regress(window))
 
     for _ in range(10):
         step()

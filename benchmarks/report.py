@@ -298,10 +298,10 @@ def ring_buffer(pred, reps: int) -> dict:
 
     def online():
         newest = pred.features(frames[-1:])
-        pred.hand_net.h(pred.regress(torch.cat([ring[:, 1:], newest.unsqueeze(1)], 1)))
+        pred.future_reader.h(pred.regress(torch.cat([ring[:, 1:], newest.unsqueeze(1)], 1)))
 
     def recompute():
-        pred.hand_net.h(pred.regress(pred.features(frames).unsqueeze(0)))
+        pred.future_reader.h(pred.regress(pred.features(frames).unsqueeze(0)))
 
     a, b = median_ms(online, reps), median_ms(recompute, reps)
     return {"k": pred.k, "ring_buffer_ms": a, "recompute_ms": b, "speedup": b / a,

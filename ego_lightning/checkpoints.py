@@ -146,9 +146,9 @@ def hand_net_from(ckpt: dict):
 
 
 def regressor_from(ckpt: dict):
-    """The :class:`FutureHandPredictor` (g, r and h) of a loaded regressor checkpoint, in eval mode, with the
-    validation-chosen ``score_threshold``."""
-    from ego_lightning.models.future import FutureHandPredictor
+    """The :class:`FutureHandPredictor` (g, r and h, and the future head of a run with ``model.future_head``) of a
+    loaded regressor checkpoint, in eval mode, with the validation-chosen ``score_threshold``."""
+    from ego_lightning.models.future import FutureHandPredictor, make_future_head
     from ego_lightning.models.hand_net import HandNet
     from ego_lightning.models.regressor import build_regressor
 
@@ -161,9 +161,12 @@ def regressor_from(ckpt: dict):
     hand_net = HandNet.from_config(hc["backbone"], hc["autoencoder"], hc["detector"], hc["image_size"])
     regressor = build_regressor(hand_net.feature_shape()[0], int(hp["k"]), hp.get("regressor"))
     predictor = FutureHandPredictor(hand_net, regressor, int(hp["k"]), int(hp["delta"]),
-                                    float(meta.get("score_threshold", 0.5)))
+                                    float(meta.get("score_threshold", 0.5)),
+                                    future_head=make_future_head(hand_net) if hp.get("future_head") else None)
     _load(predictor, _sub_state(ckpt, "predictor."), ckpt, "future-regressor")
     predictor.hand_net.requires_grad_(False)
+    if predictor.future_head is not None:
+        predictor.future_head.requires_grad_(False)
     return predictor.eval()
 
 

@@ -52,14 +52,14 @@ class _G(nn.Module):
 
 
 class _RH(nn.Module):
-    """window [1, K, C_F, H_F, W_F] → h's raw outputs on r(window)."""
+    """window [1, K, C_F, H_F, W_F] → h's raw outputs on r(window) (the future head's, when the run has one)."""
 
     def __init__(self, predictor):
         super().__init__()
         self.p = predictor
 
     def forward(self, window: Tensor):
-        out = self.p.hand_net.head_outputs(self.p.regress(window))
+        out = self.p.future_reader.head_outputs(self.p.regress(window))
         return out["cls_logits"], out["bbox_regression"]
 
 
@@ -131,11 +131,11 @@ def check_parity(predictor, folder: Path, frames: np.ndarray, tolerance: float =
             continue
         window = feats[t + 1 - k:t + 1][None]
         fhat = predictor.regress(window)
-        head = predictor.hand_net.head_outputs(fhat)
+        head = predictor.future_reader.head_outputs(fhat)
         raw = onnx.head_of_window(window.numpy())
         diff["rh"] = max(diff["rh"], max(float(np.abs(raw[n] - head[n].numpy()).max()) for n in raw))
         windows += 1
-        eager = {k: v.numpy() for k, v in predictor.detect(fhat)[0].items()}  # predict(window), r run once
+        eager = {k: v.numpy() for k, v in predictor.detect(fhat, future=True)[0].items()}  # predict(window), r run once
         mine = onnx.boxes(raw)
         n = min(untied_prefix(eager["scores"]), untied_prefix(mine["scores"]))
         if n == 0:

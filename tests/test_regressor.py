@@ -503,3 +503,57 @@ def test_cell_attention_starts_as_identity_and_reads_the_whole_map_in_one_block(
     assert flat.std(dim=(2, 3)).max() > 1e-6
     with pytest.raises(ValueError, match="attention_heads"):
         FutureRegressor(C_F, 2, width=0.0625, attention_heads=3)
+
+
+def test_a_future_head_learns_to_read_r_s_maps_on_held_out_windows_and_leaves_h_and_the_present_alone():
+    """``model.future_head``: a copy of h trained on pairs (r's map, the true future map) with no labels. Here r's
+    maps are the true maps blurred and dimmed (what an L2 regressor gives): after training, the future head agrees
+    with h-on-the-truth better than h itself does, on pairs it never saw. Only its h moves (exactly the modules
+    :meth:`HandNet.h_modules` names); h, g and the present's detections stay as they were, and no gradient reaches r's
+    map."""
+    from ego_lightning.models.future import FutureHandPredictor, _disagreement, make_future_head
+
+    net = make_hand_net(seed=0).requires_grad_(False)
+    c, h, w = net.feature_shape()
+    head = make_future_head(net)
+    probe = head.head_outputs(torch.rand(1, c, h, w))
+    (probe["cls_logits"].sum() + probe["bbox_regression"].sum()).backward()
+    moved = {id(q) for q in head.parameters() if q.grad is not None}
+    assert moved == {id(q) for m in head.h_modules() for q in m.parameters()}
+    assert moved and len(moved) < len(list(head.parameters()))  # g's parameters are not h's
+    head.zero_grad(set_to_none=True)
+    p = FutureHandPredictor(net, FutureRegressor(c, 2, width=0.0625), 2, future_head=head)
+    before = {k: v.clone() for k, v in net.state_dict().items()}
+    g_before = {k: v.clone() for k, v in head.state_dict().items()
+                if k.startswith(("backbone.trunk", "autoencoder.encoder"))}
+    blur = torch.nn.AvgPool2d(3, stride=1, padding=1)
+
+    def pairs(seed, n):
+        gen = torch.Generator().manual_seed(seed)
+        truth = torch.rand(n, c, h, w, generator=gen) * 4
+        return 0.3 * blur(truth), truth
+
+    held_pred, held_truth = pairs(99, 16)
+    now = torch.rand(2, c, h, w)
+    present = p.detect(now)
+    with torch.no_grad():
+        base = float(_disagreement(net, net, held_pred, held_truth).mean())
+    opt = torch.optim.Adam([q for q in head.parameters() if q.requires_grad], lr=1e-3)
+    for step in range(80):
+        fhat, truth = pairs(step, 8)
+        fhat.requires_grad_(True)
+        opt.zero_grad()
+        p.future_head_loss(fhat, truth).backward()
+        opt.step()
+        assert fhat.grad is None  # the future head reads r's map detached
+    with torch.no_grad():
+        learned = float(_disagreement(net, head, held_pred, held_truth).mean())
+    assert learned < 0.5 * base
+    assert all(torch.equal(v, before[k]) for k, v in net.state_dict().items())
+    assert all(torch.equal(head.state_dict()[k], v) for k, v in g_before.items())
+    again = p.detect(now)
+    assert all(torch.equal(a["scores"], b["scores"]) for a, b in zip(present, again))
+    assert not torch.equal(p.detect(held_pred[:1], future=True)[0]["scores"][:5],
+                           p.detect(held_pred[:1])[0]["scores"][:5])
+    with pytest.raises(RuntimeError, match="future head"):
+        FutureHandPredictor(net, FutureRegressor(c, 2, width=0.0625), 2).future_head_loss(held_pred, held_truth)

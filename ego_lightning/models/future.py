@@ -6,6 +6,7 @@
                                                                       pixels, "scores" [N], "labels" [N] in 1..4} (h)
     predict  : window of features                                →  detect(regress(window))
     head_loss: F̂, F [B, C_F, H_F, W_F]                            →  h's disagreement on the two maps (a scalar)
+    future_head_loss: the same                                   →  the future head's disagreement on F̂ with h on F
     step     : one frame (H, W, 3) uint8 RGB or [3, H, W]         →  the future boxes in that frame's pixels, or
                                                                       ``None`` until K frames have been seen
     step_top : the same                                           →  the top box per class only (the robot's use)
@@ -15,10 +16,17 @@ torch side's only mapping of boxes between the network's plane and an image's ow
 has its numpy twin, for a robot without torch). The regressor's training module, the feature cache, the robot's
 perception and the streaming predictor (``ego_lightning.predict``) all go through this class, so the data path
 exists once.
+
+The future head (optional, not in the paper): a copy of h trained to read r's maps, ``h_Δ``, so that
+Y_{t+Δ} = h_Δ(r(...)). r's L2 loss averages the futures it cannot tell apart into a map that h, trained on real
+frames only, reads with low scores in the wrong places; h_Δ learns, without labels, what h says on the true future map
+F_{t+Δ} from r's F̂ (:meth:`FutureHandPredictor.future_head_loss`). The present (the no-motion reference, the current
+detections) is always read by h.
 """
 
 from __future__ import annotations
 
+import copy
 from collections.abc import Sequence
 
 import numpy as np
@@ -46,15 +54,23 @@ class FutureHandPredictor(nn.Module):
         regressor: r, taking ``k`` maps.
         k: K, frames per window. delta: Δ, frames ahead (recorded, for the caller's bookkeeping).
         score_threshold: the threshold chosen on validation (used by :meth:`top_per_class` callers).
+        future_head: a :class:`HandNet` whose h reads r's maps (see the module docstring; only its h is used),
+            or None: h reads them, as in the paper.
     """
 
     def __init__(self, hand_net: HandNet, regressor: FutureRegressor, k: int, delta: int = 30,
-                 score_threshold: float = 0.5):
+                 score_threshold: float = 0.5, future_head: HandNet | None = None):
         super().__init__()
         self.hand_net, self.regressor = hand_net, regressor
+        self.future_head = future_head
         self.k, self.delta, self.score_threshold = int(k), int(delta), float(score_threshold)
         self._bufs: list[Tensor] = []  # two [1, K, C_F, H_F, W_F]; _bufs[0] holds the current window
         self.frames_seen = 0
+
+    @property
+    def future_reader(self) -> HandNet:
+        """The network whose h reads r's maps: the future head when there is one, else the hand network."""
+        return self.future_head if self.future_head is not None else self.hand_net
 
     @property
     def image_size(self) -> tuple[int, int]:
@@ -72,24 +88,27 @@ class FutureHandPredictor(nn.Module):
             raise ValueError(f"window must be [B, K={self.k}, C_F, H_F, W_F] (oldest first), got {tuple(window.shape)}")
         return self.regressor(window)
 
-    def detect(self, features: Tensor, image_sizes: Sequence[Sequence[int]] | None = None) -> list[dict[str, Tensor]]:
+    def detect(self, features: Tensor, image_sizes: Sequence[Sequence[int]] | None = None,
+               future: bool = False) -> list[dict[str, Tensor]]:
         """h(features): one detection dict per map, its boxes in pixels of ``image_sizes[i]`` (W, H) (default:
-        the network's plane)."""
-        dets = self.hand_net.h(features)
+        the network's plane). ``future``: the maps are r's (read by :attr:`future_reader`), else a frame's (h)."""
+        dets = (self.future_reader if future else self.hand_net).h(features)
         if image_sizes is None:
             return dets
         if len(image_sizes) != len(dets):
             raise ValueError(f"{len(dets)} feature maps but {len(image_sizes)} image sizes")
         return [self.rescale(d, self.image_size, s) for d, s in zip(dets, image_sizes)]
 
-    def detect_top(self, features: Tensor, image_size: Sequence[int]) -> dict[str, tuple[list[float], float]]:
+    def detect_top(self, features: Tensor, image_size: Sequence[int], future: bool = False
+                   ) -> dict[str, tuple[list[float], float]]:
         """The top box of each class of one map ``[1, C_F, H_F, W_F]``, in pixels of ``image_size`` (W, H): what
-        ``top_per_class(detect(features, [image_size])[0])`` gives, found without decoding every default box."""
-        return self.rescale_top(self.hand_net.top_per_class(features)[0], self.image_size, image_size)
+        ``top_per_class(detect(features, [image_size], future)[0])`` gives, found without decoding every default box."""
+        net = self.future_reader if future else self.hand_net
+        return self.rescale_top(net.top_per_class(features)[0], self.image_size, image_size)
 
     def predict(self, window: Tensor, image_sizes: Sequence[Sequence[int]] | None = None) -> list[dict[str, Tensor]]:
         """detect(regress(window)): the boxes of frame t+Δ from the features of t-K+1 … t."""
-        return self.detect(self.regress(window), image_sizes)
+        return self.detect(self.regress(window), image_sizes, future=True)
 
     def head_loss(self, pred: Tensor, target: Tensor) -> Tensor:
         """How far h's raw outputs on ``pred`` are from h's on ``target`` (both ``[B, C_F, H_F, W_F]``), summed over
@@ -100,15 +119,14 @@ class FutureHandPredictor(nn.Module):
 
     def head_disagreement(self, pred: Tensor, target: Tensor) -> Tensor:
         """:meth:`head_loss` per map: ``[B]``."""
-        with torch.no_grad():
-            want = self.hand_net.head_outputs(target)
-            p_want = want["cls_logits"].float().softmax(-1)  # [B, A, 1 + classes]
-        got = self.hand_net.head_outputs(pred)
-        log_got = got["cls_logits"].float().log_softmax(-1)
-        kl = (p_want * (p_want.clamp_min(1e-8).log() - log_got)).sum(-1)  # [B, A]
-        box = nn.functional.smooth_l1_loss(got["bbox_regression"].float(), want["bbox_regression"].float(),
-                                           reduction="none").sum(-1)
-        return (kl + (1.0 - p_want[..., 0]) * box).sum(1)
+        return _disagreement(self.hand_net, self.hand_net, pred, target)
+
+    def future_head_loss(self, pred: Tensor, target: Tensor) -> Tensor:
+        """:meth:`head_loss` with the future head reading ``pred`` (detached: r's gradient never comes from here)
+        against the frozen h on ``target``: what trains the future head. Needs one."""
+        if self.future_head is None:
+            raise RuntimeError("future_head_loss needs a future head (model.future_head=true)")
+        return _disagreement(self.hand_net, self.future_head, pred.detach(), target).mean()
 
     @torch.no_grad()
     def predict_frames(self, frames: Tensor) -> list[dict[str, Tensor]]:
@@ -146,7 +164,7 @@ class FutureHandPredictor(nn.Module):
         while warming up."""
         if not self.push(frame):
             return None
-        return self.detect_top(self.regress(self._bufs[0]), self._last_size)
+        return self.detect_top(self.regress(self._bufs[0]), self._last_size, future=True)
 
     @torch.inference_mode()
     def current_top(self) -> dict[str, tuple[list[float], float]]:
@@ -216,6 +234,8 @@ class FutureHandPredictor(nn.Module):
     def train(self, mode: bool = True):
         super().train(mode)
         self.hand_net.eval()  # g and h are frozen: BatchNorm statistics never move
+        if self.future_head is not None:
+            self.future_head.eval()  # its h trains with h's BatchNorm statistics
         return self
 
     def fold_batch_norm(self) -> FutureHandPredictor:
@@ -226,7 +246,33 @@ class FutureHandPredictor(nn.Module):
         from ego_lightning.models.hand_net import fold_batch_norm
 
         fold_batch_norm(self.hand_net)
+        if self.future_head is not None:
+            fold_batch_norm(self.future_head)
         return self
 
 
-__all__ = ["FutureHandPredictor", "NewestMap"]
+def _disagreement(judge: HandNet, reader: HandNet, pred: Tensor, target: Tensor) -> Tensor:
+    """Per map ``[B]``: KL(``judge``'s class distribution on ``target`` ‖ ``reader``'s on ``pred``) plus the
+    judge's hand probability (1 − background) times the smooth-L1 distance of the box regressions, summed over the
+    default boxes. The judge's side carries no gradient."""
+    with torch.no_grad():
+        want = judge.head_outputs(target)
+        p_want = want["cls_logits"].float().softmax(-1)  # [B, A, 1 + classes]
+    got = reader.head_outputs(pred)
+    log_got = got["cls_logits"].float().log_softmax(-1)
+    kl = (p_want * (p_want.clamp_min(1e-8).log() - log_got)).sum(-1)  # [B, A]
+    box = nn.functional.smooth_l1_loss(got["bbox_regression"].float(), want["bbox_regression"].float(),
+                                       reduction="none").sum(-1)
+    return (kl + (1.0 - p_want[..., 0]) * box).sum(1)
+
+
+def make_future_head(hand_net: HandNet) -> HandNet:
+    """A copy of ``hand_net`` to be a :class:`FutureHandPredictor`'s future head: its h (:meth:`HandNet.h_modules`)
+    trainable from h's weights, its g frozen (never run: the future head reads r's maps)."""
+    head = copy.deepcopy(hand_net).requires_grad_(False).eval()
+    for m in head.h_modules():
+        m.requires_grad_(True)
+    return head
+
+
+__all__ = ["FutureHandPredictor", "NewestMap", "make_future_head"]

@@ -370,6 +370,12 @@ class HandNet(nn.Module):
                         if float(best[b, c]) > self.ssd.score_thresh})
         return out
 
+    def h_modules(self) -> list[nn.Module]:
+        """The modules h runs on F (the auto-encoder's decoder, the source layers, the SSD head): what a future head
+        (:class:`~ego_lightning.models.future.FutureHandPredictor`) trains."""
+        ae = self.autoencoder
+        return [ae.up, ae.up_act, ae.decoder, self.backbone.sources, self.ssd.head]
+
     def head_outputs(self, features: Tensor) -> dict[str, Tensor]:
         """h's raw outputs in the network's plane, without default boxes or post-processing: F ``[B, C_F, H_F, W_F]``
         → ``{"bbox_regression": [B, A, 4], "cls_logits": [B, A, 5]}``."""

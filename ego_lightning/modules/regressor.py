@@ -4,7 +4,10 @@ Trains r on K-windows of cached hand-network features (:mod:`ego_lightning.data.
 ``{"inputs": [B, K, C_F, H_F, W_F] (oldest first), "target": [B, C_F, H_F, W_F], ...}``, loss the squared L2
 distance ‖r(F_{t-K+1} … F_t) − F_{t+Δ}‖² (summed over C, H, W; mean over the batch), plus ``head_loss_weight`` ×
 h's disagreement on F̂ and F_{t+Δ} (:meth:`~ego_lightning.models.future.FutureHandPredictor.head_loss`; not in the
-paper, and like the paper's loss it needs no labels: the map's cells that h reads for hands weigh more). g and h are
+paper, and like the paper's loss it needs no labels: the map's cells that h reads for hands weigh more). With
+``future_head``, a copy of h (``predictor.future_head``, its h only) learns beside r to read r's maps: its loss is
+its disagreement on F̂ (detached) with h on F_{t+Δ}, no labels either, and it is what reads every future map
+(validation, test, the robot). g and h are
 frozen and live in the module (``hand_net``), so a regressor checkpoint alone predicts future boxes:
 Y_{t+Δ} = h(r([g(X_{t-K+1}), …, g(X_t)])) (:class:`~ego_lightning.models.future.FutureHandPredictor`, the module's
 ``predictor``).
@@ -45,7 +48,7 @@ from ego_lightning.evaluation.metrics import (
     paired_distances,
 )
 from ego_lightning.evaluation.predictions import write_predictions
-from ego_lightning.models.future import FutureHandPredictor
+from ego_lightning.models.future import FutureHandPredictor, make_future_head
 from ego_lightning.models.hand_net import HandNet
 from ego_lightning.models.regressor import FutureRegressor, build_regressor, hypotheses_loss, squared_l2
 from ego_lightning.modules.common import configure_adamw, gather_records, gather_unique, log_future_metrics
@@ -80,6 +83,11 @@ class FutureRegressorModule(L.LightningModule):
         wta_judge: which hypothesis is the best of a window: ``features`` (least L2 on the map) or ``hands`` (least
             disagreement of h's reading of it with h's reading of the true future map, so hypotheses specialise in
             where the hands go rather than in the rest of the scene).
+        future_head: train a future head, a copy of h reading r's maps (not in the paper; see
+            :mod:`ego_lightning.models.future`); r's loss is unchanged. ``future_head_lr_scale``: its learning
+            rate as a share of r's (it starts from h's trained weights). ``future_head_windows``: it trains on the
+            first n windows of each batch (null: all; its step costs about twice r's on the CPU, so 4 of 16 keep the
+            run within ~1.4x of one without it).
         ema_decay: null (the paper: r is evaluated with its trained weights) or d in (0, 1): r keeps an exponential
             moving average of its weights over the training steps (``regressor_ema``, torch's ``AveragedModel``).
             Every validation (so the thresholds chosen there) runs with the average, and every checkpoint holds it as r
@@ -108,6 +116,9 @@ class FutureRegressorModule(L.LightningModule):
         wta_epsilon: float = 0.05,
         wta_judge: str = "features",
         ema_decay: float | None = None,
+        future_head: bool = False,
+        future_head_lr_scale: float = 0.3,
+        future_head_windows: int | None = 4,
     ):
         super().__init__()
         regressor, optimizer, scheduler = _plain(regressor), _plain(optimizer), _plain(scheduler)
@@ -127,7 +138,13 @@ class FutureRegressorModule(L.LightningModule):
             "figure_examples": figure_examples, "figure_inputs": figure_inputs, "output_dir": output_dir,
             "head_loss_weight": float(head_loss_weight), "wta_epsilon": float(wta_epsilon),
             "wta_judge": wta_judge, "ema_decay": None if ema_decay is None else float(ema_decay),
+            "future_head": bool(future_head), "future_head_lr_scale": float(future_head_lr_scale),
+            "future_head_windows": None if future_head_windows is None else int(future_head_windows),
         })
+        if future_head_windows is not None and int(future_head_windows) < 1:
+            raise ValueError(f"model.future_head_windows must be >= 1 or null, got {future_head_windows}")
+        self.future_head_windows = None if future_head_windows is None else int(future_head_windows)
+        self.future_head_lr_scale = float(future_head_lr_scale)
         if wta_judge not in WTA_JUDGES:
             raise ValueError(f"model.wta_judge must be one of {WTA_JUDGES}, got {wta_judge!r}")
         self.wta_judge = wta_judge
@@ -140,7 +157,8 @@ class FutureRegressorModule(L.LightningModule):
         hand_net.requires_grad_(False).eval()
         self.k, self.delta = int(k), int(delta)
         r = build_regressor(hand_net.feature_shape()[0], self.k, regressor)
-        self.predictor = FutureHandPredictor(hand_net, r, self.k, self.delta)
+        self.predictor = FutureHandPredictor(hand_net, r, self.k, self.delta,
+                                             future_head=make_future_head(hand_net) if future_head else None)
         self.regressor_ema: AveragedModel | None = None
         self._ema_swapped = False
         if ema_decay is not None:
@@ -201,12 +219,21 @@ class FutureRegressorModule(L.LightningModule):
             self.log("train/head_loss", head, on_step=False, on_epoch=True, batch_size=b)
             loss = loss + self.head_loss_weight * head
             self.log("train/total_loss", loss, on_step=False, on_epoch=True, batch_size=b)
+        if self.predictor.future_head is not None:  # its own parameters: it reads r's map detached
+            n = self.future_head_windows or b
+            fh = self.predictor.future_head_loss(pred[:n], target[:n].to(pred.dtype))
+            self.log("train/future_head_loss", fh, on_step=False, on_epoch=True, prog_bar=True, batch_size=b)
+            loss = loss + fh
         if self.regressor.hypotheses > 1:
             loss = loss + selector_loss  # the selector's own parameters: it reads r's maps detached
         return loss
 
     def configure_optimizers(self):
-        return configure_adamw(self, self.regressor.parameters(), self.optimizer_cfg, self.scheduler_cfg,
+        params: list = list(self.regressor.parameters())
+        if self.predictor.future_head is not None:
+            params = [{"params": params}, {"params": [p for p in self.predictor.future_head.parameters()
+                                                      if p.requires_grad], "lr_scale": self.future_head_lr_scale}]
+        return configure_adamw(self, params, self.optimizer_cfg, self.scheduler_cfg,
                                default_lr=1e-3, default_weight_decay=1e-4, default_pct_start=0.1)
 
     def on_train_batch_end(self, outputs, batch, batch_idx: int) -> None:
@@ -265,7 +292,7 @@ class FutureRegressorModule(L.LightningModule):
                                             zip(batch["clip_id"], batch["frame"], per, per_nm))
         if "gt" not in batch:
             return
-        rec[METHOD] += self._frame_records(batch, pred)
+        rec[METHOD] += self._frame_records(batch, pred, future=True)
         if with_no_motion:
             rec[NO_MOTION] += self._frame_records(batch, x[:, -1])
         if split == "test":
@@ -273,12 +300,12 @@ class FutureRegressorModule(L.LightningModule):
                              for c, f, tf, g, gn in zip(batch["clip_id"], batch["frame"], batch["target_frame"],
                                                         batch["gt"], batch["gt_now"])]
 
-    def _frame_records(self, batch, features: Tensor) -> list[FrameRecord]:
-        """Records of t+Δ whose ``pred`` holds each class's top detection of h(features) (any score), in pixels of
-        the clip's own frames."""
+    def _frame_records(self, batch, features: Tensor, future: bool = False) -> list[FrameRecord]:
+        """Records of t+Δ whose ``pred`` holds each class's top detection of h(features) (any score; ``future``: r's
+        maps, read by the future head if there is one), in pixels of the clip's own frames."""
         sizes = [(int(w), int(h)) for w, h in batch["image_size"]]
         out = []
-        for i, d in enumerate(self.predictor.detect(features, sizes)):
+        for i, d in enumerate(self.predictor.detect(features, sizes, future=future)):
             top = one_box_per_class(d["boxes"], d["scores"], d["labels"], -math.inf)
             out.append(FrameRecord(batch["clip_id"][i], int(batch["frame"][i]), int(batch["target_frame"][i]),
                                    sizes[i], top, list(batch["gt"][i])))
