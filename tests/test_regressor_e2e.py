@@ -134,3 +134,40 @@ def test_a_weight_average_is_what_the_checkpoint_tests_and_eval_reads(tiny_pipel
     out = tmp_path / "eval"
     run_main("eval", [f"ckpt_path={res['extra']['checkpoint']}", f"hydra.run.dir={out}"], root)
     assert _metrics(json.loads((out / "results.json").read_text())) == _metrics(res)
+
+
+def test_a_future_head_trains_beside_r_and_is_what_the_checkpoint_reads_the_future_with(tiny_pipeline, tmp_path):
+    """``++model.future_head=true`` through the entry point: its loss is logged, the best checkpoint (Lightning's own
+    save) holds a future head whose h moved from h's weights while its g did not, ``eval`` of that checkpoint alone
+    gives the run's test metrics, and the loaded predictor reads r's maps with the future head (other boxes than h
+    gives) and the present with h."""
+    import torch
+
+    from ego_lightning.checkpoints import read, regressor_from
+
+    root, run = tiny_pipeline.root, tmp_path / "k1_future_head"
+    run_main("train", ["+experiment=k1", *TINY, "scale.regressor.epochs=2", "++model.future_head=true",
+                       "logger=csv", f"hydra.run.dir={run}"], root)
+    res = json.loads((run / "results.json").read_text())
+    assert "train/future_head_loss" in "".join(p.read_text() for p in run.rglob("metrics.csv"))
+    ckpt_path = res["extra"]["checkpoint"]
+    state = torch.load(ckpt_path, map_location="cpu", weights_only=False)["state_dict"]
+    head = {k[len("predictor.future_head."):]: v for k, v in state.items() if k.startswith("predictor.future_head.")}
+    h = {k[len("predictor.hand_net."):]: v for k, v in state.items() if k.startswith("predictor.hand_net.")}
+    assert head.keys() == h.keys()
+    moved = {k for k in head if not torch.equal(head[k], h[k])}
+    p = regressor_from(read(ckpt_path, expect_stage="regressor"))
+    ids = {id(q) for m in p.future_head.h_modules() for q in m.parameters()}
+    assert moved and moved <= {n for n, q in p.future_head.named_parameters() if id(q) in ids}
+    out = tmp_path / "eval"
+    run_main("eval", [f"ckpt_path={ckpt_path}", f"hydra.run.dir={out}"], root)
+    assert _metrics(json.loads((out / "results.json").read_text())) == _metrics(res)
+    assert p.future_head is not None and p.future_reader is p.future_head
+    c, fh, fw = p.hand_net.feature_shape()
+    window = torch.rand(1, p.k, c, fh, fw)
+    with torch.no_grad():
+        fhat = p.regress(window)
+        future = p.predict(window)[0]
+        by_h = p.detect(fhat)[0]
+    assert torch.equal(future["scores"], p.detect(fhat, future=True)[0]["scores"])
+    assert not (future["scores"].shape == by_h["scores"].shape and torch.equal(future["scores"], by_h["scores"]))
