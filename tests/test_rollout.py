@@ -255,14 +255,14 @@ def _scripted_predictor(k: int, score_threshold: float = 0.5):
     from ego_lightning.models.regressor import FutureRegressor
 
     class ScriptedH(FutureHandPredictor):
-        def detect(self, features, image_sizes=None):
+        def detect(self, features, image_sizes=None, future=False):
             det = {"boxes": torch.tensor([[200.0, 100.0, 280.0, 180.0], [0.0, 0.0, 20.0, 20.0]]),
                    "scores": torch.tensor([0.9, 0.1]),
                    "labels": torch.tensor([label_of("my_right"), label_of("my_left")])}
             return [self.rescale(det, self.image_size, s) for s in image_sizes]
 
-        def detect_top(self, features, image_size):
-            return self.top_per_class(self.detect(features, [image_size])[0])
+        def detect_top(self, features, image_size, future=False):
+            return self.top_per_class(self.detect(features, [image_size], future)[0])
 
     bb = OmegaConf.to_container(OmegaConf.load(CONF_DIR / "model/backbone/cpu.yaml"))
     ae = OmegaConf.to_container(OmegaConf.load(CONF_DIR / "model/autoencoder/cpu.yaml"))
