@@ -115,15 +115,20 @@ def test_k_larger_than_every_clip_is_a_clear_error(tiny_pipeline, tmp_path):
     assert "data.k=500" in r.stderr and "long enough" in r.stderr and "Traceback" not in r.stderr
 
 
-def test_a_weight_average_is_what_the_checkpoint_tests_and_eval_reads(tiny_pipeline, tmp_path):
-    """``++model.ema_decay``: through the entry point (Lightning's own save order), the best checkpoint holds the
-    average as r and the trained weights beside it, the two differ, the average has seen every training step, and
-    ``eval`` of the checkpoint alone gives the run's test metrics, so the test ran on the average too."""
+def test_a_weight_average_and_a_future_head_are_what_the_checkpoint_tests_and_eval_read(tiny_pipeline, tmp_path):
+    """``++model.ema_decay`` and ``++model.future_head=true`` (one run for both, to keep the suite short), through the
+    entry point (Lightning's own save order): the best checkpoint holds the average as r and the trained weights
+    beside it, the two differ, and the average has seen every training step; it holds a future head whose h moved
+    from h's weights while its g did not, and its loss was logged. ``eval`` of the checkpoint alone gives the run's
+    test metrics, so the test ran on the average and read r's maps with the head; the loaded predictor reads r's maps
+    with the head (other boxes than h gives) and the present with h."""
     import torch
 
+    from ego_lightning.checkpoints import read, regressor_from
+
     root, run = tiny_pipeline.root, tmp_path / "k1_ema"
-    run_main("train", ["+experiment=k1", *TINY, "scale.regressor.epochs=2", "++model.ema_decay=0.5", "logger=csv",
-                       f"hydra.run.dir={run}"], root)
+    run_main("train", ["+experiment=k1", *TINY, "scale.regressor.epochs=2", "++model.ema_decay=0.5",
+                       "++model.future_head=true", "logger=csv", f"hydra.run.dir={run}"], root)
     res = json.loads((run / "results.json").read_text())
     ckpt = torch.load(res["extra"]["checkpoint"], map_location="cpu", weights_only=False)
     state = ckpt["state_dict"]
@@ -131,36 +136,16 @@ def test_a_weight_average_is_what_the_checkpoint_tests_and_eval_reads(tiny_pipel
     assert r_keys and all(state[k].shape == state["regressor_ema.module." + k[20:]].shape for k in r_keys)
     assert any(not torch.equal(state[k], state["regressor_ema.module." + k[20:]]) for k in r_keys)
     assert int(state["regressor_ema.n_averaged"]) == ckpt["global_step"] > 0
-    out = tmp_path / "eval"
-    run_main("eval", [f"ckpt_path={res['extra']['checkpoint']}", f"hydra.run.dir={out}"], root)
-    assert _metrics(json.loads((out / "results.json").read_text())) == _metrics(res)
-
-
-def test_a_future_head_trains_beside_r_and_is_what_the_checkpoint_reads_the_future_with(tiny_pipeline, tmp_path):
-    """``++model.future_head=true`` through the entry point: its loss is logged, the best checkpoint (Lightning's own
-    save) holds a future head whose h moved from h's weights while its g did not, ``eval`` of that checkpoint alone
-    gives the run's test metrics, and the loaded predictor reads r's maps with the future head (other boxes than h
-    gives) and the present with h."""
-    import torch
-
-    from ego_lightning.checkpoints import read, regressor_from
-
-    root, run = tiny_pipeline.root, tmp_path / "k1_future_head"
-    run_main("train", ["+experiment=k1", *TINY, "scale.regressor.epochs=2", "++model.future_head=true",
-                       "logger=csv", f"hydra.run.dir={run}"], root)
-    res = json.loads((run / "results.json").read_text())
     assert "train/future_head_loss" in "".join(p.read_text() for p in run.rglob("metrics.csv"))
-    ckpt_path = res["extra"]["checkpoint"]
-    state = torch.load(ckpt_path, map_location="cpu", weights_only=False)["state_dict"]
     head = {k[len("predictor.future_head."):]: v for k, v in state.items() if k.startswith("predictor.future_head.")}
     h = {k[len("predictor.hand_net."):]: v for k, v in state.items() if k.startswith("predictor.hand_net.")}
     assert head.keys() == h.keys()
     moved = {k for k in head if not torch.equal(head[k], h[k])}
-    p = regressor_from(read(ckpt_path, expect_stage="regressor"))
+    p = regressor_from(read(res["extra"]["checkpoint"], expect_stage="regressor"))
     ids = {id(q) for m in p.future_head.h_modules() for q in m.parameters()}
     assert moved and moved <= {n for n, q in p.future_head.named_parameters() if id(q) in ids}
     out = tmp_path / "eval"
-    run_main("eval", [f"ckpt_path={ckpt_path}", f"hydra.run.dir={out}"], root)
+    run_main("eval", [f"ckpt_path={res['extra']['checkpoint']}", f"hydra.run.dir={out}"], root)
     assert _metrics(json.loads((out / "results.json").read_text())) == _metrics(res)
     assert p.future_head is not None and p.future_reader is p.future_head
     c, fh, fw = p.hand_net.feature_shape()
@@ -171,3 +156,4 @@ def test_a_future_head_trains_beside_r_and_is_what_the_checkpoint_reads_the_futu
         by_h = p.detect(fhat)[0]
     assert torch.equal(future["scores"], p.detect(fhat, future=True)[0]["scores"])
     assert not (future["scores"].shape == by_h["scores"].shape and torch.equal(future["scores"], by_h["scores"]))
+
