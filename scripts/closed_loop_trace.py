@@ -1,13 +1,15 @@
 """Our perception + IK in closed loop, step by step: how sure r is of the goal it gives while the gripper approaches.
 
     python scripts/closed_loop_trace.py <regressor .ckpt> [--seeds 1000-1009] [--follow on_time] [--show 1000]
+        [--reader future_head|h --threshold T]
 
 Runs push_trivet episodes as ``python -m ego_lightning.rollout perception=ours control=ik sim.follow=...`` does
 (``conf/sim/default.yaml``'s settings, the checkpoint's threshold) and records, at every step, r's top my_right box and
 its score. Prints each episode's outcome and, over the steps from 20 before the demonstrator's reach to 40 after,
 the share that gave a goal (a box at the threshold) and the mean score; ``--show SEED`` prints that episode every 10
 steps in trivet-radius units about the trivet's centre (x right, y down the picture): the goal, the gripper, the
-demonstrator 30 steps on and the destination.
+demonstrator 30 steps on and the destination. ``--reader h`` reads r's maps with h even when the checkpoint has a
+future head (then give h's own ``--threshold``: the checkpoint's is the head's).
 """
 
 from __future__ import annotations
@@ -66,12 +68,17 @@ def main() -> None:
     ap.add_argument("--seeds", default="1000-1009")
     ap.add_argument("--follow", default="on_time")
     ap.add_argument("--show", type=int, default=None)
+    ap.add_argument("--reader", choices=("future_head", "h"), default="future_head")
+    ap.add_argument("--threshold", type=float, default=None)
     args = ap.parse_args()
     torch.set_num_threads(1)
     with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
         cfg = compose(config_name="rollout", overrides=[f"sim.follow={args.follow}"])
     s = EpisodeSettings.of(OmegaConf.to_container(cfg.sim, resolve=True))
-    perception = TracedPerception(regressor_from(read(args.ckpt, expect_stage="regressor")), None, s.box_offset_px)
+    predictor = regressor_from(read(args.ckpt, expect_stage="regressor"))
+    if args.reader == "h":
+        predictor.future_head = None
+    perception = TracedPerception(predictor, args.threshold, s.box_offset_px)
     robot = Baxter()
     used, scores, wins = [], [], 0
     for seed in seeds(args.seeds):
