@@ -24,4 +24,4 @@ head_loss_weight: 0.0        # > 0: add h's disagreement on the predicted and th
 future_head: false           # true: a copy of h learns beside r to read r's maps, and reads them (not in the paper;
                              # no labels: it learns what h says on the true future map; README "A head for r's maps")
 future_head_lr_scale: 0.3    # the future head's learning rate as a share of r's (it starts from h's weights)
-future_head_windows: 4       # it trains on the first n windows of each batch (null: all; its step costs ~2x r's)
+future_head_windows: 4       # it trains on the first n windows of each batch (null: all; its step costs more than r's)

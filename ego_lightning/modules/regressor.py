@@ -86,8 +86,7 @@ class FutureRegressorModule(L.LightningModule):
         future_head: train a future head, a copy of h reading r's maps (not in the paper; see
             :mod:`ego_lightning.models.future`); r's loss is unchanged. ``future_head_lr_scale``: its learning
             rate as a share of r's (it starts from h's trained weights). ``future_head_windows``: it trains on the
-            first n windows of each batch (null: all; its step costs about twice r's on the CPU, so 4 of 16 keep the
-            run within ~1.4x of one without it).
+            first n windows of each batch (null: all; on the CPU its step on a whole batch costs more than r's).
         ema_decay: null (the paper: r is evaluated with its trained weights) or d in (0, 1): r keeps an exponential
             moving average of its weights over the training steps (``regressor_ema``, torch's ``AveragedModel``).
             Every validation (so the thresholds chosen there) runs with the average, and every checkpoint holds it as r
