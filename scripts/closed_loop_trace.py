@@ -1,6 +1,6 @@
 """Our perception + IK in closed loop, step by step: how sure r is of the goal it gives while the gripper approaches.
 
-    python scripts/closed_loop_trace.py <regressor .ckpt> [--seeds 1000-1009] [--follow on_time] [--show 1000]
+    python scripts/closed_loop_trace.py <regressor .ckpt> [--seed 1000 --episodes 10] [--follow on_time] [--show 1000]
         [--reader future_head|h --threshold T]
 
 Runs push_trivet episodes as ``python -m ego_lightning.rollout perception=ours control=ik sim.follow=...`` does
@@ -57,15 +57,11 @@ def _rel(p, e) -> str:
     return f"({x:+.2f}, {y:+.2f})"
 
 
-def seeds(text: str) -> list[int]:
-    a, _, b = text.partition("-")
-    return list(range(int(a), int(b or a) + 1))
-
-
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("ckpt")
-    ap.add_argument("--seeds", default="1000-1009")
+    ap.add_argument("--seed", type=int, default=1000, help="the first episode seed (as rollout's seed=)")
+    ap.add_argument("--episodes", type=int, default=10)
     ap.add_argument("--follow", default="on_time")
     ap.add_argument("--show", type=int, default=None)
     ap.add_argument("--reader", choices=("future_head", "h"), default="future_head")
@@ -81,7 +77,7 @@ def main() -> None:
     perception = TracedPerception(predictor, args.threshold, s.box_offset_px)
     robot = Baxter()
     used, scores, wins = [], [], 0
-    for seed in seeds(args.seeds):
+    for seed in range(args.seed, args.seed + args.episodes):
         r = run_episode(robot, "push_trivet", seed, perception, IKControl(s.ik_plane_height), image_size=s.image_size,
                         delta=s.delta, alpha=s.alpha, follow=s.follow, lead=s.lead)
         wins += int(r.scores["success"])
@@ -94,7 +90,7 @@ def main() -> None:
             if seed == args.show and (e["t"] - e["start"]) % 10 == 0 and -40 <= e["t"] - e["start"] <= 130:
                 print(f"  step {e['t'] - e['start']:+4d}: score {e['score']:.2f} goal {_rel(e['goal'], e)} gripper "
                       f"{_rel(e['grip'], e)} demonstrator+30 {_rel(e['demo'], e)} destination {_rel(e['dest'], e)}")
-    print(f"{wins}/{len(seeds(args.seeds))} pushed; from 20 steps before the reach to 40 after: a goal on "
+    print(f"{wins}/{args.episodes} pushed; from 20 steps before the reach to 40 after: a goal on "
           f"{np.mean(used):.2f} of the steps, mean score {np.mean(scores):.2f} (threshold {perception.thr:.2f})")
 
 

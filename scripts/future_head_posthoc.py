@@ -47,6 +47,23 @@ def records(pred, loader, future: bool) -> list[FrameRecord]:
     return out
 
 
+def train_head(pred, loader, epochs: int, lr: float) -> None:
+    """``epochs`` passes over ``loader``'s windows training ``pred.future_head`` on r's maps (r frozen)."""
+    opt = torch.optim.AdamW([p for p in pred.future_head.parameters() if p.requires_grad], lr=lr, weight_decay=1e-4)
+    t0 = time.time()
+    for epoch in range(epochs):
+        total = n = 0
+        for b in loader:
+            with torch.no_grad():
+                fhat = pred.regress(b["inputs"].float())
+            loss = pred.future_head_loss(fhat, b["target"].float())
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+            total, n = total + float(loss.detach()), n + 1
+        print(f"epoch {epoch}: future-head loss {total / n:.3f} ({time.time() - t0:.0f} s)", flush=True)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("ckpt")
@@ -65,20 +82,7 @@ def main() -> None:
         args.out = None
     else:
         pred.future_head = make_future_head(pred.hand_net)
-    params = [p for p in pred.future_head.parameters() if p.requires_grad] if args.epochs > 0 else []
-    opt = torch.optim.AdamW(params, lr=args.lr, weight_decay=1e-4) if params else None
-    t0 = time.time()
-    for epoch in range(args.epochs):
-        total = n = 0
-        for b in dm.train_dataloader():
-            with torch.no_grad():
-                fhat = pred.regress(b["inputs"].float())
-            loss = pred.future_head_loss(fhat, b["target"].float())
-            opt.zero_grad()
-            loss.backward()
-            opt.step()
-            total, n = total + float(loss.detach()), n + 1
-        print(f"epoch {epoch}: future-head loss {total / n:.3f} ({time.time() - t0:.0f} s)", flush=True)
+        train_head(pred, dm.train_dataloader(), args.epochs, args.lr)
     pred.eval()
     report = {}
     for name, future in (("h", False), ("future_head", True)):

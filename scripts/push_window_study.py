@@ -1,6 +1,6 @@
 """r's push on the human clips that script the robot's episodes: where its top my_right box goes.
 
-    python scripts/push_window_study.py <regressor .ckpt> [--seeds 1000-1009] [--reader future_head|h]
+    python scripts/push_window_study.py <regressor .ckpt> [--seed 1000 --episodes 10] [--reader future_head|h]
 
 For each push_trivet episode seed, the interaction clip that scripts its partner (``ego_lightning.sim.scene.
 script_clip``: a human clip, no robot) is drawn frame by frame through the predictor. On the windows whose newest
@@ -19,26 +19,18 @@ import numpy as np
 import torch
 
 from ego_lightning.checkpoints import read, regressor_from
+from ego_lightning.evaluation.metrics import centre_px
 from ego_lightning.sim.scene import script_clip
 from ego_lightning.world import render_state
 
 SIZE = (256, 144)
-SCALE = np.array([1280 / SIZE[0], 720 / SIZE[1]])
-
-
-def centre(b) -> np.ndarray:
-    return np.array([(b[0] + b[2]) / 2, (b[1] + b[3]) / 2]) * SCALE
-
-
-def seeds(text: str) -> list[int]:
-    a, _, b = text.partition("-")
-    return list(range(int(a), int(b or a) + 1))
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("ckpt")
-    ap.add_argument("--seeds", default="1000-1009")
+    ap.add_argument("--seed", type=int, default=1000, help="the first episode seed (as rollout's seed=)")
+    ap.add_argument("--episodes", type=int, default=10)
     ap.add_argument("--reader", choices=("future_head", "h"), default="future_head")
     args = ap.parse_args()
     torch.set_num_threads(1)
@@ -46,7 +38,7 @@ def main() -> None:
     if args.reader == "h":
         pred.future_head = None
     err, still, cos = [], [], []
-    for seed in seeds(args.seeds):
+    for seed in range(args.seed, args.seed + args.episodes):
         clip = script_clip("push_trivet", seed, 300, SIZE)
         reach = int(clip.info["reach_frame"])
         pred.reset()
@@ -56,19 +48,20 @@ def main() -> None:
             drawn.append(frame.boxes(SIZE))
             out = pred.step_top(frame.image)
             if out and "my_right" in out:
-                top[f] = centre(out["my_right"][0])
+                top[f] = centre_px(out["my_right"][0], SIZE)
         for t in range(reach - 10, reach + 31, 5):
             if t + pred.delta >= len(drawn) or t not in top or "my_right" not in drawn[t] \
                     or "my_right" not in drawn[t + pred.delta]:
                 continue
-            now, future = centre(drawn[t]["my_right"]), centre(drawn[t + pred.delta]["my_right"])
+            now, future = centre_px(drawn[t]["my_right"], SIZE), centre_px(drawn[t + pred.delta]["my_right"], SIZE)
             err.append(float(np.linalg.norm(top[t] - future)))
             still.append(float(np.linalg.norm(future - now)))
             d, e = future - now, top[t] - now
             if np.linalg.norm(d) > 60 and np.linalg.norm(e) > 20:
                 cos.append(float(d @ e / np.linalg.norm(d) / np.linalg.norm(e)))
     c = np.array(cos)
-    print(f"{args.ckpt} read by {'the future head' if pred.future_head is not None else 'h'}, seeds {args.seeds}: "
+    reader = "the future head" if pred.future_head is not None else "h"
+    print(f"{args.ckpt} read by {reader}, seeds {args.seed}-{args.seed + args.episodes - 1}: "
           f"{len(err)} push windows; top my_right box {np.mean(err):.1f} px from the truth (no motion "
           f"{np.mean(still):.1f}); direction cosine mean {c.mean():.2f}, > 0.7 in {np.mean(c > 0.7):.2f}, "
           f"< 0 in {np.mean(c < 0):.2f} (n={len(c)})")
