@@ -115,6 +115,29 @@ def test_demo_speed_changes_the_demonstrators_timing_only():
         sample_layout("push_trivet", 1003, 300, cam, demo_speed=0.0)
 
 
+def test_a_push_from_behind_on_the_line_moves_the_trivet_and_one_from_below_does_not(robot):
+    """``sim.push_contact``: the same trivet, destination and timing; ``line`` (the default, what the clips' hand
+    does since world 2.3) meets the trivet opposite its destination, ``below`` (world 2.2's hand) on its camera side.
+    Oracle + IK on time pushes all four episodes along the line and at most one from below."""
+    cam = baxter_head_camera()
+    wins = {"line": 0, "below": 0}
+    for seed in (1000, 1001, 1002, 1004):
+        lays = {c: sample_layout("push_trivet", seed, 300, cam, push_contact=c) for c in wins}
+        assert lays["line"].dest.tolist() == lays["below"].dest.tolist() and lays["line"].start == lays["below"].start
+        t = np.asarray(lays["line"].objects[0].xy)
+        way = (lays["line"].dest - t) / np.linalg.norm(lays["line"].dest - t)
+        for c, behind in (("line", way), ("below", np.array([1.0, 0.0]))):
+            contact = lays[c].demo["right"].p[4, :2]  # rest, rest (held), 6 cm short (held), the touch
+            back = t - contact
+            assert back @ behind / np.linalg.norm(back) > 0.999, (seed, c)
+            r = run_episode(robot, "push_trivet", seed, OraclePerception(), IKControl(), push_contact=c,
+                            follow="on_time")
+            wins[c] += int(r.scores["success"])
+    assert wins["line"] == 4 and wins["below"] <= 1, wins
+    with pytest.raises(ValueError, match="push_contact"):
+        sample_layout("push_trivet", 1000, 300, cam, push_contact="side")
+
+
 class _PredictsOnce:
     """A perception that predicts the right hand once, at step 5 (the demonstrator's point of step 40)."""
 

@@ -204,7 +204,7 @@ def test_each_kind_has_its_own_generator_version(monkeypatch):
     versions = {kind: synthetic.kind_version(kind) for kind in synthetic.KINDS}
     assert versions == {"egohands": f"{world.EGOHANDS_VERSION}-f1", "videos": f"{world.CLIPS_VERSION}-f2",
                         "robot_logs": f"operator-{operator.GENERATOR_VERSION}-f1",
-                        "robot_frames": f"{robot_camera.ROBOT_CAMERA_VERSION}+{world.CLIPS_VERSION}-f1"}
+                        "robot_frames": f"{robot_camera.ROBOT_CAMERA_VERSION}+{world.PARTNER_VERSION}-f1"}
     k0 = keys_of("tiny")
     assert all(versions[kind] in k0[kind] for kind in synthetic.KINDS)
     with monkeypatch.context() as m:  # a new clip generator: new interaction videos, the same EgoHands set
@@ -212,7 +212,11 @@ def test_each_kind_has_its_own_generator_version(monkeypatch):
         assert synthetic.kind_version("videos") == "world-3-f2"
         k1 = keys_of("tiny")
         assert (k1["videos"] != k0["videos"] and k1["egohands"] == k0["egohands"]
-                and k1["robot_logs"] == k0["robot_logs"])
+                and k1["robot_logs"] == k0["robot_logs"] and k1["robot_frames"] == k0["robot_frames"])
+    with monkeypatch.context() as m:  # a new partner script: new robot frames (their partner) and the videos' key stays
+        m.setattr(world, "PARTNER_VERSION", "world-3")
+        k4 = keys_of("tiny")
+        assert k4["robot_frames"] != k0["robot_frames"] and k4["videos"] == k0["videos"]
     with monkeypatch.context() as m:  # and vice versa
         m.setattr(world, "EGOHANDS_VERSION", "world-3")
         k2 = keys_of("tiny")

@@ -277,6 +277,27 @@ def test_push_trivet_moves_trivet_to_partner_and_clear_table_clears_centre():
         assert centre(xs1) < centre(xs0)
 
 
+def test_my_hand_pushes_the_trivet_from_behind_on_the_line_to_where_it_goes():
+    """World 2.3: while the trivet moves, my palm is behind it on the line from its destination through its centre
+    (so a rod that does what the hand does pushes it there), not straight below it whatever the way."""
+    worst, sideways = 1.0, 0
+    for seed in range(8):
+        ep = make_interaction_clip(seed, "push_trivet", 200, SIZE, arrives=True)
+        trivet = [next(o for o in ep.state(t).objects if o.kind == "trivet") for t in range(200)]
+        xy = np.array([[o.x * SIZE[0], o.y * SIZE[1]] for o in trivet])
+        way = xy[-1] - xy[0]
+        moving = [t for t in range(1, 200) if np.linalg.norm(xy[t] - xy[t - 1]) > 0.2]
+        assert len(moving) > 10, seed
+        way /= np.linalg.norm(way)
+        sideways += abs(way[0]) > 0.3
+        for t in moving:
+            palm = ep.state(t).hands["my_right"]
+            to_trivet = xy[t] - np.array([palm.x * SIZE[0], palm.y * SIZE[1]])
+            worst = min(worst, float(to_trivet @ way / np.linalg.norm(to_trivet)))
+    assert sideways >= 2  # some pushes go well to one side, where "below" and "behind" differ
+    assert worst > 0.99, worst
+
+
 def test_every_class_appears_in_egohands_video():
     for i, activity in enumerate(ACTIVITIES):
         ep = make_egohands_video(i, activity, LOCATIONS[i % 3], 100, SIZE)

@@ -12,6 +12,8 @@ control_form: {ours: differential, base: direct}
 perception_every: 1         # run the perception every n control steps (the paper: ~10 Hz, i.e. 3)
 ik_plane_height: ${oc.select:model.ik_plane_height,0.06}   # control ik: metres above the table top of the 2-D target
 frames: {push_trivet: 300, clear_table: 700}   # episode length (control steps at 30 Hz) per task
+push_contact: line          # push_trivet's demonstrator: its rod meets the trivet on the line from the destination through
+                            # its centre (line) | on its camera side whatever the way (below: world 2.2's hand; ego_lightning.sim.scene)
 clear_plan: sequential      # clear_table's demonstrator: sequential (one arm after the other, nearest object first) | together
                             # (both arms at once, the plan of the labelled robot-camera frames; ego_lightning.sim.scene)
 future_threshold: null      # perception ours|no_motion|ssd_future: score a my_* box needs (null: the checkpoint's own)

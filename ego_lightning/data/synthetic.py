@@ -77,9 +77,9 @@ def kind_version(kind: str) -> str:
     """The version of what writes ``kind``: its generator's version and its format writer's (FORMAT_VERSIONS).
 
     egohands: ``world.EGOHANDS_VERSION``; videos: ``world.CLIPS_VERSION``; robot_logs:
-    ``sim.operator.GENERATOR_VERSION``; robot_frames: ``sim.robot_camera.ROBOT_CAMERA_VERSION`` and the clips' (their
-    partner is scripted by the interaction clips). It names the kind's cache folder and is recorded in its
-    GENERATED.json.
+    ``sim.operator.GENERATOR_VERSION``; robot_frames: ``sim.robot_camera.ROBOT_CAMERA_VERSION`` and
+    ``world.PARTNER_VERSION`` (their partner is scripted by the interaction clips). It names the kind's cache folder
+    and is recorded in its GENERATED.json.
     """
     _check_kind(kind)
     if kind == "robot_logs":
@@ -90,7 +90,7 @@ def kind_version(kind: str) -> str:
         from ego_lightning import world
         from ego_lightning.sim import robot_camera
 
-        return f"{robot_camera.ROBOT_CAMERA_VERSION}+{world.CLIPS_VERSION}-f{FORMAT_VERSIONS[kind]}"
+        return f"{robot_camera.ROBOT_CAMERA_VERSION}+{world.PARTNER_VERSION}-f{FORMAT_VERSIONS[kind]}"
     from ego_lightning import world
 
     gen = world.EGOHANDS_VERSION if kind == "egohands" else world.CLIPS_VERSION

@@ -233,7 +233,7 @@ def robot_and_clip_strip(task: str, seed: int, steps: Sequence[int], settings=No
         res = run_episode(robot, task, int(seed), OraclePerception(s.delta), IKControl(s.ik_plane_height),
                           num_frames=s.frames[task], image_size=s.image_size, delta=s.delta, alpha=s.alpha,
                           record=True, demo_speed=s.demo_speed, clear_plan=s.clear_plan,
-                          follow=s.follow, lead=s.lead)
+                          follow=s.follow, lead=s.lead, push_contact=s.push_contact)
     finally:
         if own:
             robot.close()

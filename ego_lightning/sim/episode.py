@@ -65,19 +65,21 @@ def run_episode(robot: Baxter, task: str, seed: int, perception, control, *, num
                 delta: int = 30, alpha: float = 0.1, record: bool = False,
                 perception_every: int = 1, timings: dict | None = None, demo_speed: float = 1.0,
                 hold_future: bool = False, clear_plan: str = DEFAULT_CLEAR_PLAN,
-                reset_other_joints: bool = True, follow: str = "ahead", lead: int = 10) -> EpisodeResult:
+                reset_other_joints: bool = True, follow: str = "ahead", lead: int = 10,
+                push_contact: str = "line") -> EpisodeResult:
     """Run one seeded episode of ``task`` on a loaded ``robot`` (its table on; reused across episodes).
 
     ``perception_every`` = n runs the perception on every n-th control step and keeps its last prediction in
     between (the paper's system predicted at ~10 Hz: ~100 ms per frame); control and physics run every step.
     ``demo_speed``: the scripted demonstrator's pace (:func:`~ego_lightning.sim.scene.sample_layout`; the oracle's
     path and the path error's reference); ``clear_plan``: the clearing demonstrator's plan
-    (:data:`~ego_lightning.sim.scene.CLEAR_PLANS`). ``hold_future``: an arm the perception gives nothing for keeps its
-    last prediction as the goal until the step it was made for (made at t, for t+Δ), instead of holding the command
-    where the low-pass has it. ``timings``: a dict that receives the seconds spent per phase over the episode, added to
-    what it holds (``render`` (the robot-camera frame), ``perception``, ``control``, ``physics`` (stepping, joint and
-    gripper read-out, path error)). Recorded frames carry the perception's predicted ``my_*``
-    boxes where it lists them (``perception.shown``). ``reset_other_joints``: see
+    (:data:`~ego_lightning.sim.scene.CLEAR_PLANS`); ``push_contact``: where the pushing demonstrator's rod meets the
+    trivet (:data:`~ego_lightning.sim.scene.PUSH_CONTACTS`). ``hold_future``: an arm the perception gives nothing
+    for keeps its last prediction as the goal until the step it was made for (made at t, for t+Δ), instead of
+    holding the command where the low-pass has it. ``timings``: a dict that receives the seconds spent per phase
+    over the episode, added to what it holds (``render`` (the robot-camera frame), ``perception``, ``control``,
+    ``physics`` (stepping, joint and gripper read-out, path error)). Recorded frames carry the perception's
+    predicted ``my_*`` boxes where it lists them (``perception.shown``). ``reset_other_joints``: see
     :class:`~ego_lightning.sim.scene.TaskScene` (off only for the labelled episodes, :data:`LABELLED_EPISODES`).
 
     ``follow`` (:data:`FOLLOW_MODES`): how a prediction made at step s for s+Δ becomes the goal. ``ahead`` (the
@@ -106,7 +108,8 @@ def run_episode(robot: Baxter, task: str, seed: int, perception, control, *, num
     if not 0.0 < alpha <= 1.0:
         raise ValueError(f"alpha must be in (0, 1], got {alpha}")
     size = (int(image_size[0]), int(image_size[1]))
-    layout = sample_layout(task, seed, num_frames, camera, size, demo_speed=demo_speed, clear_plan=clear_plan)
+    layout = sample_layout(task, seed, num_frames, camera, size, demo_speed=demo_speed, clear_plan=clear_plan,
+                           push_contact=push_contact)
     scene = TaskScene(robot, layout, camera, reset_other_joints=reset_other_joints)
     try:
         perception.reset(scene)

@@ -23,7 +23,7 @@ from typing import Any
 from ego_lightning.classes import ARMS, TASKS
 from ego_lightning.sim.episode import DEFAULT_FRAMES, FOLLOW_MODES, run_episode, summarise, write_mp4
 from ego_lightning.sim.policies import PREDICTOR_PERCEPTIONS, NetworkControl, make_control, make_perception
-from ego_lightning.sim.scene import CLEAR_PLANS, DEFAULT_CLEAR_PLAN
+from ego_lightning.sim.scene import CLEAR_PLANS, DEFAULT_CLEAR_PLAN, PUSH_CONTACTS
 from ego_lightning.utils.errors import UserError
 
 log = logging.getLogger(__name__)
@@ -54,7 +54,8 @@ class EpisodeSettings:
     ``no_motion`` / ``ssd_future``, the score a predicted ``my_*`` box needs to be a target (None: the checkpoint's
     own validation threshold); ``hold_future``: a prediction stays the goal until the step it was made for when
     the next ones give nothing; ``follow``: ``ahead`` (a prediction is the goal at once) or ``on_time`` (each waits
-    for its time, less ``lead`` steps; both :func:`~ego_lightning.sim.episode.run_episode`)."""
+    for its time, less ``lead`` steps; both :func:`~ego_lightning.sim.episode.run_episode`); ``push_contact``:
+    where the pushing demonstrator's rod meets the trivet (:data:`~ego_lightning.sim.scene.PUSH_CONTACTS`)."""
 
     image_size: tuple[int, int] = (256, 144)
     delta: int = 30
@@ -71,6 +72,7 @@ class EpisodeSettings:
     clear_plan: str = DEFAULT_CLEAR_PLAN
     follow: str = "ahead"
     lead: int = 10
+    push_contact: str = "line"
 
     def __post_init__(self) -> None:
         set_ = object.__setattr__  # frozen: normalise the types once, here
@@ -95,6 +97,9 @@ class EpisodeSettings:
         set_(self, "clear_plan", str(self.clear_plan))
         set_(self, "follow", str(self.follow))
         set_(self, "lead", int(self.lead))
+        set_(self, "push_contact", str(self.push_contact))
+        if self.push_contact not in PUSH_CONTACTS:
+            raise ValueError(f"sim.push_contact must be one of {PUSH_CONTACTS}, got {self.push_contact!r}")
         if self.follow not in FOLLOW_MODES:
             raise ValueError(f"sim.follow must be one of {FOLLOW_MODES}, got {self.follow!r}")
         if self.follow == "on_time" and self.hold_future:
@@ -135,7 +140,8 @@ class EpisodeSettings:
                 "ik_plane_height": self.ik_plane_height, "frames": dict(self.frames),
                 "box_offset_px": {k: list(v) for k, v in self.box_offset_px.items()}, "demo_speed": self.demo_speed,
                 "future_threshold": self.future_threshold, "hold_future": self.hold_future,
-                "clear_plan": self.clear_plan, "follow": self.follow, "lead": self.lead}
+                "clear_plan": self.clear_plan, "follow": self.follow, "lead": self.lead,
+                "push_contact": self.push_contact}
 
 
 def make_combination(perception: str, control: str, settings: EpisodeSettings | Mapping | None = None, *,
@@ -188,7 +194,7 @@ def evaluate(perception, control, tasks: Sequence[str], episodes: int, seed: int
                                 image_size=s.image_size, camera=camera, delta=s.delta, alpha=s.alpha,
                                 record=i < int(record_videos), perception_every=s.perception_every,
                                 demo_speed=s.demo_speed, hold_future=s.hold_future, clear_plan=s.clear_plan,
-                                follow=s.follow, lead=s.lead)
+                                follow=s.follow, lead=s.lead, push_contact=s.push_contact)
                 results.append(r)
                 log.info("%s %s+%s seed %d: %s", task, getattr(perception, "name", "?"), getattr(control, "name", "?"),
                          r.seed, {k: round(v, 3) for k, v in r.record().items() if isinstance(v, float)})

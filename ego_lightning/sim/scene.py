@@ -69,6 +69,11 @@ when the right is done; over oracle + IK episodes 1000-1019 of 700 frames it cle
 clear_table_study.py``), where ``together`` clears 0.45. ``together`` (robot-camera-2 and -3's, which drew the
 labelled robot-camera frames): both arms at once, the outer object first, 6 cm past the line; the other arm's rod,
 on its way along an object's centre side, was the first to hit most of the objects it left."""
+PUSH_CONTACTS = ("line", "below")
+"""push_trivet: where the demonstrator's rod meets the trivet. ``line`` (the default): behind it on the line from the
+destination through its centre, as a push of a round thing must (and as the clips' hand does since world 2.3);
+``below``: on its camera side whatever the way, world 2.2's hand, which held the trivet rather than pushed it
+(an oracle + IK on it pushes 6 of the 20 episodes 3000-3019; README "The push from behind")."""
 EPISODE_CLIP_FRAMES = 240
 """Frames of the interaction clip that scripts an episode's partner: the longest training clip (scale
 ``videos.clip_frames``), so the partner's cue comes as early as in training and the robot has the rest of the
@@ -199,16 +204,20 @@ def script_clip(task: str, seed: int, num_frames: int, image_size: tuple[int, in
 
 def sample_layout(task: str, seed: int, num_frames: int, camera: CameraCalibration,
                   image_size: tuple[int, int] = (256, 144), demo_speed: float = 1.0,
-                  clear_plan: str = DEFAULT_CLEAR_PLAN) -> Layout:
+                  clear_plan: str = DEFAULT_CLEAR_PLAN, push_contact: str = "line") -> Layout:
     """The seeded physical layout, demonstrator paths and partner script of one episode (``camera``: the
     robot's head camera at 1280x720). Same arguments -> same layout. ``demo_speed`` multiplies the demonstrator's
     speed and divides its pauses (the same random draws: only the path's timing changes); 1 is the default pace,
     about half the interaction clips' (their hand reaches in 0.65 s, pushes in 0.9 s). ``clear_plan``
-    (:data:`CLEAR_PLANS`, clear_table only; the same objects and draws either way): how the demonstrator clears."""
+    (:data:`CLEAR_PLANS`, clear_table only; the same objects and draws either way): how the demonstrator clears.
+    ``push_contact`` (:data:`PUSH_CONTACTS`, push_trivet only; the same draws either way): where its rod meets the
+    trivet."""
     if not demo_speed > 0:
         raise ValueError(f"demo_speed must be positive, got {demo_speed}")
     if clear_plan not in CLEAR_PLANS:
         raise ValueError(f"clear_plan must be one of {tuple(CLEAR_PLANS)}, got {clear_plan!r}")
+    if push_contact not in PUSH_CONTACTS:
+        raise ValueError(f"push_contact must be one of {PUSH_CONTACTS}, got {push_contact!r}")
     plan = CLEAR_PLANS[clear_plan]
     if task not in TASKS:
         raise ValueError(f"task must be one of {TASKS}, got {task!r}")
@@ -235,10 +244,11 @@ def sample_layout(task: str, seed: int, num_frames: int, camera: CameraCalibrati
         t = np.array(txy)
         d = (dest - t) / np.linalg.norm(dest - t)
         back = r + ROD_RADIUS + 0.03
-        a = t - back * d
-        b = dest - back * d
-        pts = [_at(a - 0.06 * d, DEMO_HEIGHT), _at(a, DEMO_HEIGHT), _at(b, DEMO_HEIGHT),
-               _at(b - 0.08 * d, DEMO_HEIGHT), rest["right"]]
+        behind = d if push_contact == "line" else np.array([1.0, 0.0])  # below: on the camera's side (-x)
+        a = t - back * behind
+        b = dest - back * behind
+        pts = [_at(a - 0.06 * behind, DEMO_HEIGHT), _at(a, DEMO_HEIGHT), _at(b, DEMO_HEIGHT),
+               _at(b - 0.08 * behind, DEMO_HEIGHT), rest["right"]]
         end = _segments(demo_keys["right"], pts, float(start), rng, speed, pause)
         demo_keys["right"] = _fit(demo_keys["right"], start, budget)
         end = min(end, start + budget)
@@ -476,6 +486,7 @@ __all__ = [
     "FPS",
     "PHYSICS_HZ",
     "PUSH_SUCCESS_FRACTION",
+    "PUSH_CONTACTS",
     "ROD_RADIUS",
     "DemoPath",
     "Layout",

@@ -141,10 +141,7 @@ class _InteractionClip:
         self._distractors(rng, depth, int(rng.integers(1, 6)), taken=[(tx, ty), dest,
                                                                       ((tx + dest[0]) / 2, (ty + dest[1]) / 2)])
         h = self.hands["my_right"]
-        _, uy = units_to_norm(self.size)
-        rim_y = 0.5 * trivet.size * depth_scale(self.look, ty) * foreshortening(self.look, ty) * uy
-        # Palm behind the trivet (camera side), fingers over its near rim.
-        grip = np.array([0.0, rim_y + 0.3 * my_scale(self.look, self.me, ty) * uy])
+        grip = self._push_grip(trivet, (tx, ty), dest)
         sec = self.seconds
         t = self.reach
         t = h.move(t, sec(0.55, 0.75), tx + grip[0], ty + grip[1], 0.75, "reach")
@@ -161,6 +158,23 @@ class _InteractionClip:
         t_put = t + sec(0.0, 0.3)
         self.item_keys += [(t_put, [0.0, 0.0]),
                            (t_put + sec(0.5, 0.7), [dest[0] - lay.item[0], dest[1] - lay.item[1] - 0.03])]
+
+    def _push_grip(self, trivet, at: tuple[float, float], dest: tuple[float, float]) -> np.ndarray:
+        """The palm's offset from the trivet's centre while it pushes (normalised x, y): on the rim, behind the trivet
+        on the line from its destination through its centre, the fingers over it, so the hand pushes the trivet where
+        it goes, as a hand (or the robot's rod) pushing a round thing must; straight below it for a push straight
+        up the picture. World 2.2 kept the palm straight below for every push, 0.3 of my hand past the rim, which
+        only a hand holding the trivet could do. (0.3 past the rim on the line: the ridge's K=10 partner history
+        gives 0.911 of K=1 in the active windows, the world issue asks 0.90: the palm ends behind the trivet, so the
+        partner's step moves it less.)"""
+        w, h = self.size
+        ux, uy = units_to_norm(self.size)
+        half = 0.5 * trivet.size * depth_scale(self.look, at[1])
+        rim_px = np.array([half * ux * w, half * foreshortening(self.look, at[1]) * uy * h])  # the ellipse's half axes
+        way = np.array([(dest[0] - at[0]) * w, (dest[1] - at[1]) * h])
+        way /= max(float(np.linalg.norm(way)), 1e-9)
+        to_rim = 1.0 / float(np.hypot(way[0] / rim_px[0], way[1] / rim_px[1]))  # centre to rim along ``way`` (px)
+        return -to_rim * way / np.array([w, h])
 
     def _script_clear(self, rng: np.random.Generator, depth) -> None:
         sec = self.seconds
