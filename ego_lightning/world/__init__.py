@@ -38,12 +38,14 @@ after the go point, so it is seen before the push, and only the recent frames te
 the interaction clips' bytes change (pictures or boxes; :func:`make_interaction_clip`, or the renderer it shares):
 it keys the cached interaction videos. 2.3: in push_trivet my palm pushes from behind the trivet on the line from
 its destination through its centre (``_push_grip``), no longer straight below it whatever the way: the robot's rod,
-pushing what r learnt from these clips, slid the trivet off sideways (an oracle on the 2.2 grip pushes 6/20)."""
+pushing what r learnt from these clips, slid the trivet off sideways (an oracle pushing from below, as the 2.2
+hand did, pushes 2 of the 20 episodes 1000-1019: ``sim.push_contact``)."""
 
 PARTNER_VERSION: str = "world-2.2"
-"""The part of the clips the robot's episodes take (``ego_lightning.sim.scene.script_clip``): the partner's script,
-its look and my hands' timing (the reach frame). Bump when these change; 2.3 changed only my hand's path. It keys the
-labelled robot-camera frames, and so the hand networks trained on them."""
+"""The part of the clips the robot's episodes take (``ego_lightning.sim.scene.script_clip``): the partner's script
+and look, the objects' looks and my hands' timing (the reach frame). Bump when these change; 2.3 changed only my
+hand's path (the robot-camera frames regenerate byte for byte). It keys the labelled robot-camera frames, and so the
+hand networks trained on them."""
 
 GENERATOR_VERSION: str = (
     EGOHANDS_VERSION if EGOHANDS_VERSION == CLIPS_VERSION else f"{EGOHANDS_VERSION}+{CLIPS_VERSION}"
