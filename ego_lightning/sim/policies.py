@@ -131,7 +131,8 @@ class FuturePerception:
 
 class NoMotionPerception(FuturePerception):
     """``no_motion``: the same predictor's hand network on the current frame, its ``my_*`` boxes taken as the
-    future (at the hand network's ``score_threshold``): one g pass per frame, no warm-up, no r."""
+    future (at the same threshold as ``ours``: the predictor's ``score_threshold``, the regressor run's validation
+    threshold, unless one is given): one g pass per frame, no warm-up, no r."""
 
     name = "no_motion"
 
