@@ -34,7 +34,7 @@ from .geometry import arm_length_to, depth_scale, foreshortening, partner_layout
 from .looks import LOCATIONS, CameraAndLight, random_cloth, random_look, random_object_rgb, random_skin
 from .motion import Path
 from .partner import PartnerWalk
-from .state import HandPose, PartnerState, SceneObject, SceneState, units_to_norm
+from .state import HandPose, PartnerState, SceneObject, SceneState, unit_px
 
 
 class _HandScript:
@@ -168,9 +168,8 @@ class _InteractionClip:
         gives 0.911 of K=1 in the active windows, the world issue asks 0.90: the palm ends behind the trivet, so the
         partner's step moves it less.)"""
         w, h = self.size
-        ux, uy = units_to_norm(self.size)
-        half = 0.5 * trivet.size * depth_scale(self.look, at[1])
-        rim_px = np.array([half * ux * w, half * foreshortening(self.look, at[1]) * uy * h])  # the ellipse's half axes
+        half = 0.5 * trivet.size * depth_scale(self.look, at[1]) * unit_px(self.size)
+        rim_px = np.array([half, half * foreshortening(self.look, at[1])])  # the drawn ellipse's half axes
         way = np.array([(dest[0] - at[0]) * w, (dest[1] - at[1]) * h])
         way /= max(float(np.linalg.norm(way)), 1e-9)
         to_rim = 1.0 / float(np.hypot(way[0] / rim_px[0], way[1] / rim_px[1]))  # centre to rim along ``way`` (px)
