@@ -278,7 +278,7 @@ def test_push_trivet_moves_trivet_to_partner_and_clear_table_clears_centre():
 
 
 def test_my_hand_pushes_the_trivet_from_behind_on_the_line_to_where_it_goes():
-    """World 2.3 on: while the trivet moves, my palm is behind it on the line from its destination through its centre
+    """World 2.3: while the trivet moves, my palm is behind it on the line from its destination through its centre
     (so a rod that does what the hand does pushes it there), not straight below it whatever the way."""
     worst, sideways = 1.0, 0
     for seed in range(8):
@@ -296,29 +296,6 @@ def test_my_hand_pushes_the_trivet_from_behind_on_the_line_to_where_it_goes():
             worst = min(worst, float(to_trivet @ way / np.linalg.norm(to_trivet)))
     assert sideways >= 2  # some pushes go well to one side, where "below" and "behind" differ
     assert worst > 0.99, worst
-
-
-def test_my_hand_makes_a_run_up_on_the_push_line_before_it_pushes():
-    """World 2.4: in the half second before the trivet moves, my palm is on the line of the push, at least 1.6 times
-    as far behind the trivet's centre as where the push starts, as the robot's demonstrator starts behind its push
-    point: so the last of the reach goes along the push line, not on the diagonal from my hand's rest."""
-    for seed in range(8):
-        ep = make_interaction_clip(seed, "push_trivet", 200, SIZE, arrives=True)
-        xy = np.array([[o.x * SIZE[0], o.y * SIZE[1]] for o in
-                       (next(o for o in ep.state(t).objects if o.kind == "trivet") for t in range(200))])
-        t0 = next(t for t in range(1, 200) if np.linalg.norm(xy[t] - xy[t - 1]) > 0.2) - 1  # the push starts
-        way = (xy[-1] - xy[0]) / np.linalg.norm(xy[-1] - xy[0])
-
-        def behind(t, at):  # (how far the palm is behind the trivet's centre at frame ``at``, cos to its way)
-            palm = ep.state(t).hands["my_right"]
-            to_trivet = xy[at] - np.array([palm.x * SIZE[0], palm.y * SIZE[1]])
-            d = float(np.linalg.norm(to_trivet))
-            return d, float(to_trivet @ way) / d
-
-        d0, cos0 = behind(t0 + 10, t0 + 10)  # while it pushes
-        assert cos0 > 0.99, (seed, cos0)
-        run_up = [behind(t, t0) for t in range(t0 - 15, t0)]
-        assert any(d >= 1.6 * d0 and cos > 0.99 for d, cos in run_up), (seed, d0, run_up)
 
 
 def test_every_class_appears_in_egohands_video():

@@ -37,12 +37,6 @@ from .partner import PartnerWalk
 from .state import HandPose, PartnerState, SceneObject, SceneState, unit_px
 
 
-PUSH_RUN_UP: float = 0.8
-"""push_trivet (world 2.4): my palm's run-up spot lies this many trivet radii (centre to rim, along the push) further
-behind the trivet than the rim where it pushes from; the robot's demonstrator starts 6 cm further back than its push
-point, about 0.6 of the trivet's radius (``ego_lightning.sim.scene``)."""
-
-
 class _HandScript:
     """Keyframed palm position/spread of one of my hands plus the intervals in which it moves objects."""
 
@@ -150,15 +144,9 @@ class _InteractionClip:
         grip = self._push_grip(trivet, (tx, ty), dest)
         sec = self.seconds
         t = self.reach
-        # A run-up, as the robot's demonstrator makes: first to a spot behind the trivet on the line of its way,
-        # then on to the rim, so the push starts along that line. The push starts when it did in 2.3 (0.75 s
-        # after the reach), so the partner's timing, and the robot's frames, do not change. (A 0.45 s reach, a
-        # 0.25 s run-up and a pause gave the ridge's partner-alone K=10/K=1 0.908, 0.90 asked: a reach that ends
-        # sooner leaves less for the partner's step to tell; this one, 0.898.)
-        run_up = grip * (1.0 + PUSH_RUN_UP)
-        t = h.move(t, sec(0.55, 0.75), tx + run_up[0], ty + run_up[1], 0.75, "reach")
-        t = h.move(t, sec(0.05, 0.15), tx + grip[0], ty + grip[1], 0.75, "reach")
+        t = h.move(t, sec(0.55, 0.75), tx + grip[0], ty + grip[1], 0.75, "reach")
         self.wobble_keys += [(self.reach, 1.0), (self.reach + 6, 0.35)]
+        t += sec(0.05, 0.15)
         t0 = t
         t = h.move(t, sec(0.8, 1.0), dest[0] + grip[0], dest[1] + grip[1], 0.8, "push")
         self.carried[ti].append((t0, t, "my_right", -grip))
