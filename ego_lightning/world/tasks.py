@@ -36,7 +36,6 @@ from .motion import Path
 from .partner import PartnerWalk
 from .state import HandPose, PartnerState, SceneObject, SceneState, unit_px
 
-
 CLEAR_APPROACH: float = 0.06
 """clear_table (world 2.4): my palm comes to an object's centre side from this far below it (normalised image height),
 so the way in does not cross the object, as the robot's demonstrator comes in from the robot's side of it."""
