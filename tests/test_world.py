@@ -299,7 +299,7 @@ def test_my_hand_pushes_the_trivet_from_behind_on_the_line_to_where_it_goes():
 
 
 def test_my_hands_sweep_each_cleared_object_from_its_centre_side_on_its_way():
-    """World 2.4: while an object I clear moves, the hand moving it is behind it on the line of its way (cos > 0.99),
+    """World 2.5: while an object I clear moves, the hand moving it is behind it on the line of its way (cos > 0.99),
     on the side of the picture's centre, so a rod doing what the hand does sweeps it out; 2.3's hand sat just below
     the object and carried it sideways, which a rod cannot."""
     n_moved = 0

@@ -37,7 +37,7 @@ from .partner import PartnerWalk
 from .state import HandPose, PartnerState, SceneObject, SceneState, unit_px
 
 CLEAR_APPROACH: float = 0.06
-"""clear_table (world 2.4): my palm comes to an object's centre side from this far below it (normalised image height),
+"""clear_table (world 2.5): my palm comes to an object's centre side from this far below it (normalised image height),
 so the way in does not cross the object, as the robot's demonstrator comes in from the robot's side of it."""
 
 
@@ -212,7 +212,7 @@ class _InteractionClip:
                 o = self.objects[i]
                 gx = 0.5 + sign * 0.375  # out of the way, beside where it stood
                 gy = float(np.clip(o.y + 0.04, depth(0.2), 0.85))
-                # My palm sweeps it from its centre side (2.4), as the robot's rod must: first to below that side
+                # My palm sweeps it from its centre side (2.5), as the robot's rod must: first to below that side
                 # (so the way in does not cross the object), then up to its rim, then out along the line.
                 grip = self._grip_behind(o, (o.x, o.y), (gx, gy))
                 t = h.move(t, sec(0.35, 0.45), o.x + grip[0], o.y + grip[1] + CLEAR_APPROACH, 0.25, "reach")
