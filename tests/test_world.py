@@ -298,31 +298,6 @@ def test_my_hand_pushes_the_trivet_from_behind_on_the_line_to_where_it_goes():
     assert worst > 0.99, worst
 
 
-def test_my_hands_sweep_each_cleared_object_from_its_centre_side_on_its_way():
-    """World 2.5: while an object I clear moves, the hand moving it is behind it on the line of its way (cos > 0.99),
-    on the side of the picture's centre, so a rod doing what the hand does sweeps it out; 2.3's hand sat just below
-    the object and carried it sideways, which a rod cannot."""
-    n_moved = 0
-    for seed in range(6):
-        ep = make_interaction_clip(seed, "clear_table", 200, SIZE, arrives=True)
-        states = [ep.state(t) for t in range(200)]
-        for k in range(len(states[0].objects)):
-            xy = np.array([[s.objects[k].x * SIZE[0], s.objects[k].y * SIZE[1]] for s in states])
-            moving = [t for t in range(1, 200) if np.linalg.norm(xy[t] - xy[t - 1]) > 0.2]
-            if not moving:
-                continue
-            n_moved += 1
-            way = (xy[moving[-1]] - xy[moving[0] - 1]) / np.linalg.norm(xy[moving[-1]] - xy[moving[0] - 1])
-            for t in moving:
-                palms = [np.array([states[t].hands[h].x * SIZE[0], states[t].hands[h].y * SIZE[1]])
-                         for h in ("my_left", "my_right")]
-                palm = min(palms, key=lambda q: np.linalg.norm(q - xy[t]))
-                to_obj = xy[t] - palm
-                assert to_obj @ way / np.linalg.norm(to_obj) > 0.99, (seed, k, t)
-                assert (palm[0] - SIZE[0] / 2) * way[0] < (xy[t][0] - SIZE[0] / 2) * way[0]  # the centre side
-    assert n_moved >= 10
-
-
 def test_every_class_appears_in_egohands_video():
     for i, activity in enumerate(ACTIVITIES):
         ep = make_egohands_video(i, activity, LOCATIONS[i % 3], 100, SIZE)

@@ -27,7 +27,7 @@ EGOHANDS_VERSION: str = "world-1"
 """Bump whenever the EgoHands-like videos' bytes change (pictures or labels; :func:`make_egohands_video`, or the
 renderer it shares): it keys the cached EgoHands-like set, and so the hand networks trained on it."""
 
-CLIPS_VERSION: str = "world-2.5"
+CLIPS_VERSION: str = "world-2.3"
 """Version 2 (SPEC §3): the partner's walk varies (direct, hesitant, turning back, passing by) and heads for where
 they will stand; my hands go when a coming partner passes the go point, and keep one pace in seconds. 2.1:
 stops and turns come before the go point (no reach given up half way, no waiting with a
@@ -37,20 +37,18 @@ at the table, steps along it (p 0.8) as my hand sets off, and the trivet goes wh
 after the go point, so it is seen before the push, and only the recent frames tell which way it goes. Bump whenever
 the interaction clips' bytes change (pictures or boxes; :func:`make_interaction_clip`, or the renderer it shares):
 it keys the cached interaction videos. 2.3: in push_trivet my palm pushes from behind the trivet on the line from
-its destination through its centre (``_grip_behind``), no longer straight below it whatever the way: the robot's rod,
+its destination through its centre (``_push_grip``), no longer straight below it whatever the way: the robot's rod,
 pushing what r learnt from these clips, slid the trivet off sideways (an oracle pushing from below, as the 2.2
-hand did, pushes 2 of the 20 episodes 1000-1019: ``sim.push_contact``). 2.4 (commit f40a808, reverted; its name
-stays taken, as caches of it exist) gave my palm a run-up before the push, which did not help the robot. 2.5: in
-clear_table my palm sweeps each object from its centre side, on the line from where it goes through its centre,
-coming in from below that side (``tasks.CLEAR_APPROACH``), no longer from just below the object, where only a hand
-holding it could carry it (the robot, imitating that, cleared nothing); the same frames for the reach and the carry
-as in 2.3."""
+hand did, pushes 2 of the 20 episodes 1000-1019: ``sim.push_contact``). The names world-2.4 (a run-up before the
+push, commit f40a808) and world-2.5 (clear_table swept from each object's centre side, 976e894) were tried and
+reverted, as neither helped the robot (README, "The run-up" and "Clearing from the centre side"); caches of both
+exist, so the next version is 2.6."""
 
 PARTNER_VERSION: str = "world-2.2"
 """The part of the clips the robot's episodes take (``ego_lightning.sim.scene.script_clip``): the partner's script
 and look, the objects' looks and my hands' timing (the reach frame). Bump when these change; 2.3 changed only my
-hand's path, and so did 2.5 (the robot-camera frames regenerate byte for byte). It keys the labelled robot-camera
-frames, and so the hand networks trained on them."""
+hand's path (the robot-camera frames regenerate byte for byte). It keys the labelled robot-camera frames, and so the
+hand networks trained on them."""
 
 GENERATOR_VERSION: str = (
     EGOHANDS_VERSION if EGOHANDS_VERSION == CLIPS_VERSION else f"{EGOHANDS_VERSION}+{CLIPS_VERSION}"

@@ -36,10 +36,6 @@ from .motion import Path
 from .partner import PartnerWalk
 from .state import HandPose, PartnerState, SceneObject, SceneState, unit_px
 
-CLEAR_APPROACH: float = 0.06
-"""clear_table (world 2.5): my palm comes to an object's centre side from this far below it (normalised image height),
-so the way in does not cross the object, as the robot's demonstrator comes in from the robot's side of it."""
-
 
 class _HandScript:
     """Keyframed palm position/spread of one of my hands plus the intervals in which it moves objects."""
@@ -145,7 +141,7 @@ class _InteractionClip:
         self._distractors(rng, depth, int(rng.integers(1, 6)), taken=[(tx, ty), dest,
                                                                       ((tx + dest[0]) / 2, (ty + dest[1]) / 2)])
         h = self.hands["my_right"]
-        grip = self._grip_behind(trivet, (tx, ty), dest)
+        grip = self._push_grip(trivet, (tx, ty), dest)
         sec = self.seconds
         t = self.reach
         t = h.move(t, sec(0.55, 0.75), tx + grip[0], ty + grip[1], 0.75, "reach")
@@ -163,16 +159,16 @@ class _InteractionClip:
         self.item_keys += [(t_put, [0.0, 0.0]),
                            (t_put + sec(0.5, 0.7), [dest[0] - lay.item[0], dest[1] - lay.item[1] - 0.03])]
 
-    def _grip_behind(self, obj, at: tuple[float, float], dest: tuple[float, float]) -> np.ndarray:
-        """The palm's offset from ``obj``'s centre while it moves the object (normalised x, y): on its rim (the drawn
-        ellipse of its size), behind it on the line from its destination through its centre, the fingers over it,
-        so the hand pushes it where it goes, as a hand (or the robot's rod) pushing a thing must; straight below it
-        for a push straight up the picture. World 2.2 kept the palm straight below the trivet for every push, 0.3 of
-        my hand past the rim, and 2.3 below each object I cleared: only a hand holding the object could do that.
-        (0.3 past the rim on the line: the ridge's K=10 partner history gives 0.911 of K=1 in the active windows,
-        the world issue asks 0.90: the palm ends behind the trivet, so the partner's step moves it less.)"""
+    def _push_grip(self, trivet, at: tuple[float, float], dest: tuple[float, float]) -> np.ndarray:
+        """The palm's offset from the trivet's centre while it pushes (normalised x, y): on the rim, behind the trivet
+        on the line from its destination through its centre, the fingers over it, so the hand pushes the trivet where
+        it goes, as a hand (or the robot's rod) pushing a round thing must; straight below it for a push straight
+        up the picture. World 2.2 kept the palm straight below for every push, 0.3 of my hand past the rim, which
+        only a hand holding the trivet could do. (0.3 past the rim on the line: the ridge's K=10 partner history
+        gives 0.911 of K=1 in the active windows, the world issue asks 0.90: the palm ends behind the trivet, so the
+        partner's step moves it less.)"""
         w, h = self.size
-        half = 0.5 * obj.size * depth_scale(self.look, at[1]) * unit_px(self.size)
+        half = 0.5 * trivet.size * depth_scale(self.look, at[1]) * unit_px(self.size)
         rim_px = np.array([half, half * foreshortening(self.look, at[1])])  # the drawn ellipse's half axes
         way = np.array([(dest[0] - at[0]) * w, (dest[1] - at[1]) * h])
         way /= max(float(np.linalg.norm(way)), 1e-9)
@@ -210,15 +206,12 @@ class _InteractionClip:
                 self.wobble_keys += [(t, 1.0), (t + 6, 0.35)]
             for i in mine[:2]:
                 o = self.objects[i]
-                gx = 0.5 + sign * 0.375  # out of the way, beside where it stood
-                gy = float(np.clip(o.y + 0.04, depth(0.2), 0.85))
-                # My palm sweeps it from its centre side (2.5), as the robot's rod must: first to below that side
-                # (so the way in does not cross the object), then up to its rim, then out along the line.
-                grip = self._grip_behind(o, (o.x, o.y), (gx, gy))
-                t = h.move(t, sec(0.35, 0.45), o.x + grip[0], o.y + grip[1] + CLEAR_APPROACH, 0.25, "reach")
-                t = h.move(t, sec(0.1, 0.15), o.x + grip[0], o.y + grip[1], 0.25, "reach")
+                grip = np.array([0.0, 0.03])
+                t = h.move(t, sec(0.45, 0.6), o.x + grip[0], o.y + grip[1], 0.25, "reach")
                 t += sec(0.05, 0.15)
                 t0 = t
+                gx = 0.5 + sign * 0.375  # out of the way, beside where it stood
+                gy = float(np.clip(o.y + 0.04, depth(0.2), 0.85))
                 t = h.move(t, sec(0.5, 0.65), gx + grip[0], gy + grip[1], 0.25, "carry")
                 self.carried[i].append((t0, t, name, -grip))
                 t += sec(0.05, 0.1)
