@@ -28,7 +28,14 @@ from ego_lightning.sim.policies import (
     make_perception,
 )
 from ego_lightning.sim.robot_camera import hand_box_offsets, render_robot_frame
-from ego_lightning.sim.scene import CLEAR_MARGIN, ROD_RADIUS, SIDE_Y, TaskScene, sample_layout
+from ego_lightning.sim.scene import (
+    CENTRE_HALF_WIDTH,
+    CLEAR_MARGIN,
+    ROD_RADIUS,
+    SIDE_Y,
+    TaskScene,
+    sample_layout,
+)
 
 PUSH_FRAMES = 240
 
@@ -62,6 +69,16 @@ def test_clear_table_reports_where_each_object_went(robot):
         np.testing.assert_allclose(o["end_xy"], o["start_xy"], atol=0.01)
 
 
+def test_a_gripper_led_along_the_clips_sweep_clears_the_table(robot):
+    """``sim.clear_plan=clips`` is the path a perception that had learnt the interaction clips perfectly would lead the
+    gripper along (world 2.6's sweep from each object's centre side, drawn on the robot's image). Followed on time by
+    IK at ``sim.alpha=0.3``, it clears episode 1000's table; world 2.3's hand path, led the same way, cleared none of
+    the 20 episodes 1000-1019 (README, "Clearing the robot's way")."""
+    r = run_episode(robot, "clear_table", 1000, OraclePerception(30), IKControl(0.06), num_frames=700,
+                    clear_plan="clips", follow="on_time", lead=3, alpha=0.3)
+    assert r.scores["success"] == 1.0, r.objects
+
+
 def test_clear_plans_share_the_table_and_differ_in_how_it_is_cleared(robot):
     """``sim.clear_plan``: the same objects and partner under either plan; ``sequential`` (the default) sends the left
     arm only once the right one is back, nearest object first, and pushes further out than ``together``; the labelled
@@ -87,6 +104,17 @@ def test_clear_plans_share_the_table_and_differ_in_how_it_is_cleared(robot):
         sample_layout("clear_table", 1000, 700, cam, clear_plan="sideways")
     from ego_lightning.sim.episode import LABELLED_EPISODES, demonstration_frames
 
+    for seed in (1000, 1001, 1002):  # ``clips``: the interaction clips' sweep (world 2.6) on the robot's table
+        seq, clips = (sample_layout("clear_table", seed, 700, cam, clear_plan=p) for p in ("sequential", "clips"))
+        assert [o.xy for o in clips.objects] == [o.xy for o in seq.objects] and clips.start == seq.start
+        for o in clips.objects:
+            arm, out = ("right", -1.0) if o.xy[1] < 0 else ("left", 1.0)
+            path = np.array([clips.demo[arm](t)[:2] for t in np.arange(clips.start, clips.end, 1.0)])
+            gap = (o.xy[1] - path[:, 1]) * out > o.footprint + ROD_RADIUS  # the rod clear of it, on its centre side
+            level = np.abs(path[:, 0] - o.xy[0]) < o.footprint  # level with it, along the table
+            beside = np.flatnonzero(gap & level)
+            assert len(beside), (seed, o.kind)  # the rod comes in beside it, not through it
+            assert np.abs(path[beside[0]:, 1]).max() > CENTRE_HALF_WIDTH + o.footprint, (seed, o.kind)  # then out
     assert LABELLED_EPISODES == {"frames": {"push_trivet": 300, "clear_table": 450}, "clear_plan": "together",
                                  "reset_other_joints": False}
     frames = demonstration_frames(robot, "clear_table", 0, every=50)

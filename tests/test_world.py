@@ -24,6 +24,7 @@ from ego_lightning.world import (
     render_state,
 )
 from ego_lightning.world import render as render_mod
+from ego_lightning.world.tasks import CLEAR_SWEEP
 
 SIZE = (256, 144)
 
@@ -296,6 +297,35 @@ def test_my_hand_pushes_the_trivet_from_behind_on_the_line_to_where_it_goes():
             worst = min(worst, float(to_trivet @ way / np.linalg.norm(to_trivet)))
     assert sideways >= 2  # some pushes go well to one side, where "below" and "behind" differ
     assert worst > 0.99, worst
+
+
+def test_my_hand_sweeps_each_object_out_from_its_centre_side():
+    """World 2.6: while an object I clear moves, the hand moving it is beside it on the image centre's side and level
+    with it or above (so a rod doing what the hand does pushes it out), and a sweep that ends in the clip leaves the
+    object beyond ``CLEAR_SWEEP["side_du"]`` of the width from the centre. 2.3's hand held each object from below and
+    carried it to 0.125 / 0.875 of the width, which the robot's rod, led along that path, cannot do."""
+    swept, finished = 0, 0
+    for seed in range(6):
+        ep = make_interaction_clip(seed, "clear_table", 240, SIZE, arrives=True)
+        states = [ep.state(t) for t in range(ep.num_frames)]
+        for i in range(len(states[0].objects)):
+            xy = np.array([[s.objects[i].x, s.objects[i].y] for s in states])
+            moving = [t for t in range(1, len(xy)) if np.abs(xy[t] - xy[t - 1]).sum() > 1e-4]
+            if not moving:
+                continue
+            swept += 1
+            sign = np.sign(xy[moving[-1], 0] - xy[0, 0])
+            # the hand that moves it: the one it keeps its offset from
+            name = min(("my_left", "my_right"), key=lambda k: np.ptp(
+                [[xy[t, 0] - states[t].hands[k].x, xy[t, 1] - states[t].hands[k].y] for t in moving], axis=0).sum())
+            for t in moving:
+                palm = states[t].hands[name]
+                assert (xy[t, 0] - palm.x) * sign > 0.01, (seed, i, t)  # on the centre side, clear of the middle
+                assert palm.y < xy[t, 1] + 0.015, (seed, i, t)  # level with it or above, not below it
+            if moving[-1] < len(xy) - 2:
+                finished += 1
+                assert abs(xy[-1, 0] - 0.5) > CLEAR_SWEEP["side_du"], (seed, i)
+    assert swept >= 10 and finished >= 6, (swept, finished)
 
 
 def test_every_class_appears_in_egohands_video():

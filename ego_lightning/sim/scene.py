@@ -61,6 +61,7 @@ DEFAULT_CLEAR_PLAN = "sequential"
 CLEAR_PLANS = {
     "sequential": {"order": lambda o: o.xy[0], "beyond": 0.14, "sequential": True},
     "together": {"order": lambda o: -abs(o.xy[1]), "beyond": 0.06, "sequential": False},
+    "clips": {},
 }
 """clear_table's demonstrator plans. Each arm sweeps the objects on its side of the centre line outward, one at a time:
 behind the object on its centre side, forward, then out past the side line by ``beyond`` (m), and back behind the
@@ -68,7 +69,10 @@ side line. ``sequential`` (the default): the nearest object first, 14 cm past th
 when the right is done; over oracle + IK episodes 1000-1019 of 700 frames it clears 0.70 (``scripts/
 clear_table_study.py``), where ``together`` clears 0.45. ``together`` (robot-camera-2 and -3's, which drew the
 labelled robot-camera frames): both arms at once, the outer object first, 6 cm past the line; the other arm's rod,
-on its way along an object's centre side, was the first to hit most of the objects it left."""
+on its way along an object's centre side, was the first to hit most of the objects it left. ``clips``: what the
+interaction clips' hands do (``world.tasks``' clear_table script), drawn in the robot's image and put on the table
+(:func:`_clip_clearing`): the path a perception that had learnt the clips perfectly would lead the gripper along, so
+its oracle row is that perception's ceiling."""
 PUSH_CONTACTS = ("line", "below")
 """push_trivet: where the demonstrator's rod meets the trivet. ``line`` (the default): behind it on the line from the
 destination through its centre, as a push of a round thing must (and as the clips' hand does since world 2.3);
@@ -277,7 +281,10 @@ def sample_layout(task: str, seed: int, num_frames: int, camera: CameraCalibrati
                                mass=0.3)
             objects.append(o)
         ends = [float(start)]
-        for arm, sign in (("right", -1.0), ("left", 1.0)):
+        if clear_plan == "clips":
+            demo_keys, clip_end = _clip_clearing(objects, camera, clip, float(start), rest)
+            ends.append(clip_end)
+        for arm, sign in (() if clear_plan == "clips" else (("right", -1.0), ("left", 1.0))):
             mine = [o for o in objects if np.sign(o.xy[1]) == sign]
             mine.sort(key=plan["order"])
             pts = []
@@ -294,7 +301,7 @@ def sample_layout(task: str, seed: int, num_frames: int, camera: CameraCalibrati
                 ends.append(_segments(demo_keys[arm], pts + [rest[arm]], t0, rng, speed, pause))
                 if not plan["sequential"]:
                     demo_keys[arm] = _fit(demo_keys[arm], t0, budget - (t0 - start))
-        if plan["sequential"]:  # one timeline for both arms: compressed together, the left still after the right
+        if plan.get("sequential"):  # one timeline for both arms: compressed together, the left still after the right
             span = max(ends) - start
             if span > budget:
                 demo_keys = {arm: _squeeze(k, start, budget / span) for arm, k in demo_keys.items()}
@@ -305,6 +312,60 @@ def sample_layout(task: str, seed: int, num_frames: int, camera: CameraCalibrati
         partner_x = float(camera.project(_at(dest, 0.0)[None])[0, 0] / camera.width)
     return Layout(task, int(seed), int(num_frames), objects, dest, demo, start, math.ceil(end), clip,
                   partner_x, info=dict(clip.info))
+
+
+def _clip_clearing(objects: list[TaskObject], camera: CameraCalibration, clip, start: float,
+                   rest: dict[str, np.ndarray]) -> tuple[dict[str, list], float]:
+    """The clips' clearing (:data:`ego_lightning.world.tasks.CLEAR_SWEEP`) drawn on the robot's image: per arm, the
+    objects on its side of the image's centre line, the nearest to its gripper's rest first; the palm in below each
+    object's centre side, up beside it and out to the side, at the clips' pace, each object's half axes as the robot
+    camera draws it; then back to rest. Image points become gripper positions where their ray meets the plane
+    ``DEMO_HEIGHT`` above the table (as a perception's pixel target does), kept within 0.65 m of the centre line.
+    Returns (keys per arm, end frame)."""
+    from ego_lightning.world.geometry import foreshortening
+    from ego_lightning.world.tasks import CLEAR_SWEEP, clear_sweep_points
+
+    c = CLEAR_SWEEP
+    w, h = camera.width, camera.height
+    look = clip.state(0).look
+
+    def grip_at(uv: tuple[float, float]) -> np.ndarray:
+        q = table_point(camera, np.array([uv[0] * w, uv[1] * h]), DEMO_HEIGHT)
+        q[1] = float(np.clip(q[1], -0.65, 0.65))
+        return q
+
+    def drawn(o: TaskObject) -> tuple[float, float, float, float]:
+        """(x, y, half width, half height) of ``o`` as ``robot_camera.scene_state`` draws it, normalised."""
+        base = _at(o.xy, 0.0)
+        lat = np.array([0.0, o.footprint if o.round else o.half[1], 0.0])
+        pts = camera.project(np.stack([base, base + lat, base - lat]))
+        u, v = pts[0, 0] / w, pts[0, 1] / h
+        half_px = 0.5 * float(np.linalg.norm(pts[1] - pts[2]))
+        return u, v, half_px / w, half_px * foreshortening(look, v) / h
+
+    keys: dict[str, list] = {}
+    end = start
+    for arm, sign in (("right", 1.0), ("left", -1.0)):
+        rest_uv = camera.project(rest[arm][None])[0] / np.array([w, h])
+        mine = [d for d in map(drawn, objects) if (d[0] >= 0.5) == (sign > 0)]
+        mine.sort(key=lambda d: float(np.hypot((d[0] - rest_uv[0]) * w, (d[1] - rest_uv[1]) * h)))
+        k = [(0.0, rest[arm])]
+        t = start + (0.1 * FPS if arm == "left" else 0.0)  # the clips' left hand sets off 0.1 s after the right
+        for u, v, half_w, half_h in mine[: c["per_arm"]]:
+            below, side, out = clear_sweep_points(u, v, half_w, half_h, sign)
+            for q, dur, hold in ((below, c["approach_s"], 0.0), (side, c["up_s"], c["settle_s"]),
+                                 (out, c["sweep_s"], c["after_s"])):
+                k.append((t, k[-1][1]))
+                t += dur * FPS
+                k.append((t, grip_at(q)))
+                t += hold * FPS
+        if len(k) > 1:
+            k.append((t, k[-1][1]))
+            t += c["return_s"] * FPS
+            k.append((t, rest[arm]))
+        keys[arm] = k
+        end = max(end, t)
+    return keys, end
 
 
 class TaskScene:

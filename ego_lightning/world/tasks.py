@@ -37,6 +37,30 @@ from .partner import PartnerWalk
 from .state import HandPose, PartnerState, SceneObject, SceneState, unit_px
 
 
+CLEAR_SWEEP = {"approach_s": 0.45, "up_s": 0.15, "settle_s": 0.1, "sweep_s": 0.65, "after_s": 0.075, "return_s": 0.525,
+               "below": 2.5, "gap": 1.3, "lift": 1.2, "side_du": 0.24, "per_arm": 2}
+"""How my hand clears an object in clear_table (world 2.6), as the robot's rod must: in to below its centre side
+(``below`` half heights under its centre, ``gap`` half widths clear of its rim), up beside it (``lift`` half heights
+above its centre), then a sweep straight out to ``side_du`` of the width from the image's centre; durations in
+seconds; at most ``per_arm`` objects per hand, the nearest first. ``ego_lightning.sim.scene``'s ``clips`` plan draws
+the same on the robot's image: on the episodes 1000-1019, Oracle + IK on time following it (``sim.clear_plan=clips
+sim.alpha=0.3 sim.lead=3``) clears 0.73 of the objects and all of them in 9 of 20. World 2.3's hand (to just below
+each object, then carried sideways to 0.125 / 0.875 of the width in 0.575 s) clears nothing that way: the rod passes
+below the objects, and on the robot's table the carry is over 1 m/s. Slower sweeps clear more (0.6 / 0.2 / 0.9 s:
+0.88, 14 of 20) but leave the partner's history less to tell (the world probe's ridge, partner alone, 0.914 of K=1,
+0.90 asked; 0.891 at these durations)."""
+
+
+def clear_sweep_points(x: float, y: float, half_w: float, half_h: float,
+                       sign: float) -> tuple[tuple[float, float], tuple[float, float], tuple[float, float]]:
+    """My palm's three stops (normalised image x, y) clearing an object drawn at ``(x, y)`` with footprint half axes
+    ``half_w, half_h`` to the ``sign`` side (+1: right): below its centre side, beside it, and out at the side."""
+    c = CLEAR_SWEEP
+    x_in = x - sign * half_w * (1.0 + c["gap"])
+    y_side = y - c["lift"] * half_h
+    return (x_in, y + c["below"] * half_h), (x_in, y_side), (0.5 + sign * c["side_du"], y_side)
+
+
 class _HandScript:
     """Keyframed palm position/spread of one of my hands plus the intervals in which it moves objects."""
 
@@ -159,6 +183,12 @@ class _InteractionClip:
         self.item_keys += [(t_put, [0.0, 0.0]),
                            (t_put + sec(0.5, 0.7), [dest[0] - lay.item[0], dest[1] - lay.item[1] - 0.03])]
 
+    def _drawn_half_axes(self, obj) -> tuple[float, float]:
+        """Half width and half height (normalised) of ``obj``'s drawn footprint ellipse where it stands."""
+        w, h = self.size
+        half = 0.5 * obj.size * depth_scale(self.look, obj.y) * unit_px(self.size)
+        return half / w, half * foreshortening(self.look, obj.y) / h
+
     def _push_grip(self, trivet, at: tuple[float, float], dest: tuple[float, float]) -> np.ndarray:
         """The palm's offset from the trivet's centre while it pushes (normalised x, y): on the rim, behind the trivet
         on the line from its destination through its centre, the fingers over it, so the hand pushes the trivet where
@@ -204,18 +234,18 @@ class _InteractionClip:
                 continue
             if name == "my_right":
                 self.wobble_keys += [(t, 1.0), (t + 6, 0.35)]
-            for i in mine[:2]:
+            for i in mine[: CLEAR_SWEEP["per_arm"]]:
                 o = self.objects[i]
-                grip = np.array([0.0, 0.03])
-                t = h.move(t, sec(0.45, 0.6), o.x + grip[0], o.y + grip[1], 0.25, "reach")
-                t += sec(0.05, 0.15)
+                half_w, half_h = self._drawn_half_axes(o)
+                below, side, out = clear_sweep_points(o.x, o.y, half_w, half_h, sign)
+                t = h.move(t, CLEAR_SWEEP["approach_s"] * self.fps, *below, 0.25, "reach")
+                t = h.move(t, CLEAR_SWEEP["up_s"] * self.fps, *side, 0.25, "reach")
+                t += CLEAR_SWEEP["settle_s"] * self.fps
                 t0 = t
-                gx = 0.5 + sign * 0.375  # out of the way, beside where it stood
-                gy = float(np.clip(o.y + 0.04, depth(0.2), 0.85))
-                t = h.move(t, sec(0.5, 0.65), gx + grip[0], gy + grip[1], 0.25, "carry")
-                self.carried[i].append((t0, t, name, -grip))
-                t += sec(0.05, 0.1)
-            end = h.move(t, sec(0.4, 0.65), h.rest[0], h.rest[1], h.rest_spread, "return")
+                t = h.move(t, CLEAR_SWEEP["sweep_s"] * self.fps, *out, 0.25, "carry")
+                self.carried[i].append((t0, t, name, np.array([o.x - side[0], o.y - side[1]])))
+                t += CLEAR_SWEEP["after_s"] * self.fps
+            end = h.move(t, CLEAR_SWEEP["return_s"] * self.fps, h.rest[0], h.rest[1], h.rest_spread, "return")
             if name == "my_right":
                 self.wobble_keys += [(t, 0.35), (end, 1.0)]
             ends.append(end)
