@@ -36,7 +36,6 @@ from .motion import Path
 from .partner import PartnerWalk
 from .state import HandPose, PartnerState, SceneObject, SceneState, unit_px
 
-
 CLEAR_SWEEP = {"approach_s": 0.45, "up_s": 0.15, "settle_s": 0.1, "sweep_s": 0.65, "after_s": 0.075, "return_s": 0.525,
                "below": 2.5, "gap": 1.3, "lift": 1.2, "side_du": 0.24, "per_arm": 2}
 """How my hand clears an object in clear_table (world 2.6), as the robot's rod must: in to below its centre side
