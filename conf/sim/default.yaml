@@ -15,7 +15,8 @@ frames: {push_trivet: 300, clear_table: 700}   # episode length (control steps a
 push_contact: line          # push_trivet's demonstrator: its rod meets the trivet on the line from the destination through
                             # its centre (line) | on its camera side whatever the way (below: world 2.2's hand; ego_lightning.sim.scene)
 clear_plan: sequential      # clear_table's demonstrator: sequential (one arm after the other, nearest object first) | together
-                            # (both arms at once, the plan of the labelled robot-camera frames; ego_lightning.sim.scene)
+                            # (both arms at once, the plan of the labelled robot-camera frames) | clips (the interaction
+                            # clips' sweep drawn on the robot's image: a perfect learner's path; ego_lightning.sim.scene)
 future_threshold: null      # perception ours|no_motion|ssd_future: score a my_* box needs (null: the checkpoint's own)
 demo_speed: 1.0             # the scripted demonstrator's pace (the oracle's path, the path error's reference): 1 is about
                             # half the interaction clips' pace; the labelled robot-camera frames always use 1
