@@ -86,8 +86,8 @@ def main(argv=None) -> int:
     ap.add_argument("--episodes", type=int, default=20)
     ap.add_argument("--seed", type=int, default=1000)
     ap.add_argument("--frames", type=int, default=DEFAULT_FRAMES["clear_table"], help="episode length (control steps)")
-    ap.add_argument("--plan", choices=sorted(scene_mod.CLEAR_PLANS), default=scene_mod.DEFAULT_CLEAR_PLAN,
-                    help="the plan to start from")
+    editable = sorted(p for p, entry in scene_mod.CLEAR_PLANS.items() if entry)  # not ``clips``: no entries to edit
+    ap.add_argument("--plan", choices=editable, default=scene_mod.DEFAULT_CLEAR_PLAN, help="the plan to start from")
     ap.add_argument("--far", type=float, default=None, help="the push's end beyond the side line (m)")
     ap.add_argument("--ahead", type=float, default=0.0, help="the push line ahead of the object's centre (m)")
     ap.add_argument("--retreat", choices=["side", "back"], default="side",
