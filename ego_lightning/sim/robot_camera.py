@@ -25,9 +25,8 @@ from dataclasses import replace
 import numpy as np
 
 from ego_lightning.classes import ARMS
-from ego_lightning.sim.baxter import TABLE
 from ego_lightning.sim.camera import CameraCalibration
-from ego_lightning.sim.scene import TaskScene
+from ego_lightning.sim.scene import TaskScene, drawn_span
 from ego_lightning.world import CameraState, HandPose, SceneObject, SceneState, annotate_state, render_state, unit_px
 from ego_lightning.world.episode import MY_ARM_ORIGIN, arm_angle
 from ego_lightning.world.geometry import depth_scale
@@ -58,11 +57,9 @@ def scene_state(scene: TaskScene, t: int, size: tuple[int, int]) -> SceneState:
     objects = []
     for o in lay.objects:
         pos, yaw = scene.object_pose(o)
-        base = np.array([pos[0], pos[1], TABLE.top_z])
-        lat = np.array([0.0, o.footprint if o.round else o.half[1], 0.0])
-        pts = cam.project(np.stack([base, base + lat, base - lat]))
-        x, y = pts[0, 0] / cam.width, pts[0, 1] / cam.height
-        width_px = float(np.linalg.norm(pts[1] - pts[2])) * size[0] / cam.width
+        centre, span_px = drawn_span(cam, o, pos[:2])
+        x, y = centre[0] / cam.width, centre[1] / cam.height
+        width_px = span_px * size[0] / cam.width
         size_units = width_px / unit_px(size) / depth_scale(look, y)
         objects.append(SceneObject(kind=o.kind, x=float(x), y=float(y), size=float(size_units), angle=-float(yaw),
                                    rgb=tuple(int(v) for v in o.rgb),

@@ -173,6 +173,16 @@ def _at(xy, h: float) -> np.ndarray:
     return np.array([xy[0], xy[1], TABLE.top_z + h])
 
 
+def drawn_span(camera: CameraCalibration, o: TaskObject, xy) -> tuple[np.ndarray, float]:
+    """Where the robot camera draws ``o`` standing at table position ``xy`` (m): its base centre's image point (2,)
+    and its width across the image (px of ``camera``'s plane), the footprint's span along the table's y axis (the
+    rule of :func:`ego_lightning.sim.robot_camera.scene_state`, which the ``clips`` clearing plan follows too)."""
+    base = _at(xy, 0.0)
+    lat = np.array([0.0, o.footprint if o.round else o.half[1], 0.0])
+    pts = camera.project(np.stack([base, base + lat, base - lat]))
+    return pts[0], float(np.linalg.norm(pts[1] - pts[2]))
+
+
 def _segments(keys: list, points: list[np.ndarray], t: float, rng, speed, pause) -> float:
     """Append moves through ``points`` to ``keys`` from frame ``t`` at ``speed`` (m/s); returns the end frame."""
     for q in points:
@@ -335,13 +345,10 @@ def _clip_clearing(objects: list[TaskObject], camera: CameraCalibration, clip, s
         return q
 
     def drawn(o: TaskObject) -> tuple[float, float, float, float]:
-        """(x, y, half width, half height) of ``o`` as ``robot_camera.scene_state`` draws it, normalised."""
-        base = _at(o.xy, 0.0)
-        lat = np.array([0.0, o.footprint if o.round else o.half[1], 0.0])
-        pts = camera.project(np.stack([base, base + lat, base - lat]))
-        u, v = pts[0, 0] / w, pts[0, 1] / h
-        half_px = 0.5 * float(np.linalg.norm(pts[1] - pts[2]))
-        return u, v, half_px / w, half_px * foreshortening(look, v) / h
+        """(x, y, half width, half height) of ``o`` as the robot camera draws it (:func:`drawn_span`), normalised."""
+        centre, width_px = drawn_span(camera, o, o.xy)
+        u, v = centre[0] / w, centre[1] / h
+        return u, v, 0.5 * width_px / w, 0.5 * width_px * foreshortening(look, v) / h
 
     keys: dict[str, list] = {}
     end = start
