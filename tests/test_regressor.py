@@ -171,6 +171,17 @@ def test_window_and_target_alignment(tmp_path, k, delta):
     assert ds[0]["frame"] == k - 1 and ds[len(ds) - 1]["target_frame"] == 59
 
 
+def test_a_k_sweep_with_one_first_frame_is_scored_on_the_same_targets(tmp_path):
+    """K=1 would otherwise be scored on each clip's first K-1 frames too, which K=10 cannot see: unpaired."""
+    cache = _fake_cache(tmp_path, {"a": 60, "b": 75})
+    targets = {k: [(w[0], w[2]) for w in FeatureWindows(cache, ["a", "b"], k, 30, first_frame=9).windows]
+               for k in (1, 5, 10)}
+    assert targets[1] == targets[5] == targets[10]
+    assert [(w[0], w[2]) for w in FeatureWindows(cache, ["a", "b"], 1, 30).windows] != targets[1]
+    assert FeatureWindows(cache, ["a"], 1, 30, first_frame=9)[0]["frame"] == 9
+    assert FeatureWindows(cache, ["a"], 10, 30, first_frame=3)[0]["frame"] == 9  # never before a full window
+
+
 def test_window_start_reading_counts_delta_from_the_first_frame(tmp_path):
     cache = _fake_cache(tmp_path, {"a": 50})
     it = FeatureWindows(cache, ["a"], 10, 30, delta_from="window_start")[0]

@@ -11,6 +11,8 @@ delta: 30
 delta_from: window_end
 train_stride: 1
 eval_stride: 1
+first_frame: 9               # the newest input of each clip's first window (at least K-1): 9 = the K sweep's largest K
+                             # less one, so K = 1, 5 and 10 (and the baselines) train and are scored on the same frames
 n_test: ${scale.regressor.test_clips}
 n_val: ${scale.regressor.val_clips}
 split_seed: ${data_seed}

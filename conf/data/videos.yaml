@@ -5,6 +5,8 @@ k: 10
 delta: 30
 delta_from: window_end      # the paper; window_start = the authors' Caffe code
 stride: 1
+first_frame: 9               # the newest input of each clip's first window (at least K-1): 9 = the K sweep's largest K
+                             # less one, so K = 1, 5 and 10 (and the baselines) train and are scored on the same frames
 image_size: ${scale.image_size}
 n_test: ${scale.regressor.test_clips}
 n_val: ${scale.regressor.val_clips}

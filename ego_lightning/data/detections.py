@@ -167,13 +167,13 @@ class DetectionWindows(Dataset):
     def __init__(self, logs: DetectionLogs, clip_ids: Sequence[str], k: int, delta: int, stride: int = 1,
                  delta_from: str = "window_end", tasks: Mapping[str, str] | None = None,
                  gt: Mapping[str, Mapping[int, list]] | None = None, method: DetectionLogs | None = None,
-                 split: str = ""):
+                 split: str = "", first_frame: int = 0):
         self.logs, self.method, self.gt, self.tasks = logs, method, gt, dict(tasks or {})
         self.k, self.delta = int(k), int(delta)
         self.windows: list[tuple[str, int, int]] = []
         skipped = []
         for c in clip_ids:
-            win = window_indices(logs.clips[c], self.k, self.delta, stride, delta_from)
+            win = window_indices(logs.clips[c], self.k, self.delta, stride, delta_from, first_frame)
             if not win:
                 skipped.append(c)
             self.windows += [(c, inputs[-1], target) for inputs, target in win]
@@ -233,8 +233,8 @@ class DetectionWindowDataModule(SyntheticOrRoot, L.LightningDataModule):
         method_logs_dir: optional logs whose boxes of t are the method's prediction of t+Δ (an SSD trained on
             future annotations); the pipeline builds them for the validation and test clips.
         features_dir: the feature cache the stage-1 logs are computed from (set by the pipeline).
-        root, k, delta, delta_from, train_stride, eval_stride, n_test, n_val, split_seed: as
-            :class:`ego_lightning.data.features.FeatureWindowDataModule`, so both see the same clip split.
+        root, k, delta, delta_from, train_stride, eval_stride, first_frame, n_test, n_val, split_seed: as
+            :class:`ego_lightning.data.features.FeatureWindowDataModule`, so both see the same clips and frames.
     """
 
     synthetic_kind = "videos"
@@ -250,6 +250,7 @@ class DetectionWindowDataModule(SyntheticOrRoot, L.LightningDataModule):
         delta_from: str = "window_end",
         train_stride: int = 1,
         eval_stride: int = 1,
+        first_frame: int = 0,
         n_test: int = 15,
         n_val: int = 4,
         split_seed: int = 0,
@@ -295,7 +296,7 @@ class DetectionWindowDataModule(SyntheticOrRoot, L.LightningDataModule):
             if m is not None and (missing := [c for c in ids if c not in m.clips]):
                 raise UserError(f"data.method_logs_dir={hp.method_logs_dir} lacks the {name} clips {missing[:5]}")
             self.datasets[name] = DetectionWindows(self.logs, ids, hp.k, hp.delta, stride, hp.delta_from, tasks,
-                                                   gt=gt, method=m, split=name)
+                                                   gt=gt, method=m, split=name, first_frame=hp.first_frame)
         log.info("detection windows (K=%d, Δ=%d): %s", hp.k, hp.delta,
                  ", ".join(f"{s} {len(d)} from {len(self.split[s])} clips" for s, d in self.datasets.items()))
 

@@ -206,13 +206,13 @@ class FeatureWindows(Dataset):
 
     def __init__(self, cache: FeatureCache, clip_ids: Sequence[str], k: int, delta: int, stride: int = 1,
                  delta_from: str = "window_end", gt: dict[str, dict[int, list]] | None = None,
-                 sizes: dict[str, tuple[int, int]] | None = None, split: str = ""):
+                 sizes: dict[str, tuple[int, int]] | None = None, split: str = "", first_frame: int = 0):
         self.cache, self.k, self.delta = cache, int(k), int(delta)
         self.gt, self.sizes = gt, sizes or {}
         self.windows: list[tuple[str, list[int], int]] = []
         self.skipped: list[str] = []
         for c in clip_ids:
-            win = window_indices(cache.clips[c], self.k, self.delta, stride, delta_from)
+            win = window_indices(cache.clips[c], self.k, self.delta, stride, delta_from, first_frame)
             if not win:
                 self.skipped.append(c)
             self.windows += [(c, inputs, target) for inputs, target in win]
@@ -266,6 +266,9 @@ class FeatureWindowDataModule(SyntheticOrRoot, L.LightningDataModule):
         root: the interaction-video folder (boxes, frame sizes); null = the synthetic clips (``synthetic``:
             ensure_synthetic kwargs).
         k, delta, delta_from: window and target (SPEC §1). train_stride / eval_stride: window steps.
+        first_frame: the newest input frame of each clip's first window, in every split (at least K-1): one value
+            for the runs of a K sweep gives them the same target frames, so K=1 is not scored on the clip's first
+            frames, which K=10 cannot see (``window_indices``).
         n_test, n_val, split_seed: the seeded clip split (``split_clips``).
         cache_dir: where the pipeline keeps feature caches. feature_dtype: ``float16`` | ``float32`` on disk.
 
@@ -283,6 +286,7 @@ class FeatureWindowDataModule(SyntheticOrRoot, L.LightningDataModule):
         delta_from: str = "window_end",
         train_stride: int = 1,
         eval_stride: int = 1,
+        first_frame: int = 0,
         n_test: int = 15,
         n_val: int = 4,
         split_seed: int = 0,
@@ -325,7 +329,7 @@ class FeatureWindowDataModule(SyntheticOrRoot, L.LightningDataModule):
         for name, ids in self.split.items():
             if name == "train":
                 self.datasets[name] = FeatureWindows(self.cache, ids, hp.k, hp.delta, hp.train_stride, hp.delta_from,
-                                                     split=name)
+                                                     split=name, first_frame=hp.first_frame)
             else:
                 gt = {c: (self.videos.boxes(c) or {}) for c in ids}
                 missing = [c for c in ids if self.videos.boxes(c) is None]
@@ -333,7 +337,7 @@ class FeatureWindowDataModule(SyntheticOrRoot, L.LightningDataModule):
                     log.warning("%s clips without boxes/<clip_id>.csv (not evaluated): %s", name, ", ".join(missing))
                 sizes = {c: native_size(self.videos.sources[c]) for c in ids}
                 self.datasets[name] = FeatureWindows(self.cache, ids, hp.k, hp.delta, hp.eval_stride, hp.delta_from,
-                                                     gt=gt, sizes=sizes, split=name)
+                                                     gt=gt, sizes=sizes, split=name, first_frame=hp.first_frame)
         log.info("feature windows (K=%d, Δ=%d): %s", hp.k, hp.delta,
                  ", ".join(f"{s} {len(d)} from {len(self.split[s])} clips" for s, d in self.datasets.items()))
 

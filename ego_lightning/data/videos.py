@@ -61,7 +61,7 @@ class FrameWindows(Dataset):
     """
 
     def __init__(self, videos: InteractionVideos, clip_ids: Sequence[str], k: int, delta: int, stride: int = 1,
-                 delta_from: str = "window_end"):
+                 delta_from: str = "window_end", first_frame: int = 0):
         self.videos = videos
         self.k, self.delta = k, delta
         ok, short = videos.usable(clip_ids, k, delta)
@@ -73,7 +73,8 @@ class FrameWindows(Dataset):
         self.skipped = short
         self.windows: list[tuple[str, list[int], int]] = []
         for c in ok:
-            for inputs, target in window_indices(videos.clips[c].num_frames, k, delta, stride, delta_from):
+            for inputs, target in window_indices(videos.clips[c].num_frames, k, delta, stride, delta_from,
+                                                 first_frame):
                 self.windows.append((c, inputs, target))
         self._readers: dict[str, ClipFrames] = {}
 
@@ -114,6 +115,7 @@ class InteractionVideoDataModule(SyntheticOrRoot, L.LightningDataModule):
         delta: int = 30,
         delta_from: str = "window_end",
         stride: int = 1,
+        first_frame: int = 0,
         image_size: Sequence[int] | None = (256, 144),
         n_test: int = 15,
         n_val: int = 4,
@@ -140,7 +142,8 @@ class InteractionVideoDataModule(SyntheticOrRoot, L.LightningDataModule):
         self.videos = InteractionVideos(root, hp.image_size, cache, hp.skip_bad)
         self.split = split_clips(list(self.videos.clips), hp.n_test, hp.n_val, hp.split_seed)
         self.datasets = {
-            s: FrameWindows(self.videos, ids, hp.k, hp.delta, hp.stride, hp.delta_from) for s, ids in self.split.items()
+            s: FrameWindows(self.videos, ids, hp.k, hp.delta, hp.stride, hp.delta_from, hp.first_frame)
+            for s, ids in self.split.items()
         }
 
     def _loader(self, split: str, shuffle: bool) -> DataLoader:

@@ -379,21 +379,27 @@ class ClipFrames:
 
 # ----------------------------------------------------------------------------------------------------- windows
 def window_indices(
-    num_frames: int, k: int, delta: int, stride: int = 1, delta_from: str = "window_end"
+    num_frames: int, k: int, delta: int, stride: int = 1, delta_from: str = "window_end", first_frame: int = 0
 ) -> list[tuple[list[int], int]]:
     """All (input frames oldest first, target frame) pairs of a clip.
 
     ``delta_from="window_end"`` (the paper, default): inputs t-K+1 ... t, target t+Δ.
     ``delta_from="window_start"`` (the authors' Caffe code): inputs s ... s+K-1, target s+Δ.
-    An empty list when the clip is too short.
+    ``first_frame``: the newest input of the first window is at least this frame (and at least K-1, where the first
+    full window ends), so runs of different K given the same ``first_frame`` >= K-1 have the same windows' targets:
+    their scores are paired. An empty list when the clip is too short.
     """
     if k < 1 or delta < 0:
         raise ValueError(f"K must be >= 1 and delta >= 0 (got K={k}, delta={delta})")
+    if first_frame < 0:
+        raise ValueError(f"first_frame must be >= 0, got {first_frame}")
     if delta_from == "window_end":
-        return [(list(range(t - k + 1, t + 1)), t + delta) for t in range(k - 1, num_frames - delta, stride)]
+        return [(list(range(t - k + 1, t + 1)), t + delta)
+                for t in range(max(k - 1, first_frame), num_frames - delta, stride)]
     if delta_from == "window_start":
         last = max(k - 1, delta)
-        return [(list(range(s, s + k)), s + delta) for s in range(0, num_frames - last, stride)]
+        return [(list(range(s, s + k)), s + delta)
+                for s in range(max(0, first_frame - k + 1), num_frames - last, stride)]
     raise ValueError(f"delta_from must be 'window_end' or 'window_start', got {delta_from!r}")
 
 
