@@ -8,6 +8,10 @@ box at or above the run's own threshold, so any threshold at or above every run'
 one is refused.
 
     python scripts/fixed_threshold_study.py outputs/tables_400_5 0.5 0.65
+    python scripts/fixed_threshold_study.py outputs/tables_w26 0.65 --first-frame 9
+
+``--first-frame N`` scores only the windows whose newest frame is N or later: runs whose K had their own windows
+(before ``data.first_frame``) re-scored on the target frames that K=10 can see.
 
 reads ``tables.json`` of a ``python -m ego_lightning.tables`` output folder and prints, per threshold, F / dist all /
 dist right per seed and K, the no-motion reference at the same threshold, and K=10 − K=1 paired by seed.
@@ -34,8 +38,9 @@ def _videos_of(res: dict) -> Path:
     return Path(json.loads((cache / "FEATURES.json").read_text())["data_root"])
 
 
-def score_run(results_path: Path, thresholds: list[float]) -> dict:
-    """``{(key, threshold): {metric: mean}}`` for key in method / no_motion."""
+def score_run(results_path: Path, thresholds: list[float], first_frame: int = 0) -> dict:
+    """``{(key, threshold): {metric: mean}}`` for key in method / no_motion, on the windows whose newest frame is
+    ``first_frame`` or later."""
     res = json.loads(results_path.read_text())
     own = {"method": res["extra"]["score_threshold"], "no_motion": res["extra"]["no_motion_score_threshold"]}
     low = [t for t in thresholds if t < own["method"] - 1e-6]
@@ -50,7 +55,8 @@ def score_run(results_path: Path, thresholds: list[float]) -> dict:
             boxes[clip] = videos.boxes(clip)
         return boxes[clip].get(frame, [])
 
-    lines = read_predictions(results_path.parent / "predictions" / "test.jsonl")
+    lines = [line for line in read_predictions(results_path.parent / "predictions" / "test.jsonl")
+             if int(line["frame"]) >= first_frame]
     out = {}
     for key in ("method", "no_motion"):
         recs = records_from_lines(lines, gt, key)
@@ -66,6 +72,7 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("tables_dir", type=Path, help="a `python -m ego_lightning.tables` output folder (its tables.json)")
     p.add_argument("thresholds", type=float, nargs="+")
+    p.add_argument("--first-frame", type=int, default=0, help="score only windows whose newest frame is this or later")
     a = p.parse_args(argv)
     rows = json.loads((a.tables_dir / "tables.json").read_text())["rows"]
     scores: dict[tuple[int, int], dict] = {}
@@ -73,7 +80,7 @@ def main(argv: list[str] | None = None) -> int:
         if name not in rows:
             continue
         for seed, path in zip(rows[name]["seeds"], rows[name]["runs"], strict=True):
-            scores[(k, seed)] = score_run(Path(path), a.thresholds)
+            scores[(k, seed)] = score_run(Path(path), a.thresholds, a.first_frame)
     ks = sorted({k for k, _ in scores})
     seeds = sorted({s for k, s in scores if k == ks[-1]} & {s for k, s in scores if k == ks[0]})
     fmt = lambda d: " / ".join(f"{d[m]:.2f}" for m in KEYS)  # noqa: E731
