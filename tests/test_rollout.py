@@ -698,6 +698,24 @@ def test_each_learned_control_gets_its_form_and_a_bad_one_is_refused():
         EpisodeSettings(control_form={"ours": "sideways"})
 
 
+def test_a_kinematic_query_of_a_pose_leaves_the_simulated_arm_as_it_was(robot):
+    """`sim.control_form=commanded` asks where a commanded pose puts the gripper in the middle of an episode: the
+    arm's joint positions and velocities must come back as they were, or the query would move the robot."""
+    import pybullet as p
+
+    ids = robot._arm_ids["right"]
+    for k, idx in enumerate(ids):
+        p.resetJointState(robot.body, idx, 0.1 * k, targetVelocity=0.05 * (k + 1), physicsClientId=robot.client)
+    before = p.getJointStates(robot.body, ids, physicsClientId=robot.client)
+    q = np.array([0.6, -0.8, 0.1, 1.5, -0.1, 0.85, 0.0])
+    tip = robot.gripper_position_at("right", q)
+    after = p.getJointStates(robot.body, ids, physicsClientId=robot.client)
+    assert np.allclose([s[0] for s in after], [s[0] for s in before])
+    assert np.allclose([s[1] for s in after], [s[1] for s in before])
+    assert np.allclose(tip, robot.forward_kinematics("right", q[None])[0])
+    assert not np.allclose(tip, robot.forward_kinematics("right", np.array([[0.1 * k for k in range(7)]]))[0])
+
+
 def test_callback_scores_the_no_motion_row_with_its_perception_checkpoint(tiny_pipeline, tmp_path):
     """table4's "No-motion perception + Our control" row runs the regressor checkpoint's hand network (it used to
     say "not yet": the callback handed a predictor to perception `ours` only)."""

@@ -8,6 +8,7 @@ alpha: 0.1                  # low-pass of the commanded future pose per 30 Hz st
 servo_gain: 0.0             # control ours|base: image-space integral correction (ego_lightning.sim.policies; 0: off)
 # how ours|base turn m's output into the command: differential Z_t + m(Ŷ) - m(Y_t) (cancels m's bias at the current
 # pose, which ours, fed its own pose back, turns into a drift) | direct m(Ŷ) (the paper); each the form it does best with
+# (commanded: the difference around m's previous command, through forward kinematics: an option; ego_lightning.sim.policies)
 control_form: {ours: differential, base: direct}
 perception_every: 1         # run the perception every n control steps (the paper: ~10 Hz, i.e. 3)
 ik_plane_height: ${oc.select:model.ik_plane_height,0.06}   # control ik: metres above the table top of the 2-D target

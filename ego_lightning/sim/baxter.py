@@ -327,6 +327,18 @@ class Baxter:
         rot = np.array(p.getMatrixFromQuaternion(state[5]), dtype=np.float64).reshape(3, 3)
         return np.array(state[4], dtype=np.float64), rot
 
+    def gripper_position_at(self, arm: str, q: np.ndarray) -> np.ndarray:
+        """(3,) gripper position (m) of ``arm`` at the joint angles ``q`` (7,), leaving the simulation as it was: the
+        arm's joint positions and velocities are put back after the kinematic query (motor targets are untouched)."""
+        self._check_arm(arm)
+        ids, body, c = self._arm_ids[arm], self.body, self.client
+        saved = p.getJointStates(body, ids, physicsClientId=c)
+        try:
+            return self.forward_kinematics(arm, np.asarray(q, dtype=np.float64)[None])[0]
+        finally:
+            for idx, state in zip(ids, saved):
+                p.resetJointState(body, idx, state[0], targetVelocity=state[1], physicsClientId=c)
+
     def forward_kinematics(self, arm: str, q: np.ndarray) -> np.ndarray:
         """(T, 7) joint trajectories (JOINTS order, radians) -> (T, 3) gripper positions, metres.
 

@@ -43,8 +43,8 @@ class EpisodeSettings:
     ``image_size``: robot-camera frames (W, H); ``delta``: Δ, frames ahead of the predicted location; ``alpha``:
     low-pass of the commanded pose per step (:mod:`ego_lightning.sim.episode`); ``servo_gain``: control
     ``ours``/``base`` image-space integral correction (:class:`~ego_lightning.sim.policies.NetworkControl`; 0:
-    off); ``control_form``: {``ours``|``base``: ``differential`` or ``direct``}, how each learned control's output
-    becomes the command (:class:`~ego_lightning.sim.policies.NetworkControl`; one word sets both);
+    off); ``control_form``: {``ours``|``base``: ``differential``, ``direct`` or ``commanded``}, how each learned
+    control's output becomes the command (:class:`~ego_lightning.sim.policies.NetworkControl`; one word sets both);
     ``perception_every``: run the perception every n control steps; ``ik_plane_height``: control ``ik``'s
     plane above the table (m); ``frames``: episode length (control steps at 30 Hz) per task; ``box_offset_px``:
     perception ``ours``/``no_motion``, {arm: (x, y)} the drawn gripper's box centre minus its palm (1280x720 px),

@@ -194,9 +194,13 @@ class NetworkControl:
     oracle target that does not move); the difference keeps m's direction and size of motion and cancels its
     bias at the current pose. For ``base`` (no Z_t input) it is ``Z_t + m(Ŷ) - m(Y_t)``; base, whose output does
     not depend on the pose it is in, has no such drift and does best ``direct`` (the episode settings' default,
-    :data:`ego_lightning.sim.evaluate.CONTROL_FORMS`).
+    :data:`ego_lightning.sim.evaluate.CONTROL_FORMS`). ``commanded`` (an option) takes the same difference around
+    m's own previous command instead of the measured pose, ``C_t = C_{t-1} + m(C_{t-1}, P(C_{t-1}), Ŷ) -
+    m(C_{t-1}, P(C_{t-1}), P(C_{t-1}))`` with P the command's gripper projected through forward kinematics and the
+    camera calibration (what the robot knows of itself; ``C`` starts at the pose of the first call after
+    :meth:`reset`): an arm that lags its command does not pull the next command back to where it has got to.
     """
-    FORMS = ("direct", "differential")
+    FORMS = ("direct", "differential", "commanded")
 
     def __init__(self, policy, variant: str, servo_gain: float = 0.0, servo_limit: float = 150.0, delta: int = 30,
                  form: str = "differential"):
@@ -214,6 +218,8 @@ class NetworkControl:
         self.reset(None)
 
     def reset(self, scene) -> None:
+        self.scene = scene
+        self._command: dict[str, np.ndarray] = {}
         self._past: dict[str, dict[int, np.ndarray]] = {a: {} for a in ARMS}
         self._integral = {a: np.zeros(2) for a in ARMS}
         self._calls = 0
@@ -236,6 +242,12 @@ class NetworkControl:
                                               self.servo_limit)
             past[int(t)] = np.asarray(y_future, dtype=np.float64).copy()
             y_future = y_future + self._integral[arm]
+        if self.form == "commanded":
+            if self.scene is None:
+                raise UserError("sim.control_form=commanded needs the episode's scene (reset(scene) first)")
+            z_t = self._command.get(arm, np.asarray(z_t, dtype=np.float64))
+            tip = self.scene.robot.gripper_position_at(arm, z_t)
+            y_t = self.scene.camera.project(tip[None])[0]
         z, y, yf = f(z_t), f(y_t * self.scale), f(y_future * self.scale)
         with torch.inference_mode():
             if self.form == "direct":
@@ -243,7 +255,10 @@ class NetworkControl:
             # one batch of two: the target asked for, and "stay where you are"
             out = self.policy.predict_joints(self.variant, arm, z.expand(2, -1), y.expand(2, -1), torch.cat([yf, y]))
         out = out.cpu().numpy().astype(np.float64)
-        return np.asarray(z_t, dtype=np.float64) + out[0] - out[1]
+        command = np.asarray(z_t, dtype=np.float64) + out[0] - out[1]
+        if self.form == "commanded":
+            self._command[arm] = self.scene.robot.clip(arm, command)
+        return command
 
 
 class IKControl:
