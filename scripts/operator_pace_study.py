@@ -7,8 +7,9 @@ trained on faster moves follow such a path better (README, "Can m follow the cli
     python scripts/operator_pace_study.py OUT --move-s 0.5 1.2 --velocity-fraction 0.5
     python -m ego_lightning.train +experiment=manipulation data.root=OUT
 
-writes ``OUT/camera.json`` and ``OUT/logs/log_000.csv`` ... (as many logs as the default scale, with its frames and
-image size, from the default scale's log seeds).
+writes ``OUT/camera.json`` and ``OUT/logs/log_000.csv`` ... through the synthetic data's own writer
+(:func:`ego_lightning.data.synthetic.write_robot_logs`, data seed 0), the default scale's log count, frames and image
+size unless given.
 """
 
 from __future__ import annotations
@@ -16,13 +17,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-import numpy as np
-from tqdm import tqdm
-
-from ego_lightning.data.formats import robot_logs as rl
-from ego_lightning.sim.baxter import Baxter
-from ego_lightning.sim.camera import baxter_head_camera
-from ego_lightning.sim.operator import OperatorParams, generate_operator_log
+from ego_lightning.data.synthetic import write_robot_logs
+from ego_lightning.sim.operator import OperatorParams
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -34,18 +30,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--frames", type=int, default=600)
     p.add_argument("--size", type=int, nargs=2, default=(256, 144))
     a = p.parse_args(argv)
-    params = OperatorParams(move_s=tuple(a.move_s), velocity_fraction=a.velocity_fraction)
-    camera = baxter_head_camera(*a.size)
     (a.out / "logs").mkdir(parents=True, exist_ok=True)
-    camera.to_json(a.out / "camera.json")
-    rng = np.random.default_rng([0, 3])  # the default data seed's log seeds (ego_lightning.data.synthetic)
-    robot = Baxter(table=False)
-    try:
-        for i in tqdm(range(a.logs), desc="robot logs"):
-            cols = generate_operator_log(int(rng.integers(2**31)), a.frames, 30, camera, robot, params=params)
-            rl.write_log(a.out / "logs" / f"log_{i:03d}.csv", cols)
-    finally:
-        robot.close()
+    scale = {"image_size": list(a.size), "robot_logs": {"logs": a.logs, "log_frames": a.frames}}
+    write_robot_logs(a.out, scale, 0,
+                     params=OperatorParams(move_s=tuple(a.move_s), velocity_fraction=a.velocity_fraction))
     print(f"wrote {a.logs} logs to {a.out}")
     return 0
 

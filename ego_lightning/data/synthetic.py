@@ -197,12 +197,13 @@ def write_videos(out: Path, scale: dict, seed: int, clip_format: str = "mp4") ->
     vd.write_index(out, clips)
 
 
-def write_robot_logs(out: Path, scale: dict, seed: int) -> None:
+def write_robot_logs(out: Path, scale: dict, seed: int, params=None) -> None:
     """``scale.robot_logs.logs`` operator-motion logs of the Baxter URDF in PyBullet, and the head camera's
-    ``camera.json``."""
+    ``camera.json``. ``params``: an :class:`ego_lightning.sim.operator.OperatorParams` other than the default (for
+    studies such as ``scripts/operator_pace_study.py``; the data kinds' cache always uses the default)."""
     from ego_lightning.sim.baxter import Baxter
     from ego_lightning.sim.camera import baxter_head_camera
-    from ego_lightning.sim.operator import generate_operator_log
+    from ego_lightning.sim.operator import OperatorParams, generate_operator_log
 
     w, h = scale["image_size"]
     camera = baxter_head_camera(int(w), int(h))
@@ -212,7 +213,8 @@ def write_robot_logs(out: Path, scale: dict, seed: int) -> None:
     try:
         n_frames = int(scale["robot_logs"]["log_frames"])
         for i in tqdm(range(int(scale["robot_logs"]["logs"])), desc="robot logs", leave=False):
-            cols = generate_operator_log(int(rng.integers(2**31)), n_frames, 30, camera, robot)
+            cols = generate_operator_log(int(rng.integers(2**31)), n_frames, 30, camera, robot,
+                                         params=params or OperatorParams())
             rl.write_log(out / "logs" / f"log_{i:03d}.csv", cols)
     finally:
         robot.close()
