@@ -55,6 +55,16 @@ def test_too_short_clip_gives_no_window():
     assert vf.window_indices(39, 10, 30) == [] and len(vf.window_indices(40, 10, 30)) == 1
 
 
+@pytest.mark.parametrize("k,delta,delta_from,first", [(10, 30, "window_end", 0), (1, 30, "window_end", 9),
+                                                      (10, 30, "window_end", 20), (10, 30, "window_start", 0),
+                                                      (5, 3, "window_start", 9)])
+def test_frames_needed_is_the_shortest_clip_with_a_window(k, delta, delta_from, first):
+    """The count the "too short" messages name: one frame fewer gives no window."""
+    need = vf.frames_needed(k, delta, delta_from, first)
+    assert len(vf.window_indices(need, k, delta, delta_from=delta_from, first_frame=first)) == 1
+    assert vf.window_indices(need - 1, k, delta, delta_from=delta_from, first_frame=first) == []
+
+
 def test_windows_decode_the_right_frames(tmp_path, caplog):
     root = make_folder(tmp_path)
     videos = vf.InteractionVideos(root, image_size=(32, 24), cache_dir=tmp_path / "cache")
@@ -78,7 +88,7 @@ def test_windows_decode_the_right_frames(tmp_path, caplog):
 
 def test_no_usable_clip_is_an_error(tmp_path):
     root = make_folder(tmp_path, clips=(("short", 20, "mp4"),))
-    with pytest.raises(ValueError, match="no clip .* long enough"):
+    with pytest.raises(ValueError, match="no clip .* has the 40 frames a window needs"):
         vd.FrameWindows(vf.InteractionVideos(root), ["short"], k=10, delta=30)
 
 

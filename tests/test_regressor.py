@@ -197,7 +197,7 @@ def test_short_clips_are_skipped_with_a_count(tmp_path, caplog):
     assert {w[0] for w in ds.windows} == {"long"}
     from ego_lightning.utils.errors import UserError
 
-    with pytest.raises(UserError, match="data.k=10: no val clip is long enough.*the longest has 20 frames"):
+    with pytest.raises(UserError, match="data.k=10: no val clip has the 40 frames a window needs.*the longest has 20"):
         FeatureWindows(cache, ["short1"], 10, 30, split="val")
 
 

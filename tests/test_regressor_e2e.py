@@ -112,7 +112,7 @@ def test_k_larger_than_every_clip_is_a_clear_error(tiny_pipeline, tmp_path):
     command line's own error contract is run in tests/test_stages.py and test_train.py)."""
     r = run_main("train", ["+experiment=k10", *TINY, "data.k=500", "logger=csv", f"hydra.run.dir={tmp_path / 'k500'}"],
                  tiny_pipeline.root, expect_rc=2)
-    assert "data.k=500" in r.stderr and "long enough" in r.stderr and "Traceback" not in r.stderr
+    assert "data.k=500" in r.stderr and "frames a window needs" in r.stderr and "Traceback" not in r.stderr
 
 
 def test_a_weight_average_and_a_future_head_are_what_the_checkpoint_tests_and_eval_read(tiny_pipeline, tmp_path):

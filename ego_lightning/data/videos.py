@@ -24,6 +24,7 @@ from ego_lightning.data.formats.videos import (
     ClipInfo,
     InteractionVideos,
     clip_source,
+    frames_needed,
     read_boxes,
     read_index,
     split_clips,
@@ -44,6 +45,7 @@ __all__ = [
     "InteractionVideoDataModule",
     "InteractionVideos",
     "clip_source",
+    "frames_needed",
     "read_boxes",
     "read_index",
     "split_clips",
@@ -64,12 +66,14 @@ class FrameWindows(Dataset):
                  delta_from: str = "window_end", first_frame: int = 0):
         self.videos = videos
         self.k, self.delta = k, delta
-        ok, short = videos.usable(clip_ids, k, delta)
+        ok, short = videos.usable(clip_ids, k, delta, delta_from, first_frame)
+        need = frames_needed(k, delta, delta_from, first_frame)
         if short:
-            log.warning("skipped %d of %d clips shorter than K+Δ = %d frames: %s", len(short), len(clip_ids), k + delta,
-                        ", ".join(short))
+            log.warning("skipped %d of %d clips shorter than the %d frames a window needs: %s", len(short),
+                        len(clip_ids), need, ", ".join(short))
         if not ok:
-            raise ValueError(f"no clip of {videos.root} is long enough for K={k} + Δ={delta} frames")
+            raise ValueError(f"no clip of {videos.root} has the {need} frames a window needs (K={k}, Δ={delta}, "
+                             f"first frame {first_frame})")
         self.skipped = short
         self.windows: list[tuple[str, list[int], int]] = []
         for c in ok:

@@ -403,6 +403,13 @@ def window_indices(
     raise ValueError(f"delta_from must be 'window_end' or 'window_start', got {delta_from!r}")
 
 
+def frames_needed(k: int, delta: int, delta_from: str = "window_end", first_frame: int = 0) -> int:
+    """The fewest frames a clip needs for one window of :func:`window_indices` with these arguments."""
+    if delta_from == "window_start":
+        return max(0, first_frame - k + 1) + max(k - 1, delta) + 1
+    return max(k - 1, first_frame) + delta + 1
+
+
 def split_clips(clip_ids: Sequence[str], n_test: int, n_val: int, seed: int) -> dict[str, list[str]]:
     """Seeded split of clips: ``n_test`` test clips, then ``n_val`` validation clips drawn from the rest (SPEC §2.2)."""
     ids = sorted(clip_ids)
@@ -442,8 +449,11 @@ class InteractionVideos:
         p = self.root / "boxes" / f"{clip_id}.csv"
         return read_boxes(p) if p.is_file() else None
 
-    def usable(self, clip_ids: Sequence[str], k: int, delta: int) -> tuple[list[str], list[str]]:
-        """(clips long enough for K+Δ, clips too short) — short clips are skipped, not errors (SPEC)."""
-        ok = [c for c in clip_ids if self.clips[c].num_frames >= k + delta]
-        short = [c for c in clip_ids if self.clips[c].num_frames < k + delta]
+    def usable(self, clip_ids: Sequence[str], k: int, delta: int, delta_from: str = "window_end",
+               first_frame: int = 0) -> tuple[list[str], list[str]]:
+        """(clips with a window, clips too short: under :func:`frames_needed`) — short clips are skipped, not errors
+        (SPEC)."""
+        need = frames_needed(k, delta, delta_from, first_frame)
+        ok = [c for c in clip_ids if self.clips[c].num_frames >= need]
+        short = [c for c in clip_ids if self.clips[c].num_frames < need]
         return ok, short
