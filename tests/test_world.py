@@ -24,7 +24,7 @@ from ego_lightning.world import (
     render_state,
 )
 from ego_lightning.world import render as render_mod
-from ego_lightning.world.tasks import CLEAR_SWEEP, MY_PACE, MyPace, _InteractionClip, rng_for
+from ego_lightning.world.tasks import CLEAR_SWEEP
 
 SIZE = (256, 144)
 
@@ -263,8 +263,8 @@ def test_my_hands_wait_while_the_partner_stops_short_or_turns_away():
 
 def test_push_trivet_moves_trivet_to_partner_and_clear_table_clears_centre():
     for seed in range(3):
-        ep = make_interaction_clip(seed, "push_trivet", 210, SIZE, arrives=True)  # room for a late push (2.7)
-        first, last = ep.annotation(0).context, ep.annotation(209).context
+        ep = make_interaction_clip(seed, "push_trivet", 150, SIZE, arrives=True)
+        first, last = ep.annotation(0).context, ep.annotation(149).context
         tri0 = next(o for o in first["objects"] if o["kind"] == "trivet")
         tri1 = next(o for o in last["objects"] if o["kind"] == "trivet")
         partner = last["partner"]
@@ -326,41 +326,6 @@ def test_my_hand_sweeps_each_object_out_from_its_centre_side():
                 finished += 1
                 assert abs(xy[-1, 0] - 0.5) > CLEAR_SWEEP["side_du"], (seed, i)
     assert swept >= 10 and finished >= 6, (swept, finished)
-
-
-def test_my_hand_is_sometimes_late_or_stops_short_and_catches_up_with_its_schedule():
-    """World 2.7 (``MY_PACE``): in some clips my hands set off late, in some my right hand stops part of the way through
-    its first reach and then goes on, quicker, to be where the clip on schedule (``pace_noise=False``, the robot's
-    episodes) has it by the end of that reach; from there the paths are the same, and every other draw of the clip
-    (objects, partner, looks) is the same."""
-    late = paused = 0
-    for seed in range(24):
-        task = TASKS[seed % 2]
-        a, b = (make_interaction_clip(seed, task, 240, SIZE, arrives=True, pace_noise=p) for p in (True, False))
-        ca, cb = (_InteractionClip(seed, task, 240, SIZE, 30, arrives=True, pace_noise=p) for p in (True, False))
-        pace, drawn = ca.pace, MyPace.draw(rng_for(seed, "pace", task), 30)
-        assert pace.late <= drawn.late and pace.pause == drawn.pause and cb.pace == MyPace()
-        assert a.info["cue_frame"] == b.info["cue_frame"] and a.info["partner_x"] == b.info["partner_x"]
-        assert abs(a.info["reach_frame"] - (b.info["reach_frame"] + pace.late)) <= 1, seed
-        sa, sb = a.state(0), b.state(0)
-        assert sa.objects == sb.objects and sa.partner == sb.partner and sa.look == sb.look
-        late += pace.late > 0
-        if pace.pause_at is not None:
-            paused += 1
-            reach = a.info["reach_frame"]
-            xy = np.array([[a.state(t).hands["my_right"].x, a.state(t).hands["my_right"].y]
-                           for t in range(reach, reach + 60)])
-            still = np.linalg.norm(np.diff(xy, axis=0), axis=1) < 1e-3  # the palm keeps a slight tremor
-            run = max((len(list(g)) for k, g in itertools.groupby(still) if k), default=0)
-            assert run >= pace.pause - 2, (seed, run, pace.pause)  # it stops ...
-            first_stop = int(np.argmax(still[3:])) + 3
-            assert np.linalg.norm(xy[:first_stop] - xy[0], axis=1).max() > 0.02, seed  # ... part of the way
-        # and catches up: from 0.65 s after setting off on schedule the path is the one on schedule
-        t_b = cb.reach + 20 + np.arange(80)
-        on_a = [ca.paths["my_right"](t)[:2] for t in t_b]
-        assert np.abs(np.array(on_a) - [cb.paths["my_right"](t)[:2] for t in t_b]).max() < 1e-6, seed
-    assert 6 <= late <= 18 and 4 <= paused <= 16, (late, paused)  # about MY_PACE's shares
-    assert MY_PACE["late_p"] == 0.5 and MY_PACE["pause_p"] == 0.4
 
 
 def test_every_class_appears_in_egohands_video():

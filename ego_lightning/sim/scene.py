@@ -210,12 +210,10 @@ def _squeeze(keys: list, start: float, f: float) -> list:
 def script_clip(task: str, seed: int, num_frames: int, image_size: tuple[int, int] = (256, 144)):
     """The interaction clip that scripts the partner of a ``num_frames``-frame episode: at most a training clip's
     length (:data:`EPISODE_CLIP_FRAMES`), so its cue comes when it would in training (the cue timing scales with the
-    clip's length); after the clip the partner stays where it ended. My hands keep their schedule in it
-    (``pace_noise=False``): the demonstrator starts at its reach frame."""
+    clip's length); after the clip the partner stays where it ended."""
     from ego_lightning.world import make_interaction_clip
 
-    return make_interaction_clip(int(seed), task, min(int(num_frames), EPISODE_CLIP_FRAMES), image_size, arrives=True,
-                                 pace_noise=False)
+    return make_interaction_clip(int(seed), task, min(int(num_frames), EPISODE_CLIP_FRAMES), image_size, arrives=True)
 
 
 def sample_layout(task: str, seed: int, num_frames: int, camera: CameraCalibration,

@@ -27,7 +27,7 @@ EGOHANDS_VERSION: str = "world-1"
 """Bump whenever the EgoHands-like videos' bytes change (pictures or labels; :func:`make_egohands_video`, or the
 renderer it shares): it keys the cached EgoHands-like set, and so the hand networks trained on it."""
 
-CLIPS_VERSION: str = "world-2.7"
+CLIPS_VERSION: str = "world-2.6"
 """Version 2 (SPEC §3): the partner's walk varies (direct, hesitant, turning back, passing by) and heads for where
 they will stand; my hands go when a coming partner passes the go point, and keep one pace in seconds. 2.1:
 stops and turns come before the go point (no reach given up half way, no waiting with a
@@ -45,10 +45,7 @@ reverted, as neither helped the robot (README, "The run-up" and "Clearing from t
 exist, so the next version after them is 2.6. 2.6: in clear_table my hand sweeps each object out from its centre side
 as the robot's rod must, to 0.24 of the width from the centre, the robot's scale (``tasks.CLEAR_SWEEP``): 2.3's hand
 went to just below an object and carried it sideways to 0.125 / 0.875 of the width, which the robot's rod, led along
-that path, cannot do (``sim.clear_plan=clips``: 0 of 20 episodes cleared). 2.7: my hand keeps off its schedule in
-some clips (``tasks.MY_PACE``): it sets off late, or stops part of the way through its first reach and goes on, so
-the clips show what a late or stopped hand does next, as the robot's closed loop is; the robot's episodes keep the
-schedule."""
+that path, cannot do (``sim.clear_plan=clips``: 0 of 20 episodes cleared)."""
 
 PARTNER_VERSION: str = "world-2.2"
 """The part of the clips the robot's episodes take (``ego_lightning.sim.scene.script_clip``): the partner's script

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import copy
 import math
-from dataclasses import dataclass, replace
+from dataclasses import replace
 
 import numpy as np
 
@@ -50,39 +50,6 @@ below the objects, and on the robot's table the carry is over 1 m/s. Slower swee
 0.90 asked; 0.891 at these durations)."""
 
 
-MY_PACE = {"late_p": 0.5, "late_s": (0.05, 0.2), "pause_p": 0.4, "pause_at": (0.3, 0.6), "pause_s": (0.08, 0.15)}
-"""How my hands keep off their schedule in the training clips, and catch up with it (world 2.7): in ``late_p`` of
-the clips they set off ``late_s`` seconds after my 0.5 s reaction (both hands, in clear_table), and in ``pause_p``
-my right hand stops part of the way through its first reach (at ``pause_at`` of it, for ``pause_s`` seconds); either
-way the reach is that much quicker and ends on schedule (push_trivet: at the trivet's rim; clear_table: beside the
-first object), and from there the clip is the one on schedule. So the clips show a hand still at rest with the
-partner at the table, or stopped short of the trivet, and what it does next: it goes where the task needs it then.
-The robot, following its own predictions, is late and stops short; before 2.7 no clip showed either, so r had never
-seen the states its own closed loop leads to (README, "Off the schedule"). A hand that stays late (not caught up)
-would leave the recent frames telling much less: a first version, late by 0.15-0.8 s and stopping for 0.2-0.6 s, took
-the world probe's K=10 / K=1 with the partner from 0.815 to 0.927 (0.85 asked). The robot's episodes keep the
-schedule (``pace_noise=False``), so their partner, demonstrator and labelled frames are as before (``PARTNER_VERSION``
-unchanged)."""
-
-
-@dataclass(frozen=True)
-class MyPace:
-    """One clip's draw of :data:`MY_PACE`, in frames: the extra delay, and the pause (where in the first reach, 0-1,
-    or None; and how long)."""
-
-    late: float = 0.0
-    pause_at: float | None = None
-    pause: float = 0.0
-
-    @classmethod
-    def draw(cls, rng: np.random.Generator, fps: float) -> MyPace:
-        c = MY_PACE
-        late = float(rng.uniform(*c["late_s"])) * fps if rng.random() < c["late_p"] else 0.0
-        if rng.random() < c["pause_p"]:
-            return cls(late, float(rng.uniform(*c["pause_at"])), float(rng.uniform(*c["pause_s"])) * fps)
-        return cls(late)
-
-
 def clear_sweep_points(x: float, y: float, half_w: float, half_h: float,
                        sign: float) -> tuple[tuple[float, float], tuple[float, float], tuple[float, float]]:
     """My palm's three stops (normalised image x, y) clearing an object drawn at ``(x, y)`` with footprint half axes
@@ -110,21 +77,6 @@ class _HandScript:
         self.segments.append((t0, t0 + dur, phase))
         return t0 + dur
 
-    def pause_in_last(self, pace: MyPace) -> float:
-        """Stop the last move at ``pace.pause_at`` of its way for ``pace.pause`` frames (one more keyframe, and its
-        segment split in two), then go on to the same place; returns the move's new end."""
-        t1, v1 = self.keys[-1]
-        if pace.pause_at is None or pace.pause <= 0:
-            return t1
-        t0, v0 = self.keys[-2]
-        f = pace.pause_at
-        tm = t0 + f * (t1 - t0)
-        vm = [a + f * (b - a) for a, b in zip(v0, v1)]
-        self.keys[-1:] = [(tm, vm), (tm + pace.pause, list(vm)), (t1 + pace.pause, v1)]
-        a, b, name = self.segments.pop()
-        self.segments += [(a, tm, name), (tm + pace.pause, b + pace.pause, name)]
-        return t1 + pace.pause
-
     def path(self) -> Path:
         return Path([k[0] for k in self.keys], [k[1] for k in self.keys])
 
@@ -140,10 +92,8 @@ class _HandScript:
 
 class _InteractionClip:
     def __init__(self, seed: int, task: str, n: int, size: tuple[int, int], fps: int,
-                 arrives: bool | None = None, pace_noise: bool = True) -> None:
+                 arrives: bool | None = None) -> None:
         rng = rng_for(seed, "interact", task)
-        # my hand off its schedule (its own stream, so every other draw of the clip is as it was)
-        self.pace = MyPace.draw(rng_for(seed, "pace", task), fps) if pace_noise else MyPace()
         self.task, self.n, self.size, self.fps = task, n, size, fps
         self.look = random_look(rng, LOCATIONS[int(rng.integers(len(LOCATIONS)))])
         self.env = CameraAndLight(rng, fps)
@@ -177,7 +127,7 @@ class _InteractionClip:
         go = self.walk.go_frame()
         self.acts = go is not None
         self.cue = go if self.acts else 10.0 * n
-        self.reach = self.cue + self.react + self.pace.late  # when my right hand sets off
+        self.reach = self.cue + self.react
         if task == "clear_table":
             self._script_clear(rng, depth)
         else:
@@ -190,8 +140,7 @@ class _InteractionClip:
                      "cue_frame": round(self.cue) if self.acts else None,
                      "reach_frame": round(self.reach) if self.acts else None,
                      "action_end_frame": round(end) if end is not None else None,
-                     "partner_x": round(self.partner_x, 4),
-                     "late_frames": round(self.pace.late, 2), "pause_frames": round(self.pace.pause, 2)}
+                     "partner_x": round(self.partner_x, 4)}
 
     def seconds(self, lo: float, hi: float) -> float:
         """A duration of my hands, in frames: the middle of [lo, hi] seconds. My movements keep one pace in every
@@ -217,9 +166,8 @@ class _InteractionClip:
         h = self.hands["my_right"]
         grip = self._push_grip(trivet, (tx, ty), dest)
         sec = self.seconds
-        t = self.reach  # set off late, the reach quicker, to reach the rim on schedule (MY_PACE)
-        t = h.move(t, sec(0.55, 0.75) - self.pace.late - self.pace.pause, tx + grip[0], ty + grip[1], 0.75, "reach")
-        t = h.pause_in_last(self.pace)
+        t = self.reach
+        t = h.move(t, sec(0.55, 0.75), tx + grip[0], ty + grip[1], 0.75, "reach")
         self.wobble_keys += [(self.reach, 1.0), (self.reach + 6, 0.35)]
         t += sec(0.05, 0.15)
         t0 = t
@@ -279,25 +227,18 @@ class _InteractionClip:
             h = self.hands[name]
             mine = [i for i in idx if (self.objects[i].x >= 0.5) == (sign > 0)]
             mine.sort(key=lambda i: math.hypot(self.objects[i].x - h.rest[0], self.objects[i].y - h.rest[1]))
-            t = self.reach if name == "my_right" else self.cue + sec(0.4, 0.8) + self.pace.late
+            t = self.reach if name == "my_right" else self.cue + sec(0.4, 0.8)
             if not mine:
                 ends.append(t)
                 continue
             if name == "my_right":
                 self.wobble_keys += [(t, 1.0), (t + 6, 0.35)]
-            # set off late (MY_PACE), the right hand perhaps stopping on the way in, and be beside the first object
-            # on schedule: its way in and up that much quicker
-            pace = self.pace if name == "my_right" else replace(self.pace, pause_at=None, pause=0.0)
-            way_in = (CLEAR_SWEEP["approach_s"] + CLEAR_SWEEP["up_s"]) * self.fps
-            for j, i in enumerate(mine[: CLEAR_SWEEP["per_arm"]]):
+            for i in mine[: CLEAR_SWEEP["per_arm"]]:
                 o = self.objects[i]
                 half_w, half_h = self._drawn_half_axes(o)
                 below, side, out = clear_sweep_points(o.x, o.y, half_w, half_h, sign)
-                quick = (1.0 - (pace.late + pace.pause) / way_in) if j == 0 else 1.0
-                t = h.move(t, CLEAR_SWEEP["approach_s"] * self.fps * quick, *below, 0.25, "reach")
-                if j == 0:
-                    t = h.pause_in_last(pace)
-                t = h.move(t, CLEAR_SWEEP["up_s"] * self.fps * quick, *side, 0.25, "reach")
+                t = h.move(t, CLEAR_SWEEP["approach_s"] * self.fps, *below, 0.25, "reach")
+                t = h.move(t, CLEAR_SWEEP["up_s"] * self.fps, *side, 0.25, "reach")
                 t += CLEAR_SWEEP["settle_s"] * self.fps
                 t0 = t
                 t = h.move(t, CLEAR_SWEEP["sweep_s"] * self.fps, *out, 0.25, "carry")
@@ -380,15 +321,13 @@ def partner_hands(partner: PartnerState, template: HandPose, bare_forearm: float
 
 
 def make_interaction_clip(seed: int, task: str, num_frames: int, size: tuple[int, int], fps: int = 30,
-                          arrives: bool | None = None, pace_noise: bool = True) -> Episode:
+                          arrives: bool | None = None) -> Episode:
     """A scripted first-person interaction clip (``task`` in ``TASKS``) of ``num_frames`` frames of
     ``size = (W, H)``; the same arguments give the same clip, frame for frame. ``arrives=True`` rules out a
-    partner who passes by (the robot's episodes need one who comes to the table). ``pace_noise=False`` keeps my hands
-on their schedule (:data:`MY_PACE`; the robot's episodes)."""
+    partner who passes by (the robot's episodes need one who comes to the table)."""
     if task not in TASKS:
         raise ValueError(f"task {task!r} not in {TASKS}")
     check_clip_args(num_frames, fps)
     episode_size = (int(size[0]), int(size[1]))
-    clip = _InteractionClip(int(seed), task, int(num_frames), episode_size, int(fps), arrives=arrives,
-                            pace_noise=pace_noise)
+    clip = _InteractionClip(int(seed), task, int(num_frames), episode_size, int(fps), arrives=arrives)
     return Episode(clip.state, num_frames, episode_size, seed=int(seed), fps=fps, info=clip.info)
