@@ -45,7 +45,9 @@ reverted, as neither helped the robot (README, "The run-up" and "Clearing from t
 exist, so the next version after them is 2.6. 2.6: in clear_table my hand sweeps each object out from its centre side
 as the robot's rod must, to 0.24 of the width from the centre, the robot's scale (``tasks.CLEAR_SWEEP``): 2.3's hand
 went to just below an object and carried it sideways to 0.125 / 0.875 of the width, which the robot's rod, led along
-that path, cannot do (``sim.clear_plan=clips``: 0 of 20 episodes cleared)."""
+that path, cannot do (``sim.clear_plan=clips``: 0 of 20 episodes cleared). The name world-2.7 (my hands sometimes
+late or stopping part of the way, and catching up with their schedule, commit 911e6fd) was tried and reverted, as it
+did not help the robot (README, "Off the schedule"); the next version after it is 2.8."""
 
 PARTNER_VERSION: str = "world-2.2"
 """The part of the clips the robot's episodes take (``ego_lightning.sim.scene.script_clip``): the partner's script
