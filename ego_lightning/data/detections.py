@@ -39,7 +39,13 @@ from ego_lightning.classes import HAND_CLASSES
 from ego_lightning.data.cached import SyntheticOrRoot
 from ego_lightning.data.features import data_fingerprint, native_size
 from ego_lightning.data.formats import videos as vd
-from ego_lightning.data.videos import ClipFrames, InteractionVideos, frames_needed, split_clips, window_indices
+from ego_lightning.data.videos import (
+    ClipFrames,
+    InteractionVideos,
+    report_short_clips,
+    split_clips,
+    window_indices,
+)
 from ego_lightning.utils.errors import UserError
 from ego_lightning.utils.io import atomic_dir, atomic_write_json
 
@@ -177,17 +183,8 @@ class DetectionWindows(Dataset):
             if not win:
                 skipped.append(c)
             self.windows += [(c, inputs[-1], target) for inputs, target in win]
-        if skipped:
-            log.warning("%s: skipped %d of %d clips shorter than the %d frames a window needs (K=%d, Δ=%d, first "
-                        "frame %d): %s", split or "windows", len(skipped), len(clip_ids),
-                        frames_needed(self.k, self.delta, delta_from, first_frame), self.k, self.delta, first_frame,
-                        ", ".join(skipped))
-        if not self.windows:
-            need = frames_needed(self.k, self.delta, delta_from, first_frame)
-            longest = max((logs.clips[c] for c in clip_ids), default=0)
-            raise UserError(f"data.k={self.k}: no {split + ' ' if split else ''}clip has the {need} frames a window "
-                            f"needs (K={self.k}, Δ={self.delta}, data.first_frame={first_frame}; clips: "
-                            f"{', '.join(clip_ids)}; the longest has {longest} frames)")
+        report_short_clips(skipped, logs.clips, clip_ids, bool(self.windows), self.k, self.delta, delta_from,
+                           first_frame, split)
 
     def __len__(self) -> int:
         return len(self.windows)

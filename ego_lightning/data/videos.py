@@ -32,6 +32,7 @@ from ego_lightning.data.formats.videos import (
     write_boxes,
     write_index,
 )
+from ego_lightning.utils.errors import UserError
 
 log = logging.getLogger(__name__)
 
@@ -47,12 +48,29 @@ __all__ = [
     "clip_source",
     "frames_needed",
     "read_boxes",
+    "report_short_clips",
     "read_index",
     "split_clips",
     "window_indices",
     "write_boxes",
     "write_index",
 ]
+
+
+def report_short_clips(skipped: Sequence[str], lengths: dict[str, int], clip_ids: Sequence[str], has_windows: bool,
+                       k: int, delta: int, delta_from: str, first_frame: int, split: str = "") -> None:
+    """Warn of the clips in ``skipped`` (too short for a window), and raise a :class:`UserError` naming the frames a
+    window needs when no clip gave one (``has_windows`` False); ``lengths``: frames per clip id."""
+    need = frames_needed(k, delta, delta_from, first_frame)
+    if skipped:
+        log.warning("%s: skipped %d of %d clips shorter than the %d frames a window needs (K=%d, Δ=%d, first frame "
+                    "%d): %s", split or "windows", len(skipped), len(clip_ids), need, k, delta, first_frame,
+                    ", ".join(skipped))
+    if not has_windows:
+        longest = max((lengths[c] for c in clip_ids), default=0)
+        raise UserError(f"data.k={k}: no {split + ' ' if split else ''}clip has the {need} frames a window needs "
+                        f"(K={k}, Δ={delta}, data.first_frame={first_frame}; clips: {', '.join(clip_ids)}; the "
+                        f"longest has {longest} frames)")
 
 
 class FrameWindows(Dataset):
