@@ -656,6 +656,29 @@ def test_the_servo_compares_the_prediction_made_delta_steps_before_and_skips_ste
     np.testing.assert_allclose(ctl._integral["right"], [0.5 * 20.0, 0.0])
 
 
+def test_the_pull_keeps_a_share_of_ms_answer_to_staying_put_from_difference_to_direct():
+    """``sim.control_pull`` β: the differential command plus β (m(Z, Y, Y) - Z). 0 is the pure difference, 1 the
+    direct answer m(Z, Y, Ŷ), and values between lie on the line between them; outside [0, 1] it is refused."""
+    from ego_lightning.models.manipulation import ManipulationPolicy
+    from ego_lightning.sim.evaluate import EpisodeSettings
+    from ego_lightning.sim.policies import NetworkControl
+    from ego_lightning.utils.errors import UserError
+
+    torch.manual_seed(0)
+    policy = ManipulationPolicy().eval()
+    z, here, there = np.linspace(-0.5, 0.5, 7), np.array([600.0, 500.0]), np.array([700.0, 400.0])
+    cmd = {b: NetworkControl(policy, "ours", form="differential", pull=b).act("right", z, here, there)
+           for b in (0.0, 0.25, 1.0)}
+    direct = NetworkControl(policy, "ours", form="direct").act("right", z, here, there)
+    np.testing.assert_allclose(cmd[1.0], direct, atol=1e-5)
+    np.testing.assert_allclose(cmd[0.25], 0.75 * cmd[0.0] + 0.25 * direct, atol=1e-5)
+    assert np.abs(cmd[0.0] - direct).max() > 1e-3  # the two forms differ, so the line is not a point
+    with pytest.raises(UserError, match=r"control_pull must be in \[0, 1\]"):
+        NetworkControl(policy, "ours", pull=1.5)
+    with pytest.raises(ValueError, match="sim.control_pull"):
+        EpisodeSettings.of({"control_pull": -0.1})
+
+
 def test_a_perception_of_another_horizon_is_refused(tiny_pipeline, tmp_path):
     """A regressor trained for Δ=30 frames, asked to drive a loop whose oracle, servo and path error look Δ=10 ahead:
     a clear error naming both, before any episode runs."""

@@ -45,6 +45,8 @@ class EpisodeSettings:
     ``ours``/``base`` image-space integral correction (:class:`~ego_lightning.sim.policies.NetworkControl`; 0:
     off); ``control_form``: {``ours``|``base``: ``differential``, ``direct`` or ``commanded``}, how each learned
     control's output becomes the command (:class:`~ego_lightning.sim.policies.NetworkControl`; one word sets both);
+    ``control_pull``: the share of m's pull back to the operator's postures that the differential and commanded forms
+    keep (``NetworkControl``'s ``pull``; 0 the pure difference);
     ``perception_every``: run the perception every n control steps; ``ik_plane_height``: control ``ik``'s
     plane above the table (m); ``frames``: episode length (control steps at 30 Hz) per task; ``box_offset_px``:
     perception ``ours``/``no_motion``, {arm: (x, y)} the drawn gripper's box centre minus its palm (1280x720 px),
@@ -61,6 +63,7 @@ class EpisodeSettings:
     delta: int = 30
     alpha: float = 0.1
     servo_gain: float = 0.0
+    control_pull: float = 0.0
     control_form: Mapping[str, str] | str = field(default_factory=lambda: dict(CONTROL_FORMS))
     perception_every: int = 1
     ik_plane_height: float = 0.06
@@ -80,6 +83,10 @@ class EpisodeSettings:
         set_(self, "delta", int(self.delta))
         set_(self, "alpha", float(self.alpha))
         set_(self, "servo_gain", float(self.servo_gain))
+        set_(self, "control_pull", float(self.control_pull))
+        if not 0.0 <= self.control_pull <= 1.0:
+            raise ValueError(f"sim.control_pull must be in [0, 1] (0: the pure difference, 1: direct), got "
+                             f"{self.control_pull}")
         forms = self.control_form
         forms = {v: str(forms) for v in CONTROL_FORMS} if isinstance(forms, str) else {
             **CONTROL_FORMS, **{str(k): str(v) for k, v in dict(forms or {}).items()}}
@@ -135,7 +142,8 @@ class EpisodeSettings:
 
     def as_dict(self) -> dict:
         return {"image_size": list(self.image_size), "delta": self.delta, "alpha": self.alpha,
-                "servo_gain": self.servo_gain, "control_form": dict(self.control_form),
+                "servo_gain": self.servo_gain, "control_pull": self.control_pull,
+                "control_form": dict(self.control_form),
                 "perception_every": self.perception_every,
                 "ik_plane_height": self.ik_plane_height, "frames": dict(self.frames),
                 "box_offset_px": {k: list(v) for k, v in self.box_offset_px.items()}, "demo_speed": self.demo_speed,
@@ -159,7 +167,7 @@ def make_combination(perception: str, control: str, settings: EpisodeSettings | 
                         f"sim.delta={int(ahead)} or a regressor trained with data.delta={s.delta}")
     return (make_perception(perception, s.delta, predictor, s.future_threshold, box_offset_px=s.box_offset_px),
             make_control(control, policy, s.ik_plane_height, s.servo_gain, s.delta,
-                         s.control_form.get(control, "direct")))
+                         s.control_form.get(control, "direct"), s.control_pull))
 
 
 def evaluate(perception, control, tasks: Sequence[str], episodes: int, seed: int,

@@ -199,14 +199,22 @@ class NetworkControl:
     m(C_{t-1}, P(C_{t-1}), P(C_{t-1}))`` with P the command's gripper projected through forward kinematics and the
     camera calibration (what the robot knows of itself; ``C`` starts at the pose of the first call after
     :meth:`reset`): an arm that lags its command does not pull the next command back to where it has got to.
+
+    ``pull`` (β, differential and commanded forms; 0 the pure difference) keeps a share of what the difference
+    cancels: the command gets ``β (m(Z_t, Y_t, Y_t) - Z_t)`` added, m's own pull back towards the operator's postures.
+    The difference cancels it in every joint, also in the ones a 2-D target leaves free (the gripper's height, the
+    elbow), which then wander: over a 700-frame clear_table episode the gripper drifted to 10-12 cm above the table, or
+    climbed off it, where the demonstrator works at 6 cm. β = 1 is ``direct``.
     """
     FORMS = ("direct", "differential", "commanded")
 
     def __init__(self, policy, variant: str, servo_gain: float = 0.0, servo_limit: float = 150.0, delta: int = 30,
-                 form: str = "differential"):
+                 form: str = "differential", pull: float = 0.0):
         if form not in self.FORMS:
             raise UserError(f"sim.control_form must be one of {self.FORMS}, got {form!r}")
-        self.form = form
+        if not 0.0 <= float(pull) <= 1.0:
+            raise UserError(f"sim.control_pull must be in [0, 1] (0: the pure difference, 1: direct), got {pull}")
+        self.form, self.pull = form, float(pull)
         if variant not in policy.variants:
             raise UserError(f"control={variant}: the manipulation checkpoint holds {list(policy.variants)}; train "
                             f"it with model.variants=[{variant}] "
@@ -255,7 +263,8 @@ class NetworkControl:
             # one batch of two: the target asked for, and "stay where you are"
             out = self.policy.predict_joints(self.variant, arm, z.expand(2, -1), y.expand(2, -1), torch.cat([yf, y]))
         out = out.cpu().numpy().astype(np.float64)
-        command = np.asarray(z_t, dtype=np.float64) + out[0] - out[1]
+        z_t = np.asarray(z_t, dtype=np.float64)
+        command = z_t + out[0] - out[1] + self.pull * (out[1] - z_t)
         if self.form == "commanded":
             self._command[arm] = self.scene.robot.clip(arm, command)
         return command
@@ -298,14 +307,14 @@ class HoldControl:
 
 
 def make_control(name: str, policy=None, ik_plane_height: float = 0.06, servo_gain: float = 0.0, delta: int = 30,
-                 form: str = "differential"):
+                 form: str = "differential", pull: float = 0.0):
     """``ours`` | ``base`` (need ``policy``: a :class:`~ego_lightning.models.manipulation.ManipulationPolicy`;
-    ``servo_gain``, ``form``: see :class:`NetworkControl`) | ``ik`` | ``hold``."""
+    ``servo_gain``, ``form``, ``pull``: see :class:`NetworkControl`) | ``ik`` | ``hold``."""
     if name in ("ours", "base"):
         if policy is None:
             raise UserError(f"control={name} needs a manipulation checkpoint: control_ckpt=PATH (from "
                             "`python -m ego_lightning.train +experiment=manipulation` or +experiment=base_control)")
-        return NetworkControl(policy, name, servo_gain=servo_gain, delta=delta, form=form)
+        return NetworkControl(policy, name, servo_gain=servo_gain, delta=delta, form=form, pull=pull)
     if name == "ik":
         return IKControl(ik_plane_height)
     if name == "hold":
