@@ -24,7 +24,7 @@ from ego_lightning.world import (
     render_state,
 )
 from ego_lightning.world import render as render_mod
-from ego_lightning.world.tasks import CLEAR_SWEEP, MY_PUSH_PACE, _InteractionClip
+from ego_lightning.world.tasks import CLEAR_SWEEP
 
 SIZE = (256, 144)
 
@@ -263,8 +263,8 @@ def test_my_hands_wait_while_the_partner_stops_short_or_turns_away():
 
 def test_push_trivet_moves_trivet_to_partner_and_clear_table_clears_centre():
     for seed in range(3):
-        ep = make_interaction_clip(seed, "push_trivet", 210, SIZE, arrives=True)  # room for a slow push (2.8)
-        first, last = ep.annotation(0).context, ep.annotation(209).context
+        ep = make_interaction_clip(seed, "push_trivet", 150, SIZE, arrives=True)
+        first, last = ep.annotation(0).context, ep.annotation(149).context
         tri0 = next(o for o in first["objects"] if o["kind"] == "trivet")
         tri1 = next(o for o in last["objects"] if o["kind"] == "trivet")
         partner = last["partner"]
@@ -326,41 +326,6 @@ def test_my_hand_sweeps_each_object_out_from_its_centre_side():
                 finished += 1
                 assert abs(xy[-1, 0] - 0.5) > CLEAR_SWEEP["side_du"], (seed, i)
     assert swept >= 10 and finished >= 6, (swept, finished)
-
-
-def test_in_some_clips_my_push_is_slower_and_the_partner_steps_with_it():
-    """World 2.8 (``MY_PUSH_PACE``): in about half the push_trivet clips my right hand reaches and pushes the trivet
-    ``push_slow`` times slower, and the partner's step along the table takes that much longer; the clip does not
-    catch up. Without pace noise (the robot's episodes) the clip is as before: one pace, and every other draw of the
-    clip (objects, partner, looks, the cue) is the same either way."""
-    slow = 0
-    for seed in range(24):
-        a, b = (_InteractionClip(seed, "push_trivet", 240, SIZE, 30, arrives=True, pace_noise=p) for p in (True, False))
-        f = a.push_slow
-        assert b.push_slow == 1.0 and a.cue == b.cue and a.reach == b.reach and a.walk.final_x == b.walk.final_x
-        ka, kb = a.walk.path.times, b.walk.path.times
-        if len(ka) == len(kb):  # both partners step along the table, or neither: to the same place
-            assert a.partner_x == b.partner_x, seed
-        ea, eb = (make_interaction_clip(seed, "push_trivet", 240, SIZE, arrives=True, pace_noise=p)
-                  for p in (True, False))
-        sa, sb = ea.state(0), eb.state(0)
-        assert sa.objects == sb.objects and sa.look == sb.look
-        push = lambda c: next(s for s in c.hands["my_right"].segments if s[2] == "push")  # noqa: E731
-        (a0, a1, _), (b0, b1, _) = push(a), push(b)
-        assert a0 - a.reach == pytest.approx(f * (b0 - b.reach)) and a1 - a0 == pytest.approx(f * (b1 - b0)), seed
-        if f > 1.0:
-            slow += 1
-            lo, hi = MY_PUSH_PACE["slow"]
-            assert lo <= f <= hi
-            # the partner's step: its last key (where they stand) comes f times as long after its start
-            assert len(ka) >= len(kb)  # a partner whose step is slower always steps
-            if len(ka) == len(kb):
-                assert ka[-1] - ka[-2] == pytest.approx(f * (kb[-1] - kb[-2]), rel=1e-6), seed
-        for t in (0, 60, 239):  # clear_table has no pace noise
-            assert (make_interaction_clip(seed, "clear_table", 240, SIZE, pace_noise=True).state(t)
-                    == make_interaction_clip(seed, "clear_table", 240, SIZE, pace_noise=False).state(t))
-    assert 6 <= slow <= 18, slow  # about slow_p of the clips
-    assert MY_PUSH_PACE["slow_p"] == 0.5
 
 
 def test_every_class_appears_in_egohands_video():

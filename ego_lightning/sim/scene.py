@@ -213,8 +213,7 @@ def script_clip(task: str, seed: int, num_frames: int, image_size: tuple[int, in
     clip's length); after the clip the partner stays where it ended."""
     from ego_lightning.world import make_interaction_clip
 
-    return make_interaction_clip(int(seed), task, min(int(num_frames), EPISODE_CLIP_FRAMES), image_size, arrives=True,
-                                 pace_noise=False)
+    return make_interaction_clip(int(seed), task, min(int(num_frames), EPISODE_CLIP_FRAMES), image_size, arrives=True)
 
 
 def sample_layout(task: str, seed: int, num_frames: int, camera: CameraCalibration,

@@ -27,7 +27,7 @@ EGOHANDS_VERSION: str = "world-1"
 """Bump whenever the EgoHands-like videos' bytes change (pictures or labels; :func:`make_egohands_video`, or the
 renderer it shares): it keys the cached EgoHands-like set, and so the hand networks trained on it."""
 
-CLIPS_VERSION: str = "world-2.8"
+CLIPS_VERSION: str = "world-2.6"
 """Version 2 (SPEC §3): the partner's walk varies (direct, hesitant, turning back, passing by) and heads for where
 they will stand; my hands go when a coming partner passes the go point, and keep one pace in seconds. 2.1:
 stops and turns come before the go point (no reach given up half way, no waiting with a
@@ -47,10 +47,7 @@ as the robot's rod must, to 0.24 of the width from the centre, the robot's scale
 went to just below an object and carried it sideways to 0.125 / 0.875 of the width, which the robot's rod, led along
 that path, cannot do (``sim.clear_plan=clips``: 0 of 20 episodes cleared). The name world-2.7 (my hands sometimes
 late or stopping part of the way, and catching up with their schedule, commit 911e6fd) was tried and reverted, as it
-did not help the robot (README, "Off the schedule"); the next version after it is 2.8. 2.8: in half the push_trivet
-clips my right hand reaches and pushes 1.3-2 times slower, and the clip goes on from there (``tasks.MY_PUSH_PACE``):
-the robot pushes slower than a hand, and r, having seen one pace only, told it to go back before its push was
-done."""
+did not help the robot (README, "Off the schedule"); the next version after it is 2.8."""
 
 PARTNER_VERSION: str = "world-2.2"
 """The part of the clips the robot's episodes take (``ego_lightning.sim.scene.script_clip``): the partner's script

@@ -59,13 +59,11 @@ class PartnerWalk:
     the table (None for ``pass_by``); ``final_x``: where they reach the table and stay (for ``pass_by``, where
     they would have), the point they head for from the door; ``arrives``: True forces an
     approach that ends at the table (the robot's episodes); ``side_step``: once at the table, the partner may step
-    along it (:data:`SIDE_STEP_P`) to ``stand_x``, where they then stay (``stand_x`` is ``final_x`` otherwise),
-    the step taking ``step_pace`` times its drawn time (world 2.8: as long as my slower push, ``tasks.MY_PUSH_PACE``;
-    a partner with a slower step always steps, so their motion shows the pace).
+    along it (:data:`SIDE_STEP_P`) to ``stand_x``, where they then stay (``stand_x`` is ``final_x`` otherwise).
     """
 
     def __init__(self, rng: np.random.Generator, n: int, fps: float, arrives: bool | None = None,
-                 side_step: bool = False, step_pace: float = 1.0) -> None:
+                 side_step: bool = False) -> None:
         p = np.array(APPROACH_P)
         if arrives:
             p[APPROACHES.index("pass_by")] = 0.0
@@ -107,7 +105,7 @@ class PartnerWalk:
         self._times, self._progress = list(times), [v[0] for v in values]
         self.stand_x = self.final_x
         go = self.go_frame()
-        if side_step and go is not None and (float(rng.random()) < SIDE_STEP_P or step_pace != 1.0):
+        if side_step and go is not None and float(rng.random()) < SIDE_STEP_P:
             # The step starts as my hand reaches (the go point plus my reaction and a little): the push's
             # destination is decided, and seen, while my hand is on its way to the trivet.
             step = float(rng.choice([-1.0, 1.0]) * rng.uniform(*SIDE_STEP))
@@ -117,7 +115,7 @@ class PartnerWalk:
             t = max(t, go + sec(*SIDE_STEP_AFTER_GO_S))
             times.append(t)
             values.append([1.0, self.final_x])
-            t += sec(*SIDE_STEP_S) * float(step_pace)
+            t += sec(*SIDE_STEP_S)
             times.append(t)
             values.append([1.0, self.stand_x])
             self._times, self._progress = list(times), [v[0] for v in values]

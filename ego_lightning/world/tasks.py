@@ -50,17 +50,6 @@ below the objects, and on the robot's table the carry is over 1 m/s. Slower swee
 0.90 asked; 0.891 at these durations)."""
 
 
-MY_PUSH_PACE = {"slow_p": 0.5, "slow": (1.3, 2.0)}
-"""How fast my right hand reaches for the trivet and pushes it (world 2.8): in ``slow_p`` of the push_trivet clips
-the reach, the stop behind the trivet and the push each take ``slow`` times as long (one factor per clip), and so
-does the partner's step along the table (we move together); the clip goes on from the push's end (no catching up: the
-return and the partner's putting the pan down come that much later). Elsewhere my hands keep one pace. The robot
-follows r's predictions late and pushes slower than a hand does; before 2.8 every clip pushed at one pace, so in a
-clip a hand that had been at the trivet that long had pushed it, and r told the robot to go back before its push was
-done (README, "A slower push"). The robot's episodes keep the pace (``pace_noise=False``), so their partner,
-demonstrator and labelled frames are as before."""
-
-
 def clear_sweep_points(x: float, y: float, half_w: float, half_h: float,
                        sign: float) -> tuple[tuple[float, float], tuple[float, float], tuple[float, float]]:
     """My palm's three stops (normalised image x, y) clearing an object drawn at ``(x, y)`` with footprint half axes
@@ -103,13 +92,8 @@ class _HandScript:
 
 class _InteractionClip:
     def __init__(self, seed: int, task: str, n: int, size: tuple[int, int], fps: int,
-                 arrives: bool | None = None, pace_noise: bool = True) -> None:
+                 arrives: bool | None = None) -> None:
         rng = rng_for(seed, "interact", task)
-        # my push's pace, and the partner's step with it (MY_PUSH_PACE; its own stream, so every other draw of the
-        # clip is as it was)
-        pace = rng_for(seed, "pace", task)
-        slow = task == "push_trivet" and pace_noise and pace.random() < MY_PUSH_PACE["slow_p"]
-        self.push_slow = float(pace.uniform(*MY_PUSH_PACE["slow"])) if slow else 1.0
         self.task, self.n, self.size, self.fps = task, n, size, fps
         self.look = random_look(rng, LOCATIONS[int(rng.integers(len(LOCATIONS)))])
         self.env = CameraAndLight(rng, fps)
@@ -119,7 +103,7 @@ class _InteractionClip:
         depth = lambda f: far + f * (1.0 - far)
         # --- the partner's walk: enters at `enter`, arrives (the cue) at `arrival`, or passes by
         self.walk = PartnerWalk(rng_for(seed, "walk", task), n, fps, arrives=arrives,
-                                side_step=task == "push_trivet", step_pace=self.push_slow)
+                                side_step=task == "push_trivet")
         self.enter = self.walk.enter
         self.partner_x = self.walk.stand_x  # where they stand in the end (the trivet's destination)
         carry = "box" if task == "clear_table" else "pan"
@@ -156,7 +140,7 @@ class _InteractionClip:
                      "cue_frame": round(self.cue) if self.acts else None,
                      "reach_frame": round(self.reach) if self.acts else None,
                      "action_end_frame": round(end) if end is not None else None,
-                     "partner_x": round(self.partner_x, 4), "push_slow": round(self.push_slow, 3)}
+                     "partner_x": round(self.partner_x, 4)}
 
     def seconds(self, lo: float, hi: float) -> float:
         """A duration of my hands, in frames: the middle of [lo, hi] seconds. My movements keep one pace in every
@@ -182,13 +166,12 @@ class _InteractionClip:
         h = self.hands["my_right"]
         grip = self._push_grip(trivet, (tx, ty), dest)
         sec = self.seconds
-        slow = self.push_slow  # MY_PUSH_PACE
         t = self.reach
-        t = h.move(t, slow * sec(0.55, 0.75), tx + grip[0], ty + grip[1], 0.75, "reach")
+        t = h.move(t, sec(0.55, 0.75), tx + grip[0], ty + grip[1], 0.75, "reach")
         self.wobble_keys += [(self.reach, 1.0), (self.reach + 6, 0.35)]
-        t += slow * sec(0.05, 0.15)
+        t += sec(0.05, 0.15)
         t0 = t
-        t = h.move(t, slow * sec(0.8, 1.0), dest[0] + grip[0], dest[1] + grip[1], 0.8, "push")
+        t = h.move(t, sec(0.8, 1.0), dest[0] + grip[0], dest[1] + grip[1], 0.8, "push")
         self.carried[ti].append((t0, t, "my_right", -grip))
         t += sec(0.1, 0.4)
         end = h.move(t, sec(0.6, 1.0), h.rest[0], h.rest[1], h.rest_spread, "return")
@@ -338,15 +321,13 @@ def partner_hands(partner: PartnerState, template: HandPose, bare_forearm: float
 
 
 def make_interaction_clip(seed: int, task: str, num_frames: int, size: tuple[int, int], fps: int = 30,
-                          arrives: bool | None = None, pace_noise: bool = True) -> Episode:
+                          arrives: bool | None = None) -> Episode:
     """A scripted first-person interaction clip (``task`` in ``TASKS``) of ``num_frames`` frames of
     ``size = (W, H)``; the same arguments give the same clip, frame for frame. ``arrives=True`` rules out a
-    partner who passes by (the robot's episodes need one who comes to the table). ``pace_noise=False`` keeps my push
-    at one pace (:data:`MY_PUSH_PACE`; the robot's episodes)."""
+    partner who passes by (the robot's episodes need one who comes to the table)."""
     if task not in TASKS:
         raise ValueError(f"task {task!r} not in {TASKS}")
     check_clip_args(num_frames, fps)
     episode_size = (int(size[0]), int(size[1]))
-    clip = _InteractionClip(int(seed), task, int(num_frames), episode_size, int(fps), arrives=arrives,
-                            pace_noise=pace_noise)
+    clip = _InteractionClip(int(seed), task, int(num_frames), episode_size, int(fps), arrives=arrives)
     return Episode(clip.state, num_frames, episode_size, seed=int(seed), fps=fps, info=clip.info)
