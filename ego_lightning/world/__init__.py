@@ -47,7 +47,8 @@ as the robot's rod must, to 0.24 of the width from the centre, the robot's scale
 went to just below an object and carried it sideways to 0.125 / 0.875 of the width, which the robot's rod, led along
 that path, cannot do (``sim.clear_plan=clips``: 0 of 20 episodes cleared). The name world-2.7 (my hands sometimes
 late or stopping part of the way, and catching up with their schedule, commit 911e6fd) was tried and reverted, as it
-did not help the robot (README, "Off the schedule"); the next version after it is 2.8."""
+did not help the robot (README, "Off the schedule"). So was world-2.8 (in half the push clips my reach and push 1.3-2
+times slower, not caught up, commit 83e77d2; README, "A slower push"); the next version after them is 2.9."""
 
 PARTNER_VERSION: str = "world-2.2"
 """The part of the clips the robot's episodes take (``ego_lightning.sim.scene.script_clip``): the partner's script
