@@ -53,12 +53,12 @@ def main() -> None:
     with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
         cfg = compose(config_name="rollout")
     base = OmegaConf.to_container(cfg.sim, resolve=True)
-    robot = Baxter()
     policy = None if args.ckpt == "ik" else manipulation_from(read(args.ckpt, expect_stage="manipulation"))
     for pull in ([None] if policy is None else args.pull):
         s = EpisodeSettings.of({**base, "control_pull": pull or 0.0})
         perception, control = make_combination("oracle", "ik" if policy is None else "ours", s, policy=policy)
         rec = TipHeight(control)
+        robot = Baxter()  # a fresh simulator per setting, as each rollout command has: the same numbers as it gives
         wins, progress, errors = 0.0, [], []
         for seed in range(args.seed, args.seed + args.episodes):
             r = run_episode(robot, args.task, seed, perception, rec, num_frames=s.frames[args.task],
@@ -67,6 +67,7 @@ def main() -> None:
             wins += r.scores["success"]
             progress.append(r.scores["cleared_fraction" if args.task == "clear_table" else "trivet_progress_cm"])
             errors.append(r.hand_path_error_px)
+        robot.close()
         z = np.array(rec.z)
         name = "IK" if policy is None else f"pull {pull}"
         print(f"{args.task}, {name}: {wins:.0f}/{args.episodes}, progress {np.mean(progress):.3f}, path "
