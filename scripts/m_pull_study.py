@@ -3,9 +3,10 @@ tip is above the table while it acts (m's free height; the demonstrator works at
 
     python scripts/m_pull_study.py <manipulation .ckpt | ik> [--task clear_table] [--episodes 20] [--pull 0 0.1]
 
-Each ``--pull`` runs the same episodes (seeds 1000 on, ``conf/sim/default.yaml``'s settings otherwise) as
-``python -m ego_lightning.rollout perception=oracle control=ours control_ckpt=... sim.control_pull=...`` does, and
-prints one line; ``ik`` instead of a checkpoint gives the IK reference's line.
+Each ``--pull`` runs the same episodes (seeds 1000 on, ``conf/sim/default.yaml``'s settings otherwise) through
+:func:`ego_lightning.sim.evaluate.evaluate`, as ``python -m ego_lightning.rollout perception=oracle control=ours
+control_ckpt=... sim.control_pull=...`` does, and prints one line; ``ik`` instead of a checkpoint gives the IK
+reference's line.
 """
 
 from __future__ import annotations
@@ -19,9 +20,8 @@ from omegaconf import OmegaConf
 
 from ego_lightning.checkpoints import manipulation_from, read
 from ego_lightning.config import CONF_DIR
-from ego_lightning.sim.baxter import TABLE, Baxter
-from ego_lightning.sim.episode import run_episode
-from ego_lightning.sim.evaluate import EpisodeSettings, make_combination
+from ego_lightning.sim.baxter import TABLE
+from ego_lightning.sim.evaluate import EpisodeSettings, evaluate, make_combination
 
 
 class TipHeight:
@@ -54,26 +54,20 @@ def main() -> None:
         cfg = compose(config_name="rollout")
     base = OmegaConf.to_container(cfg.sim, resolve=True)
     policy = None if args.ckpt == "ik" else manipulation_from(read(args.ckpt, expect_stage="manipulation"))
+    key = "cleared_fraction" if args.task == "clear_table" else "trivet_progress_cm"
     for pull in ([None] if policy is None else args.pull):
         s = EpisodeSettings.of({**base, "control_pull": pull or 0.0})
         perception, control = make_combination("oracle", "ik" if policy is None else "ours", s, policy=policy)
         rec = TipHeight(control)
-        robot = Baxter()  # a fresh simulator per setting, as each rollout command has: the same numbers as it gives
-        wins, progress, errors = 0.0, [], []
-        for seed in range(args.seed, args.seed + args.episodes):
-            r = run_episode(robot, args.task, seed, perception, rec, num_frames=s.frames[args.task],
-                            image_size=s.image_size, delta=s.delta, alpha=s.alpha, clear_plan=s.clear_plan,
-                            follow=s.follow, lead=s.lead, push_contact=s.push_contact)
-            wins += r.scores["success"]
-            progress.append(r.scores["cleared_fraction" if args.task == "clear_table" else "trivet_progress_cm"])
-            errors.append(r.hand_path_error_px)
-        robot.close()
+        # robot=None: a fresh simulator per setting, as each rollout command has, so the same numbers as it gives
+        summary, _, _ = evaluate(perception, rec, [args.task], args.episodes, args.seed, settings=s,
+                                 camera=policy.camera if policy is not None else None)
+        m = {k.split("/", 1)[1]: v["mean"] for k, v in summary.items()}
         z = np.array(rec.z)
         name = "IK" if policy is None else f"pull {pull}"
-        print(f"{args.task}, {name}: {wins:.0f}/{args.episodes}, progress {np.mean(progress):.3f}, path "
-              f"{np.mean(errors):.1f} px, right tip above the table: median {np.median(z):.3f} m "
+        print(f"{args.task}, {name}: {m['success_rate'] * args.episodes:.0f}/{args.episodes}, progress {m[key]:.3f}, "
+              f"path {m['hand_path_error_px']:.1f} px, right tip above the table: median {np.median(z):.3f} m "
               f"(IQR {np.percentile(z, 25):.3f}-{np.percentile(z, 75):.3f})", flush=True)
-
 
 if __name__ == "__main__":
     main()
