@@ -31,7 +31,9 @@ STAGE = "rollout"
 PERCEPTION_EXPERIMENT = "k10"
 SSD_FUTURE_EXPERIMENT = "hand_net_future1"
 """Table IV's "Base SSD" is SSD with future annotations¹ (the better of the two in the paper's Tables I-III)."""
-CONTROL_EXPERIMENT, CONTROL_OVERRIDES = "manipulation", ("model.variants=[ours,base]", "callbacks=default")
+CONTROL_EXPERIMENT, CONTROL_OVERRIDES = "manipulation", (
+    "model.variants=[ours,base]", "~callbacks.sim_rollout",  # no evaluation rollouts; its epoch chosen for both controls
+    "callbacks.sim_select.combinations=[{perception:oracle,control:ours},{perception:oracle,control:base}]")
 
 
 def resolve_checkpoints(cfg: DictConfig) -> dict:

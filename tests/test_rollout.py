@@ -586,6 +586,43 @@ def test_the_final_rollout_scores_the_checkpoint_the_run_reports(tmp_path):
     assert drop(scored) == cli["best"] != cli["last"]
 
 
+def test_the_closed_loop_choice_keeps_the_epoch_whose_episodes_scored_best(tmp_path):
+    """``ClosedLoopSelection`` scores each validation epoch's m on its own seeds (900 on), and ``ModelCheckpoint``
+    on its key keeps that epoch: the kept checkpoint, driven again on the same episodes, gives the logged best
+    score (so the number and the weights it belongs to stay together through Lightning's hook order)."""
+    from lightning.pytorch.callbacks import ModelCheckpoint
+
+    from ego_lightning.callbacks.sim_select import ClosedLoopSelection
+    from ego_lightning.checkpoints import manipulation_from, read
+    from ego_lightning.data import robot_logs as rl
+    from ego_lightning.modules.manipulation import ManipulationModule
+    from ego_lightning.sim.evaluate import evaluate, make_combination
+
+    _random_logs(tmp_path)
+    settings = {"image_size": [128, 72], "frames": {"push_trivet": 120}}
+    key = "select/oracle_ours/push_trivet/hand_path_error_px"  # untrained m moves no trivet: the path tells them apart
+    cb = ClosedLoopSelection(tasks=["push_trivet"], episodes=1, settings=settings)
+    best = ModelCheckpoint(dirpath=tmp_path / "ckpt", filename="e{epoch}", auto_insert_metric_name=False,
+                           monitor=key, mode="min", save_top_k=1)
+    trainer = L.Trainer(max_epochs=3, logger=False, callbacks=[cb, best], enable_progress_bar=False,
+                        enable_model_summary=False, default_root_dir=tmp_path)
+    trainer.fit(ManipulationModule(lr=0.05), datamodule=rl.RobotLogDataModule(root=str(tmp_path), arm="both"))
+    assert [h["epoch"] for h in cb.history] == [0, 1, 2]  # every epoch, not the sanity check
+    got = [h[key] for h in cb.history]
+    assert len(set(got)) > 1, got  # the epochs' m differ, so the choice means something
+    assert Path(best.best_model_path).name == f"e{int(np.argmin(got))}.ckpt"
+    for h in cb.history:  # the score: mean success + tie_weight x the measure over 20 cm, clipped to [0, 1]
+        ok, cm = (h[f"select/oracle_ours/push_trivet/{k}"] for k in ("success_rate", "trivet_progress_cm"))
+        assert h["select/score"] == pytest.approx(ok + 0.1 * float(np.clip(cm / 20.0, 0, 1)))
+    policy = manipulation_from(read(best.best_model_path, expect_stage="manipulation"))
+    perception, control = make_combination("oracle", "ours", settings, policy=policy)
+    summary, records, _ = evaluate(perception, control, ["push_trivet"], 1, 900, settings, camera=policy.camera)
+    assert records[0]["seed"] == 900  # seeds no evaluation uses
+    assert summary["push_trivet/hand_path_error_px"]["mean"] == pytest.approx(min(got), abs=1e-6)
+    with pytest.raises(ValueError, match="perception must be oracle"):
+        ClosedLoopSelection(combinations=[{"perception": "ours", "control": "ours"}])
+
+
 def test_episode_reports_where_the_time_goes(robot):
     timings: dict = {}
     res = run_episode(robot, "push_trivet", 3, OraclePerception(30), HoldControl(), num_frames=30, timings=timings)

@@ -1,16 +1,18 @@
 # @package _global_
 # The manipulation network m on the robot activity logs (paper §III-C), both arms, scored offline on held-out logs
-# (joint RMSE, reach error vs IK and no-motion) and in the simulator every few epochs (sim-rollout callback).
+# (joint RMSE, reach error vs IK and no-motion) and in the simulator every few epochs (sim-rollout callback). The
+# checkpoint kept is the epoch whose control, with the oracle perception, clears the table best on episode seeds 900
+# on, which no evaluation uses (ego_lightning.callbacks.sim_select).
 #   python -m ego_lightning.train +experiment=manipulation [scale=tiny|default|paper] [model.target=absolute]
 defaults:
   - override /data: robot_logs
   - override /model: manipulation
-  - override /callbacks: sim_rollout
+  - override /callbacks: sim_select
 
 experiment: manipulation
 tags: [manipulation]
-optimized_metric: val/joint_rmse
-optimized_mode: min
+optimized_metric: select/score
+optimized_mode: max
 
 data:
   arm: both

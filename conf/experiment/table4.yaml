@@ -8,7 +8,7 @@
 defaults:
   - override /data: robot_logs
   - override /model: manipulation
-  - override /callbacks: sim_rollout
+  - override /callbacks: sim_select
 
 experiment: table4
 tags: [manipulation, table4]
@@ -20,8 +20,10 @@ pipeline:
     future_hand_net:          # "Base SSD": SSD with future annotations¹
       experiment: hand_net_future1
       overrides: [callbacks=default]
-optimized_metric: val/joint_rmse
-optimized_mode: min
+# m's checkpoint: the epoch whose controls, ours and base alike, clear the table best with the oracle perception on
+# episode seeds 900 on (ego_lightning.callbacks.sim_select); the rows below run on seeds 1000 on
+optimized_metric: select/score
+optimized_mode: max
 
 model:
   variants: [ours, base]
@@ -37,6 +39,10 @@ trainer:
   max_epochs: ${scale.manipulation.epochs}
 
 callbacks:
+  sim_select:
+    combinations:
+      - {perception: oracle, control: ours}
+      - {perception: oracle, control: base}
   sim_rollout:
     every_n_epochs: 0
     episodes: ${scale.rollout.table4_episodes}

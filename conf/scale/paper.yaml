@@ -44,3 +44,4 @@ manipulation:
 rollout:
   episodes: 20
   table4_episodes: 20           # seeded episodes per task and combination of +experiment=table4
+  select_episodes: 20           # episodes of m's closed-loop checkpoint choice per validation epoch (seeds 900 on)

@@ -45,3 +45,4 @@ manipulation:
 rollout:
   episodes: 2
   table4_episodes: 1           # seeded episodes per task and combination of +experiment=table4
+  select_episodes: 1           # episodes of m's closed-loop checkpoint choice per validation epoch (seeds 900 on)

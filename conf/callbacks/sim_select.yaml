@@ -1,0 +1,16 @@
+# m's callbacks: the sim rollouts (sim_rollout.yaml) and the closed-loop choice of its checkpoint
+# (ego_lightning.callbacks.sim_select): at every validation epoch the module's control drives seeded episodes of
+# seeds no evaluation uses (900 on; the evaluations use 1000 on) and logs select/score, which the experiment
+# monitors (optimized_metric: select/score, optimized_mode: max).
+defaults:
+  - sim_rollout
+
+sim_select:
+  _target_: ego_lightning.callbacks.sim_select.ClosedLoopSelection
+  combinations:             # oracle perception only: m is chosen on its own, not on r
+    - {perception: oracle, control: ours}
+  tasks: [clear_table]      # push_trivet: every epoch pushes with the oracle (README, "Choosing m in closed loop")
+  episodes: ${scale.rollout.select_episodes}
+  seed: 900
+  settings: ${sim}
+  tie_weight: 0.1           # + this times the mean cleared fraction: of equal successes, the further wins
