@@ -11,7 +11,8 @@ servo_gain: 0.0             # control ours|base: image-space integral correction
 # (commanded: the difference around m's previous command, through forward kinematics: an option; ego_lightning.sim.policies)
 control_form: {ours: differential, base: direct}
 # differential|commanded: the share of m's pull back to the operator's postures the difference keeps, beta * (m(Z, Y, Y) - Z)
-# (0: the pure difference, whose free joints, the gripper's height among them, wander; 1: direct; ego_lightning.sim.policies)
+# (0: the pure difference, whose free joints, the gripper's height among them, wander; 1: direct; ego_lightning.sim.policies;
+# 0.1 clears the table more often with the oracle on four trainings of m: README, "m's free joints")
 control_pull: 0.1
 perception_every: 1         # run the perception every n control steps (the paper: ~10 Hz, i.e. 3)
 ik_plane_height: ${oc.select:model.ik_plane_height,0.06}   # control ik: metres above the table top of the 2-D target

@@ -107,7 +107,8 @@ class ClosedLoopSelection(Callback):
                     got = float(summary[f"{task}/{name}"]["mean"])
                     out[f"select/{key}/{task}/success_rate"] = ok
                     out[f"select/{key}/{task}/{name}"] = got
-                    out[f"select/{key}/{task}/hand_path_error_px"] = float(summary[f"{task}/hand_path_error_px"]["mean"])
+                    path = summary[f"{task}/hand_path_error_px"]["mean"]
+                    out[f"select/{key}/{task}/hand_path_error_px"] = float("nan") if path is None else float(path)
                     successes.append(ok)
                     measures.append(float(np.clip(got / unit, 0.0, 1.0)))
         finally:

@@ -46,7 +46,7 @@ class EpisodeSettings:
     off); ``control_form``: {``ours``|``base``: ``differential``, ``direct`` or ``commanded``}, how each learned
     control's output becomes the command (:class:`~ego_lightning.sim.policies.NetworkControl`; one word sets both);
     ``control_pull``: the share of m's pull back to the operator's postures that the differential and commanded forms
-    keep (``NetworkControl``'s ``pull``; 0 the pure difference);
+    keep (``NetworkControl``'s ``pull``; 0 the pure difference, 1 ``direct``; 0.1 by default);
     ``perception_every``: run the perception every n control steps; ``ik_plane_height``: control ``ik``'s
     plane above the table (m); ``frames``: episode length (control steps at 30 Hz) per task; ``box_offset_px``:
     perception ``ours``/``no_motion``, {arm: (x, y)} the drawn gripper's box centre minus its palm (1280x720 px),
@@ -63,7 +63,7 @@ class EpisodeSettings:
     delta: int = 30
     alpha: float = 0.1
     servo_gain: float = 0.0
-    control_pull: float = 0.0
+    control_pull: float = 0.1
     control_form: Mapping[str, str] | str = field(default_factory=lambda: dict(CONTROL_FORMS))
     perception_every: int = 1
     ik_plane_height: float = 0.06
