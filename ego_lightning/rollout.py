@@ -34,7 +34,8 @@ SSD_FUTURE_EXPERIMENT = "hand_net_future1"
 CONTROL_EXPERIMENT, CONTROL_OVERRIDES = "manipulation", (
     # no evaluation rollouts; its epoch chosen for both controls
     "model.variants=[ours,base]", "~callbacks.sim_rollout",
-    "callbacks.sim_select.combinations=[{perception:oracle,control:ours},{perception:oracle,control:base}]")
+    "callbacks.sim_select.combinations=[{perception:oracle,control:ours},{perception:oracle,control:base}]",
+    "callbacks.sim_select.jobs=2")
 
 
 def resolve_checkpoints(cfg: DictConfig) -> dict:

@@ -623,6 +623,28 @@ def test_the_closed_loop_choice_keeps_the_epoch_whose_episodes_scored_best(tmp_p
         ClosedLoopSelection(combinations=[{"perception": "ours", "control": "ours"}])
 
 
+def test_the_closed_loop_choice_scores_the_same_in_job_processes(tmp_path):
+    """``ClosedLoopSelection(jobs=2)`` (table4's: ours and base side by side) gives the numbers of one process."""
+    from ego_lightning.callbacks.sim_select import ClosedLoopSelection
+    from ego_lightning.data import robot_logs as rl
+    from ego_lightning.modules.manipulation import ManipulationModule
+
+    _random_logs(tmp_path)
+    L.seed_everything(0)
+    module = ManipulationModule(variants=["ours", "base"])
+    dm = rl.RobotLogDataModule(root=str(tmp_path), arm="both")
+    dm.setup()
+    module.policy.fit_statistics(dm.datasets["train"].x, dm.datasets["train"].y)
+    module.policy.camera = baxter_head_camera(256, 144).to_dict()
+    combos = [{"perception": "oracle", "control": "ours"}, {"perception": "oracle", "control": "base"}]
+    settings = {"image_size": [128, 72], "frames": {"push_trivet": 60}}
+    one, two = (ClosedLoopSelection(combos, tasks=["push_trivet"], episodes=1, settings=settings, jobs=j).score(module)
+                for j in (1, 2))
+    assert set(one) == set(two) and {k.split("/")[1] for k in one if k != "select/score"} == {"oracle_ours",
+                                                                                              "oracle_base"}
+    assert one == pytest.approx(two)
+
+
 def test_episode_reports_where_the_time_goes(robot):
     timings: dict = {}
     res = run_episode(robot, "push_trivet", 3, OraclePerception(30), HoldControl(), num_frames=30, timings=timings)

@@ -40,6 +40,7 @@ trainer:
 
 callbacks:
   sim_select:
+    jobs: 2                   # the two controls' episodes in two one-thread job processes
     combinations:
       - {perception: oracle, control: ours}
       - {perception: oracle, control: base}

@@ -19,6 +19,7 @@ validation runs no episodes.
 
 from __future__ import annotations
 
+import copy
 import logging
 from collections.abc import Mapping, Sequence
 from typing import Any
@@ -39,11 +40,12 @@ MEASURES = {"push_trivet": ("trivet_progress_cm", 20.0), "clear_table": ("cleare
 class ClosedLoopSelection(Callback):
     """See the module docstring. ``combinations``: ``[{"perception", "control"}]`` with perceptions that need no
     network (``oracle``; a learned one would make the choice of m depend on r); ``settings``: the shared episode
-    settings (the ``sim`` config node)."""
+    settings (the ``sim`` config node); ``jobs`` > 1: the combinations run side by side in that many job processes of
+    one thread each (:func:`~ego_lightning.sim.evaluate.evaluate_in_processes`, as the sim-rollout callback's)."""
 
     def __init__(self, combinations: Sequence[Mapping] | None = None, tasks: Sequence[str] = ("clear_table",),
                  episodes: int = 20, seed: int = 900, settings: Mapping | Any | None = None,
-                 tie_weight: float = 0.1):
+                 tie_weight: float = 0.1, jobs: int = 1):
         super().__init__()
         from ego_lightning.sim.evaluate import EpisodeSettings
 
@@ -60,6 +62,9 @@ class ClosedLoopSelection(Callback):
         self.tasks, self.episodes, self.seed = list(tasks), int(episodes), int(seed)
         self.settings = EpisodeSettings.of(settings)
         self.tie_weight = float(tie_weight)
+        if int(jobs) < 1:
+            raise ValueError(f"sim_select.jobs must be >= 1, got {jobs}")
+        self.jobs = int(jobs)
         self._robot = None
         self.history: list[dict[str, float]] = []  # per scored epoch: {"epoch", key: value}
 
@@ -85,22 +90,35 @@ class ClosedLoopSelection(Callback):
             self._robot.close()
             self._robot = None
 
+    def _evaluate(self, policy) -> list[dict]:
+        """Each combination's summary (:func:`~ego_lightning.sim.evaluate.evaluate`), in this process or in job
+        processes."""
+        from ego_lightning.sim.evaluate import Combination, evaluate, evaluate_in_processes, make_combination
+
+        common = dict(tasks=self.tasks, episodes=self.episodes, seed=self.seed)
+        if self.jobs == 1 or len(self.combinations) < 2:
+            out = []
+            for c in self.combinations:
+                perception, control = make_combination(c["perception"], c["control"], self.settings, policy=policy)
+                out.append(evaluate(perception, control, settings=self.settings, robot=self._robot_sim(),
+                                    camera=policy.camera, **common)[0])
+            return out
+        cpu_policy = copy.deepcopy(policy).cpu().eval()
+        calls = [dict(combo=Combination(c["perception"], c["control"], cpu_policy), settings=self.settings.as_dict(),
+                      camera=policy.camera, **common) for c in self.combinations]
+        return [r[0] for r in evaluate_in_processes(calls, self.jobs)]
+
     def score(self, pl_module: L.LightningModule) -> dict[str, float]:
         """``{"select/<c>/<task>/<name>": mean, "select/score": ...}`` of the module's policy as it is now."""
-        from ego_lightning.sim.evaluate import evaluate, make_combination
-
         policy = pl_module.policy
         was_training = pl_module.training
         pl_module.eval()
         out: dict[str, float] = {}
         successes, measures = [], []
         try:
-            for combo in self.combinations:
+            summaries = self._evaluate(policy)
+            for combo, summary in zip(self.combinations, summaries):
                 key = combination_key("", combo["perception"], combo["control"])
-                perception, control = make_combination(combo["perception"], combo["control"], self.settings,
-                                                        policy=policy)
-                summary, _, _ = evaluate(perception, control, self.tasks, self.episodes, self.seed, self.settings,
-                                         robot=self._robot_sim(), camera=policy.camera)
                 for task in self.tasks:
                     name, unit = MEASURES[task]
                     ok = float(summary[f"{task}/success_rate"]["mean"])
