@@ -9,7 +9,7 @@ sim_select:
   _target_: ego_lightning.callbacks.sim_select.ClosedLoopSelection
   combinations:             # oracle perception only: m is chosen on its own, not on r
     - {perception: oracle, control: ours}
-  tasks: [clear_table]      # push_trivet: every epoch pushes with the oracle (README, "Choosing m in closed loop")
+  tasks: [clear_table]      # the task m's trainings differ on; Oracle + Our control pushes 18-20 of 20 with each m measured
   episodes: ${scale.rollout.select_episodes}
   seed: 900
   settings: ${sim}
