@@ -13,4 +13,5 @@ sim_select:
   episodes: ${scale.rollout.select_episodes}
   seed: 900
   settings: ${sim}
+  jobs: 1                   # > 1: the combinations side by side in job processes of one thread each
   tie_weight: 0.1           # + this times the mean cleared fraction: of equal successes, the further wins
