@@ -645,6 +645,69 @@ def test_the_closed_loop_choice_scores_the_same_in_job_processes(tmp_path):
     assert one == pytest.approx(two)
 
 
+def test_each_control_keeps_its_own_best_epoch_and_the_final_rollout_drives_them(tmp_path, monkeypatch):
+    """Ours and base (separate networks of one module) each keep the epoch their own closed-loop score was best at:
+    the checkpoint ModelCheckpoint kept (the best mean) gets each control's networks of its best epoch before the
+    final rollout, the test and the store read it. The episodes' scores are scripted (the simulator is what is slow;
+    the choice and the checkpoint are what is tested), and the final rollout drives the real simulator."""
+    from lightning.pytorch.callbacks import Callback, ModelCheckpoint
+
+    from ego_lightning.callbacks import ClosedLoopSelection, SimRollout
+    from ego_lightning.checkpoints import manipulation_from, read
+    from ego_lightning.data import robot_logs as rl
+    from ego_lightning.modules.manipulation import ManipulationModule
+    from ego_lightning.sim.evaluate import evaluate, make_combination
+
+    _random_logs(tmp_path)
+    script = {"ours": [0.2, 0.6, 0.5], "base": [0.5, 0.1, 0.6]}  # mean best at epoch 2; ours' own at 1, base's at 2
+    combos = [{"perception": "oracle", "control": c} for c in script]
+    sel = ClosedLoopSelection(combos, episodes=1)
+    epoch = {"i": 0}
+
+    def scripted(policy):
+        out = [{"clear_table/success_rate": {"mean": script[c["control"]][epoch["i"]]},
+                "clear_table/cleared_fraction": {"mean": 0.0}, "clear_table/hand_path_error_px": {"mean": 1.0}}
+               for c in combos]
+        epoch["i"] += 1
+        return out
+
+    monkeypatch.setattr(sel, "_evaluate", scripted)
+
+    class Weights(Callback):  # each epoch's networks, as validation ends
+        seen: list = []
+
+        def on_validation_epoch_end(self, trainer, module):
+            if not trainer.sanity_checking:
+                self.seen.append({k: v.clone() for k, v in module.state_dict().items()})
+
+    settings = {"image_size": [128, 72], "frames": {"push_trivet": 60}}
+    final = SimRollout(combinations=[{"name": "Oracle perception + Our control", "perception": "oracle",
+                                      "control": "ours"}], episodes=1, tasks=["push_trivet"], settings=settings,
+                       videos=0, out_dir=str(tmp_path / "run"))
+    best = ModelCheckpoint(dirpath=tmp_path / "ckpt", filename="e{epoch}", auto_insert_metric_name=False,
+                           monitor="select/score", mode="max", save_top_k=1)
+    seen = Weights()
+    trainer = L.Trainer(max_epochs=3, logger=False, callbacks=[seen, sel, final, best], enable_progress_bar=False,
+                        enable_model_summary=False, default_root_dir=tmp_path)
+    trainer.fit(ManipulationModule(variants=["ours", "base"], lr=0.05),
+                datamodule=rl.RobotLogDataModule(root=str(tmp_path), arm="both"))
+    assert Path(best.best_model_path).name == "e2.ckpt"
+    kept = torch.load(best.best_model_path, map_location="cpu", weights_only=False)
+    assert kept["ego_lightning"]["selected_epochs"] == {"ours": 1, "base": 2}
+    for key, value in kept["state_dict"].items():
+        if key.startswith("policy.nets."):
+            want = seen.seen[1 if key.startswith("policy.nets.ours_") else 2][key]
+            assert torch.equal(value, want), key
+    assert not torch.equal(seen.seen[1]["policy.nets.ours_right.net.0.weight"],
+                           seen.seen[2]["policy.nets.ours_right.net.0.weight"])  # the epochs differ
+    policy = manipulation_from(read(best.best_model_path, expect_stage="manipulation"))
+    perception, control = make_combination("oracle", "ours", settings, policy=policy)
+    _, records, _ = evaluate(perception, control, ["push_trivet"], 1, 1000, settings, camera=policy.camera)
+    scored = final.report["extra"]["sim_rollout"]["combinations"]["oracle_ours"]["episodes"]
+    drop = lambda recs: [{k: v for k, v in r.items() if k != "steps_per_s"} for r in recs]
+    assert drop(scored) == drop(records)  # the final rollout drove the combined checkpoint
+
+
 def test_episode_reports_where_the_time_goes(robot):
     timings: dict = {}
     res = run_episode(robot, "push_trivet", 3, OraclePerception(30), HoldControl(), num_frames=30, timings=timings)

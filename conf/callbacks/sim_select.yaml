@@ -2,7 +2,10 @@
 # (ego_lightning.callbacks.sim_select): at every validation epoch the module's control drives seeded episodes of
 # seeds no evaluation uses (900 on; the evaluations use 1000 on) and logs select/score, which the experiment
 # monitors (optimized_metric: select/score, optimized_mode: max).
+# _self_ first: sim_select comes before sim_rollout, so at the end of training it has written each control's best
+# networks into the kept checkpoint before the final rollout reads it.
 defaults:
+  - _self_
   - sim_rollout
 
 sim_select:

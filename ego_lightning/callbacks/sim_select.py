@@ -15,6 +15,14 @@ up), through the same :func:`ego_lightning.sim.evaluate.evaluate` and shared epi
 Logged through ``pl_module.log`` in ``on_validation_epoch_end``, so ``ModelCheckpoint(monitor="select/score",
 mode="max")`` keeps the epoch it belongs to (``optimized_metric: select/score`` in an experiment). Sanity-check
 validation runs no episodes.
+
+With combinations of two controls (``ours`` and ``base`` of one module: separate networks, trained side by side),
+each control keeps its own best epoch by its own score: the callback holds a copy of each control's networks at
+its best epoch (in its state, so a resumed run keeps them), and at the end of training it writes them into the
+checkpoint ``ModelCheckpoint`` kept (atomically; ``ego_lightning.selected_epochs`` records which epoch each came
+from), before the final rollout, the test and the stage store read it. So neither control is scored at an epoch
+chosen for the other. It must come before the sim-rollout callback in the callback list
+(``conf/callbacks/sim_select.yaml`` puts it first).
 """
 
 from __future__ import annotations
@@ -26,6 +34,7 @@ from typing import Any
 
 import lightning as L
 import numpy as np
+import torch
 from lightning.pytorch.callbacks import Callback
 
 from ego_lightning.callbacks.sim_rollout import combination_key
@@ -67,6 +76,7 @@ class ClosedLoopSelection(Callback):
         self.jobs = int(jobs)
         self._robot = None
         self.history: list[dict[str, float]] = []  # per scored epoch: {"epoch", key: value}
+        self.best: dict[str, dict] = {}  # control -> {"score", "epoch", "weights": {state_dict key: tensor}}
 
     def _robot_sim(self):
         if self._robot is None:
@@ -79,11 +89,45 @@ class ClosedLoopSelection(Callback):
         if trainer.sanity_checking:
             return
         scores = self.score(pl_module)
+        for combo in self.combinations:
+            control = combo["control"]
+            own = scores[f"select/{combination_key('', combo['perception'], control)}/score"]
+            if control not in self.best or own > self.best[control]["score"]:
+                prefix = f"policy.nets.{control}_"
+                self.best[control] = {"score": own, "epoch": trainer.current_epoch, "weights": {
+                    k: v.detach().cpu().clone() for k, v in pl_module.state_dict().items() if k.startswith(prefix)}}
         for k, v in scores.items():
             pl_module.log(k, v, prog_bar=k == "select/score")
         self.history.append({"epoch": trainer.current_epoch, **scores})
         log.info("closed-loop selection, epoch %d (seeds %d-%d): %s", trainer.current_epoch, self.seed,
                  self.seed + self.episodes - 1, {k: round(v, 3) for k, v in scores.items()})
+
+    def on_train_end(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
+        """Two controls: each one's best-epoch networks into the kept checkpoint (see the module docstring)."""
+        best_path = getattr(trainer.checkpoint_callback, "best_model_path", "")
+        if len({c["control"] for c in self.combinations}) < 2 or not best_path or not trainer.is_global_zero:
+            return
+        from ego_lightning.utils.io import atomic_path
+
+        ckpt = torch.load(best_path, map_location="cpu", weights_only=False)
+        for control, got in self.best.items():
+            missing = sorted(set(got["weights"]) - set(ckpt["state_dict"]))
+            if missing:
+                raise ValueError(f"{best_path}: no {missing[:3]} for the {control} control's best epoch")
+            ckpt["state_dict"].update(got["weights"])
+        meta = ckpt.setdefault("ego_lightning", {})
+        meta["selected_epochs"] = {c: int(got["epoch"]) for c, got in self.best.items()}
+        with atomic_path(best_path) as tmp:
+            torch.save(ckpt, tmp)
+        log.info("closed-loop selection: %s holds each control at its best epoch %s", best_path,
+                 meta["selected_epochs"])
+
+    def state_dict(self) -> dict[str, Any]:
+        return {"best": self.best, "history": self.history}
+
+    def load_state_dict(self, state_dict: dict[str, Any]) -> None:
+        self.best = dict(state_dict.get("best", {}))
+        self.history = list(state_dict.get("history", []))
 
     def on_fit_end(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
         if self._robot is not None:
@@ -109,7 +153,8 @@ class ClosedLoopSelection(Callback):
         return [r[0] for r in evaluate_in_processes(calls, self.jobs)]
 
     def score(self, pl_module: L.LightningModule) -> dict[str, float]:
-        """``{"select/<c>/<task>/<name>": mean, "select/score": ...}`` of the module's policy as it is now."""
+        """``{"select/<c>/<task>/<name>": mean, "select/<c>/score": ..., "select/score": ...}`` of the module's
+        policy as it is now (``select/<c>/score``: the combination's own, as ``select/score`` of it alone)."""
         policy = pl_module.policy
         was_training = pl_module.training
         pl_module.eval()
@@ -119,6 +164,7 @@ class ClosedLoopSelection(Callback):
             summaries = self._evaluate(policy)
             for combo, summary in zip(self.combinations, summaries):
                 key = combination_key("", combo["perception"], combo["control"])
+                own_ok, own_got = [], []
                 for task in self.tasks:
                     name, unit = MEASURES[task]
                     ok = float(summary[f"{task}/success_rate"]["mean"])
@@ -127,8 +173,11 @@ class ClosedLoopSelection(Callback):
                     out[f"select/{key}/{task}/{name}"] = got
                     path = summary[f"{task}/hand_path_error_px"]["mean"]
                     out[f"select/{key}/{task}/hand_path_error_px"] = float("nan") if path is None else float(path)
-                    successes.append(ok)
-                    measures.append(float(np.clip(got / unit, 0.0, 1.0)))
+                    own_ok.append(ok)
+                    own_got.append(float(np.clip(got / unit, 0.0, 1.0)))
+                out[f"select/{key}/score"] = float(np.mean(own_ok) + self.tie_weight * np.mean(own_got))
+                successes += own_ok
+                measures += own_got
         finally:
             pl_module.train(was_training)
         out["select/score"] = float(np.mean(successes) + self.tie_weight * np.mean(measures))
