@@ -97,9 +97,13 @@ class SimRollout(Callback):
         try:
             self.rollout(trainer, pl_module, final=True)
         finally:
-            if self._robot is not None:
-                self._robot.close()
-                self._robot = None
+            self.close()
+
+    def close(self) -> None:
+        """Close the simulator the rollouts share (a later rollout loads it again)."""
+        if self._robot is not None:
+            self._robot.close()
+            self._robot = None
 
     # ------------------------------------------------------------------ work
     def _robot_sim(self):
@@ -155,7 +159,7 @@ class SimRollout(Callback):
                     results[key] = {"name": combo.get("name"), "status": f"not yet: {e}"}
                     continue
                 runs.append((key, combo, perception, control))
-            for (key, combo, _, _), (summary, records, videos, written) in zip(runs, self._evaluate(
+            for (key, combo, _, _), (summary, records, videos, written) in zip(runs, self.evaluate_runs(
                     trainer, runs, policy, final)):
                 results[key] = {"name": combo.get("name"), "perception": combo["perception"],
                                 "control": combo["control"], "metrics": summary, "episodes": records}
@@ -196,7 +200,7 @@ class SimRollout(Callback):
         log.info("sim rollout: the control of the best checkpoint %s", best)
         return manipulation_from(read(best, expect_stage="manipulation")).to(next(policy.parameters()).device)
 
-    def _evaluate(self, trainer, runs: list, policy, final: bool) -> list[tuple]:
+    def evaluate_runs(self, trainer, runs: list, policy, final: bool) -> list[tuple]:
         """``(summary, records, videos, mp4s written)`` per run: one after another in this process, or with ``jobs``
         > 1 in that many job processes of one thread each (:func:`~ego_lightning.sim.evaluate.evaluate_in_processes`;
         they write their own mp4 files, and only the first run's frames come back, for TensorBoard)."""

@@ -27,7 +27,6 @@ chosen for the other. It must come before the sim-rollout callback in the callba
 
 from __future__ import annotations
 
-import copy
 import logging
 from collections.abc import Mapping, Sequence
 from typing import Any
@@ -37,13 +36,17 @@ import numpy as np
 import torch
 from lightning.pytorch.callbacks import Callback
 
-from ego_lightning.callbacks.sim_rollout import combination_key
+from ego_lightning.callbacks.sim_rollout import SimRollout, combination_key
 from ego_lightning.classes import TASKS
 
 log = logging.getLogger(__name__)
 
 MEASURES = {"push_trivet": ("trivet_progress_cm", 20.0), "clear_table": ("cleared_fraction", 1.0)}
 """task -> (its measure, the value that counts as 1 in ``select/score``'s tie-break)."""
+
+
+def _key(combo: Mapping) -> str:
+    return combination_key("", combo["perception"], combo["control"])
 
 
 class ClosedLoopSelection(Callback):
@@ -56,8 +59,6 @@ class ClosedLoopSelection(Callback):
                  episodes: int = 20, seed: int = 900, settings: Mapping | Any | None = None,
                  tie_weight: float = 0.1, jobs: int = 1):
         super().__init__()
-        from ego_lightning.sim.evaluate import EpisodeSettings
-
         self.combinations = [dict(c) for c in (combinations or [{"perception": "oracle", "control": "ours"}])]
         learned = [c for c in self.combinations if c.get("perception") != "oracle"]
         if learned:
@@ -69,21 +70,16 @@ class ClosedLoopSelection(Callback):
         if int(episodes) < 1:
             raise ValueError(f"sim_select.episodes must be >= 1, got {episodes}")
         self.tasks, self.episodes, self.seed = list(tasks), int(episodes), int(seed)
-        self.settings = EpisodeSettings.of(settings)
         self.tie_weight = float(tie_weight)
         if int(jobs) < 1:
             raise ValueError(f"sim_select.jobs must be >= 1, got {jobs}")
-        self.jobs = int(jobs)
-        self._robot = None
+        # the sim-rollout callback's evaluation of its combinations (one process or job processes, one simulator),
+        # used here as a plain object: never a callback of the trainer, no videos, no report
+        self._runner = SimRollout(self.combinations, every_n_epochs=0, episodes=self.episodes, tasks=self.tasks,
+                                  seed=self.seed, settings=settings, videos=0, jobs=jobs)
+        self.settings = self._runner.settings
         self.history: list[dict[str, float]] = []  # per scored epoch: {"epoch", key: value}
         self.best: dict[str, dict] = {}  # control -> {"score", "epoch", "weights": {state_dict key: tensor}}
-
-    def _robot_sim(self):
-        if self._robot is None:
-            from ego_lightning.sim.baxter import Baxter
-
-            self._robot = Baxter()
-        return self._robot
 
     def on_validation_epoch_end(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
         if trainer.sanity_checking:
@@ -91,7 +87,7 @@ class ClosedLoopSelection(Callback):
         scores = self.score(pl_module)
         for combo in self.combinations:
             control = combo["control"]
-            own = scores[f"select/{combination_key('', combo['perception'], control)}/score"]
+            own = scores[f"select/{_key(combo)}/score"]
             if control not in self.best or own > self.best[control]["score"]:
                 prefix = f"policy.nets.{control}_"
                 self.best[control] = {"score": own, "epoch": trainer.current_epoch, "weights": {
@@ -130,27 +126,15 @@ class ClosedLoopSelection(Callback):
         self.history = list(state_dict.get("history", []))
 
     def on_fit_end(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
-        if self._robot is not None:
-            self._robot.close()
-            self._robot = None
+        self._runner.close()
 
     def _evaluate(self, policy) -> list[dict]:
-        """Each combination's summary (:func:`~ego_lightning.sim.evaluate.evaluate`), in this process or in job
-        processes."""
-        from ego_lightning.sim.evaluate import Combination, evaluate, evaluate_in_processes, make_combination
+        """Each combination's summary (:func:`~ego_lightning.sim.evaluate.evaluate`) with ``policy`` as its control."""
+        from ego_lightning.sim.evaluate import make_combination
 
-        common = dict(tasks=self.tasks, episodes=self.episodes, seed=self.seed)
-        if self.jobs == 1 or len(self.combinations) < 2:
-            out = []
-            for c in self.combinations:
-                perception, control = make_combination(c["perception"], c["control"], self.settings, policy=policy)
-                out.append(evaluate(perception, control, settings=self.settings, robot=self._robot_sim(),
-                                    camera=policy.camera, **common)[0])
-            return out
-        cpu_policy = copy.deepcopy(policy).cpu().eval()
-        calls = [dict(combo=Combination(c["perception"], c["control"], cpu_policy), settings=self.settings.as_dict(),
-                      camera=policy.camera, **common) for c in self.combinations]
-        return [r[0] for r in evaluate_in_processes(calls, self.jobs)]
+        runs = [(None, c, *make_combination(c["perception"], c["control"], self.settings, policy=policy))
+                for c in self.combinations]
+        return [r[0] for r in self._runner.evaluate_runs(None, runs, policy, final=False)]
 
     def score(self, pl_module: L.LightningModule) -> dict[str, float]:
         """``{"select/<c>/<task>/<name>": mean, "select/<c>/score": ..., "select/score": ...}`` of the module's
@@ -159,11 +143,10 @@ class ClosedLoopSelection(Callback):
         was_training = pl_module.training
         pl_module.eval()
         out: dict[str, float] = {}
-        successes, measures = [], []
         try:
             summaries = self._evaluate(policy)
             for combo, summary in zip(self.combinations, summaries):
-                key = combination_key("", combo["perception"], combo["control"])
+                key = _key(combo)
                 own_ok, own_got = [], []
                 for task in self.tasks:
                     name, unit = MEASURES[task]
@@ -176,11 +159,10 @@ class ClosedLoopSelection(Callback):
                     own_ok.append(ok)
                     own_got.append(float(np.clip(got / unit, 0.0, 1.0)))
                 out[f"select/{key}/score"] = float(np.mean(own_ok) + self.tie_weight * np.mean(own_got))
-                successes += own_ok
-                measures += own_got
         finally:
             pl_module.train(was_training)
-        out["select/score"] = float(np.mean(successes) + self.tie_weight * np.mean(measures))
+        # every combination runs the same tasks, so the mean of their own scores is the score of them all
+        out["select/score"] = float(np.mean([out[f"select/{_key(c)}/score"] for c in self.combinations]))
         return out
 
 
