@@ -32,7 +32,7 @@ PERCEPTION_EXPERIMENT = "k10"
 SSD_FUTURE_EXPERIMENT = "hand_net_future1"
 """Table IV's "Base SSD" is SSD with future annotations¹ (the better of the two in the paper's Tables I-III)."""
 CONTROL_EXPERIMENT, CONTROL_OVERRIDES = "manipulation", (
-    # no evaluation rollouts; its epoch chosen for both controls
+    # no evaluation rollouts; ours and base each scored, each keeping its own best epoch
     "model.variants=[ours,base]", "~callbacks.sim_rollout",
     "callbacks.sim_select.combinations=[{perception:oracle,control:ours},{perception:oracle,control:base}]",
     "callbacks.sim_select.jobs=2")
