@@ -227,6 +227,25 @@ def _window_ends(c: ClipLabels, k: int, delta: int) -> list[int]:
             if c.hands[t, r, 4] and c.hands[t + delta, r, 4]]
 
 
+def window_features(c: ClipLabels, t: int, k: int) -> dict[str, np.ndarray]:
+    """Every feature set's input row (:data:`FEATURE_SETS`) for the window of the last ``k`` frames of ``c`` ending at
+    ``t`` (my_right in view at ``t``): what :func:`windows` stacks, and what a closed-loop study builds from a robot
+    episode's labels (``scripts/probe_perception_study.py``)."""
+    here = c.hands[t, HAND_CLASSES.index("my_right"), :2]
+    win = c.hands[t - k + 1:t + 1]
+    mine = _hand_rows(win, MY, here).ravel()
+    mine_now = _hand_rows(win[-1:], MY, here).ravel()
+    partner_now = _hand_rows(win[-1:], YOUR, here).ravel()
+    when = partner_summary(c.hands, t - k + 1, t)
+    partner = np.concatenate([partner_now, when])
+    place = here / 100.0
+    return {"hands": np.concatenate([place, mine]),
+            "partner": np.concatenate([place, mine, partner]),
+            "objects": np.concatenate([place, mine, partner, target_rows(c.objects, t - k + 1, t, here, when),
+                                       _object_rows(c.objects, t - k + 1, t, here)]),
+            "partner_history": np.concatenate([place, mine_now, partner])}
+
+
 def windows(clips: Sequence[ClipLabels], k: int, delta: int = DELTA) -> Windows:
     """The windows of the last ``k`` frames of every clip where my_right is in view at t and at t + Δ."""
     r = HAND_CLASSES.index("my_right")
@@ -234,21 +253,9 @@ def windows(clips: Sequence[ClipLabels], k: int, delta: int = DELTA) -> Windows:
     target, active, idle, clip_of = [], [], [], []
     for ci, c in enumerate(clips):
         for t in _window_ends(c, k, delta):
-            here = c.hands[t, r, :2]
-            win = c.hands[t - k + 1:t + 1]
-            mine = _hand_rows(win, MY, here).ravel()
-            mine_now = _hand_rows(win[-1:], MY, here).ravel()
-            partner_now = _hand_rows(win[-1:], YOUR, here).ravel()
-            when = partner_summary(c.hands, t - k + 1, t)
-            partner = np.concatenate([partner_now, when])
-            place = here / 100.0
-            feats["hands"].append(np.concatenate([place, mine]))
-            feats["partner"].append(np.concatenate([place, mine, partner]))
-            feats["objects"].append(np.concatenate([place, mine, partner, target_rows(c.objects, t - k + 1, t, here,
-                                                                                      when),
-                                                    _object_rows(c.objects, t - k + 1, t, here)]))
-            feats["partner_history"].append(np.concatenate([place, mine_now, partner]))
-            target.append(c.hands[t + delta, r, :2] - here)
+            for name, row in window_features(c, t, k).items():
+                feats[name].append(row)
+            target.append(c.hands[t + delta, r, :2] - c.hands[t, r, :2])
             active.append(bool(c.active[t]))
             idle.append(bool(c.idle[t]))
             clip_of.append(ci)
