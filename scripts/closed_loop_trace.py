@@ -66,7 +66,13 @@ def main() -> None:
     ap.add_argument("--show", type=int, default=None)
     ap.add_argument("--reader", choices=("future_head", "h"), default="future_head")
     ap.add_argument("--threshold", type=float, default=None)
+    ap.add_argument("--rod", type=float, default=None,
+                    help="the push rods' radius (m; 0.025 in the product): a study of a wider pusher")
     args = ap.parse_args()
+    if args.rod is not None:
+        import ego_lightning.sim.scene as scene_mod
+
+        scene_mod.ROD_RADIUS = args.rod  # read by sample_layout (the demonstrator's stand-off) and TaskScene's rods
     torch.set_num_threads(1)
     with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
         cfg = compose(config_name="rollout", overrides=[f"sim.follow={args.follow}"])

@@ -72,7 +72,13 @@ def main() -> None:
     ap.add_argument("--noise-px", type=float, nargs="*", default=[])
     ap.add_argument("--shrink", type=float, nargs="*", default=[])
     ap.add_argument("--late", type=int, nargs="*", default=[])
+    ap.add_argument("--rod", type=float, default=None,
+                    help="the push rods' radius (m; 0.025 in the product): a study of a wider pusher")
     args = ap.parse_args()
+    if args.rod is not None:
+        import ego_lightning.sim.scene as scene_mod
+
+        scene_mod.ROD_RADIUS = args.rod  # read by sample_layout (the demonstrator's stand-off) and TaskScene's rods
     with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
         cfg = compose(config_name="rollout", overrides=[f"sim.follow={args.follow}"])
     s = EpisodeSettings.of(OmegaConf.to_container(cfg.sim, resolve=True))

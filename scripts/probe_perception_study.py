@@ -115,7 +115,13 @@ def main() -> None:
     ap.add_argument("--task", default="push_trivet")
     ap.add_argument("--tally", nargs="+", default=None, metavar="RESULTS_JSON",
                     help="run nothing: tally the push_trivet episodes of these rollout results.json files by turn")
+    ap.add_argument("--rod", type=float, default=None,
+                    help="the push rods' radius (m; 0.025 in the product): a study of a wider pusher")
     args = ap.parse_args()
+    if args.rod is not None:
+        import ego_lightning.sim.scene as scene_mod
+
+        scene_mod.ROD_RADIUS = args.rod  # read by sample_layout (the demonstrator's stand-off) and TaskScene's rods
     if args.tally:
         import json
 

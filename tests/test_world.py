@@ -299,24 +299,6 @@ def test_my_hand_pushes_the_trivet_from_behind_on_the_line_to_where_it_goes():
     assert worst > 0.99, worst
 
 
-def test_my_palm_rests_behind_the_trivet_before_it_pushes():
-    """World 2.9: my palm reaches the trivet's rim and stays there, still, for 0.3-0.45 s before the trivet moves, so
-    a future read an uncertain moment ahead lies behind the trivet rather than cutting through it (README, "The
-    ceiling of a learner of the clips")."""
-    fps = 30
-    for seed in range(6):
-        ep = make_interaction_clip(seed, "push_trivet", 240, SIZE, arrives=True)
-        trivet = np.array([[o.x, o.y] for o in (next(o for o in ep.state(t).objects if o.kind == "trivet")
-                                                for t in range(240))]) * SIZE
-        palm = np.array([[ep.state(t).hands["my_right"].x, ep.state(t).hands["my_right"].y] for t in range(240)]) * SIZE
-        first_move = next(t for t in range(1, 240) if np.linalg.norm(trivet[t] - trivet[t - 1]) > 0.05)
-        step = np.linalg.norm(np.diff(palm, axis=0), axis=1)
-        still = 0
-        while still < first_move - 1 and step[first_move - 2 - still] < 0.2:  # px a frame (the reach: up to 8)
-            still += 1
-        assert 0.3 * fps - 2 <= still <= 0.45 * fps + 2, (seed, still)
-
-
 def test_my_hand_sweeps_each_object_out_from_its_centre_side():
     """World 2.6: while an object I clear moves, the hand moving it is beside it on the image centre's side and level
     with it or above (so a rod doing what the hand does pushes it out), and a sweep that ends in the clip leaves the

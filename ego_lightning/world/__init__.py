@@ -27,7 +27,7 @@ EGOHANDS_VERSION: str = "world-1"
 """Bump whenever the EgoHands-like videos' bytes change (pictures or labels; :func:`make_egohands_video`, or the
 renderer it shares): it keys the cached EgoHands-like set, and so the hand networks trained on it."""
 
-CLIPS_VERSION: str = "world-2.9"
+CLIPS_VERSION: str = "world-2.6"
 """Version 2 (SPEC §3): the partner's walk varies (direct, hesitant, turning back, passing by) and heads for where
 they will stand; my hands go when a coming partner passes the go point, and keep one pace in seconds. 2.1:
 stops and turns come before the go point (no reach given up half way, no waiting with a
@@ -48,11 +48,9 @@ went to just below an object and carried it sideways to 0.125 / 0.875 of the wid
 that path, cannot do (``sim.clear_plan=clips``: 0 of 20 episodes cleared). The name world-2.7 (my hands sometimes
 late or stopping part of the way, and catching up with their schedule, commit 911e6fd) was tried and reverted, as it
 did not help the robot (README, "Off the schedule"). So was world-2.8 (in half the push clips my reach and push 1.3-2
-times slower, not caught up, commit 83e77d2; README, "A slower push"); the next version after them is 2.9. 2.9: in
-push_trivet my palm rests on the trivet's rim, behind it, for 0.3-0.45 s before it pushes (``tasks.PUSH_SETTLE_S``;
-0.05-0.15 s before): a predictor unsure by a few frames of when the push starts puts the hand a second ahead through
-the trivet where the push turns away from the reach, and the robot's rod, led there, hits the trivet's near side
-(README, "The ceiling of a learner of the clips")."""
+times slower, not caught up, commit 83e77d2; README, "A slower push"). So was world-2.9 (my palm resting 0.3-0.45 s
+behind the trivet before it pushes, commit c164cc4: it lifted a perfect-eyed learner of the clips from 18 to 26 of 40
+pushes, and r not at all; README, "The ceiling of a learner of the clips"); the next version after them is 2.10."""
 
 PARTNER_VERSION: str = "world-2.2"
 """The part of the clips the robot's episodes take (``ego_lightning.sim.scene.script_clip``): the partner's script

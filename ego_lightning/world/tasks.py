@@ -48,9 +48,6 @@ each object, then carried sideways to 0.125 / 0.875 of the width in 0.575 s) cle
 below the objects, and on the robot's table the carry is over 1 m/s. Slower sweeps clear more (0.6 / 0.2 / 0.9 s:
 0.88, 14 of 20) but leave the partner's history less to tell (the world probe's ridge, partner alone, 0.914 of K=1,
 0.90 asked; 0.891 at these durations)."""
-PUSH_SETTLE_S = (0.3, 0.45)
-"""push_trivet (world 2.9): how long my palm rests on the trivet's rim, behind it, before it pushes (s; 2.6: 0.05-0.15).
-"""
 
 
 def clear_sweep_points(x: float, y: float, half_w: float, half_h: float,
@@ -172,7 +169,7 @@ class _InteractionClip:
         t = self.reach
         t = h.move(t, sec(0.55, 0.75), tx + grip[0], ty + grip[1], 0.75, "reach")
         self.wobble_keys += [(self.reach, 1.0), (self.reach + 6, 0.35)]
-        t += sec(*PUSH_SETTLE_S)
+        t += sec(0.05, 0.15)
         t0 = t
         t = h.move(t, sec(0.8, 1.0), dest[0] + grip[0], dest[1] + grip[1], 0.8, "push")
         self.carried[ti].append((t0, t, "my_right", -grip))
