@@ -113,6 +113,8 @@ def main() -> None:
     ap.add_argument("--episodes", type=int, default=20)
     ap.add_argument("--follow", nargs="+", default=["on_time"])
     ap.add_argument("--task", default="push_trivet")
+    ap.add_argument("--sim", nargs="*", default=[], metavar="KEY=VALUE",
+                    help="episode settings over conf/sim/default.yaml's, e.g. lead=20 alpha=0.2")
     ap.add_argument("--tally", nargs="+", default=None, metavar="RESULTS_JSON",
                     help="run nothing: tally the push_trivet episodes of these rollout results.json files by turn")
     ap.add_argument("--rod", type=float, default=None,
@@ -145,7 +147,7 @@ def main() -> None:
     robot = Baxter()
     for follow in args.follow:
         with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
-            cfg = compose(config_name="rollout", overrides=[f"sim.follow={follow}"])
+            cfg = compose(config_name="rollout", overrides=[f"sim.follow={follow}"] + [f"sim.{kv}" for kv in args.sim])
         s = EpisodeSettings.of(OmegaConf.to_container(cfg.sim, resolve=True))
         perception = ProbePerception(predict, args.k, args.inputs, s.image_size)
         wins, prog, path, outcomes = 0, [], [], {}
