@@ -26,8 +26,7 @@ from omegaconf import OmegaConf
 
 from ego_lightning.config import CONF_DIR
 from ego_lightning.sim.baxter import Baxter
-from ego_lightning.sim.episode import run_episode
-from ego_lightning.sim.evaluate import EpisodeSettings
+from ego_lightning.sim.evaluate import EpisodeSettings, evaluate
 from ego_lightning.sim.policies import IKControl, OraclePerception
 from ego_lightning.sim.scene import table_point
 
@@ -87,16 +86,12 @@ def main() -> None:
                 + [{"shrink": v} for v in args.shrink] + [{"late": v} for v in args.late])
     for kw in settings:
         perception = SpoiltOracle(s.delta, seed=args.seed, **kw)
-        wins, prog, path = 0, [], []
-        for seed in range(args.seed, args.seed + args.episodes):
-            r = run_episode(robot, "push_trivet", seed, perception, IKControl(s.ik_plane_height),
-                            image_size=s.image_size, delta=s.delta, alpha=s.alpha, follow=s.follow, lead=s.lead)
-            wins += int(r.scores["success"])
-            prog.append(r.scores["trivet_progress_cm"])
-            path.append(r.hand_path_error_px)
-        print(f"{kw or 'the oracle'}: {wins}/{args.episodes} pushed, trivet {np.mean(prog):+.1f} cm, "
-              f"path {np.mean(path):.1f} px", flush=True)
-
+        _, records, _ = evaluate(perception, IKControl(s.ik_plane_height), ["push_trivet"], args.episodes, args.seed,
+                                 s, robot=robot)
+        wins = int(sum(r["success"] for r in records))
+        print(f"{kw or 'the oracle'}: {wins}/{args.episodes} pushed, trivet "
+              f"{np.mean([r['trivet_progress_cm'] for r in records]):+.1f} cm, path "
+              f"{np.mean([r['hand_path_error_px'] for r in records]):.1f} px", flush=True)
 
 if __name__ == "__main__":
     main()

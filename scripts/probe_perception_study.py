@@ -35,8 +35,7 @@ from ego_lightning.data import probe as pr
 from ego_lightning.data.synthetic import _boxes_of, objects_of
 from ego_lightning.sim.baxter import Baxter
 from ego_lightning.sim.camera import baxter_head_camera
-from ego_lightning.sim.episode import run_episode
-from ego_lightning.sim.evaluate import EpisodeSettings
+from ego_lightning.sim.evaluate import EpisodeSettings, evaluate
 from ego_lightning.sim.policies import IKControl
 from ego_lightning.sim.robot_camera import scene_state
 from ego_lightning.sim.scene import REST_XY, sample_layout
@@ -93,12 +92,12 @@ def push_turn_deg(seed: int, s: EpisodeSettings) -> float:
 TURN_BINS = (0, 30, 50, 70, 180)
 
 
-def turn_tally(outcomes: dict[int, float], s: EpisodeSettings) -> str:
-    """push_trivet successes by :func:`push_turn_deg` bin, from ``{episode seed: success}``."""
-    turns = {seed: push_turn_deg(seed, s) for seed in outcomes}
+def turn_tally(outcomes: dict[int, float], turns: dict[int, float]) -> str:
+    """push_trivet successes by turn bin, from ``{episode seed: success}`` and ``{episode seed: turn}``
+    (:func:`push_turn_deg`)."""
     parts = []
     for lo, hi in zip(TURN_BINS[:-1], TURN_BINS[1:]):
-        sel = [seed for seed, a in turns.items() if lo <= a < hi]
+        sel = [seed for seed in outcomes if lo <= turns[seed] < hi]
         parts.append(f"turn [{lo}, {hi}) deg: {sum(int(outcomes[x]) for x in sel)}/{len(sel)}")
     return "; ".join(parts)
 
@@ -129,7 +128,9 @@ def main() -> None:
 
         outcomes = {e["seed"]: e["success"] for path in args.tally
                     for e in json.load(open(path))["extra"]["episodes"] if e["task"] == "push_trivet"}
-        print(f"{int(sum(outcomes.values()))}/{len(outcomes)} pushed; {turn_tally(outcomes, EpisodeSettings())}")
+        s = EpisodeSettings()
+        turns = {seed: push_turn_deg(seed, s) for seed in outcomes}
+        print(f"{int(sum(outcomes.values()))}/{len(outcomes)} pushed; {turn_tally(outcomes, turns)}")
         return
     clips = pr.world_labels("default", 0, args.clips)
     w = pr.windows(clips, args.k)
@@ -150,23 +151,19 @@ def main() -> None:
             cfg = compose(config_name="rollout", overrides=[f"sim.follow={follow}"] + [f"sim.{kv}" for kv in args.sim])
         s = EpisodeSettings.of(OmegaConf.to_container(cfg.sim, resolve=True))
         perception = ProbePerception(predict, args.k, args.inputs, s.image_size)
-        wins, prog, path, outcomes = 0, [], [], {}
-        for seed in range(args.seed, args.seed + args.episodes):
-            r = run_episode(robot, args.task, seed, perception, IKControl(s.ik_plane_height), image_size=s.image_size,
-                            num_frames=s.frames[args.task], delta=s.delta, alpha=s.alpha, follow=s.follow,
-                            lead=s.lead, clear_plan=s.clear_plan)
-            wins += int(r.scores["success"])
-            outcomes[seed] = r.scores["success"]
-            key = "trivet_progress_cm" if args.task == "push_trivet" else "cleared_fraction"
-            prog.append(r.scores[key])
-            path.append(r.hand_path_error_px)
-            turn = f", turn {push_turn_deg(seed, s):.0f} deg" if args.task == "push_trivet" else ""
-            print(f"  seed {seed}: success {r.scores['success']:.0f}, {key} {r.scores[key]:+.2f}, "
-                  f"path {r.hand_path_error_px:.1f} px{turn}", flush=True)
-        tally = f"; {turn_tally(outcomes, s)}" if args.task == "push_trivet" else ""
-        print(f"follow={follow}: {wins}/{args.episodes} succeeded, mean {np.mean(prog):+.2f}, path "
-              f"{np.mean(path):.1f} px{tally}", flush=True)
-
+        _, records, _ = evaluate(perception, IKControl(s.ik_plane_height), [args.task], args.episodes, args.seed, s,
+                                 robot=robot)
+        key = "trivet_progress_cm" if args.task == "push_trivet" else "cleared_fraction"
+        outcomes = {r["seed"]: r["success"] for r in records}
+        turns = {seed: push_turn_deg(seed, s) for seed in outcomes} if args.task == "push_trivet" else {}
+        for r in records:
+            turn = f", turn {turns[r['seed']]:.0f} deg" if turns else ""
+            print(f"  seed {r['seed']}: success {r['success']:.0f}, {key} {r[key]:+.2f}, "
+                  f"path {r['hand_path_error_px']:.1f} px{turn}", flush=True)
+        tally = f"; {turn_tally(outcomes, turns)}" if turns else ""
+        path = np.mean([r["hand_path_error_px"] for r in records])
+        print(f"follow={follow}: {int(sum(outcomes.values()))}/{args.episodes} succeeded, mean "
+              f"{np.mean([r[key] for r in records]):+.2f}, path {path:.1f} px{tally}", flush=True)
 
 if __name__ == "__main__":
     main()
