@@ -425,12 +425,17 @@ def prepare(cfg: DictConfig, upstream: Mapping[str, Mapping] | None = None,
             cfg.hand_net_ckpt = got["info"]["ckpt"]
             if "hand_net_ckpt" in cfg.model:
                 cfg.model.hand_net_ckpt = got["info"]["ckpt"]
+        if background is not None:  # drawn beside the hand network: its seconds overlapped that training
+            # waited for before the feature step needs the clips: otherwise, where the hand network trained faster
+            # than the spawned process started, the feature step took the clips' lock first and drew them here
+            timing["data_generation_background"] = background.join()
+            background = None
         if uses_features(cfg):
             step = attach_features(cfg, hand_net)
             cache: FeatureCache = step["cache"]
             infos["feature_cache"] = {"dir": str(cache.folder), "key": cache.key, "reused": step["reused"]}
             timing["feature_cache"], timing["data_generation"] = step["seconds"], step["generation_s"]
-    if background is not None:  # drawn beside the hand network: its seconds overlapped that training
+    if background is not None:  # no hand network was resolved after all
         timing["data_generation_background"] = background.join()
     key = store_key(cfg, up_keys)
     with open_dict(cfg):
