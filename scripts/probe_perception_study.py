@@ -116,6 +116,8 @@ def main() -> None:
                     help="episode settings over conf/sim/default.yaml's, e.g. lead=20 alpha=0.2")
     ap.add_argument("--tally", nargs="+", default=None, metavar="RESULTS_JSON",
                     help="run nothing: tally the push_trivet episodes of these rollout results.json files by turn")
+    ap.add_argument("--gain", type=float, default=1.0,
+                    help="scale the predicted move by this (a move that falls short, lengthened)")
     ap.add_argument("--rod", type=float, default=None,
                     help="the push rods' radius (m; 0.025 in the product): a study of a wider pusher")
     args = ap.parse_args()
@@ -140,8 +142,8 @@ def main() -> None:
     fitted = fit(x, w.target, w.clip)
     # the robot's inputs clamped to the clips' range: some never vary in the clips (the robot's push table has the
     # trivet alone, every clip has more objects), and an MLP's untrained weights on such an input blow up
-    predict = lambda rows: fitted(np.clip(rows, lo, hi))  # noqa: E731
-    err = np.linalg.norm(predict(w.features[args.inputs]) - w.target, axis=1)
+    predict = lambda rows: args.gain * fitted(np.clip(rows, lo, hi))  # noqa: E731
+    err = np.linalg.norm(fitted(np.clip(w.features[args.inputs], lo, hi)) - w.target, axis=1)
     print(f"{args.probe} on {args.inputs}, K={args.k}: fitted on {len(w.target)} windows of {len(clips)} clips "
           f"(training error {err.mean():.1f} px, active {err[w.active].mean():.1f}; no motion "
           f"{np.linalg.norm(w.target, axis=1).mean():.1f})", flush=True)

@@ -7,7 +7,9 @@ script_clip``: a human clip, no robot) is drawn frame by frame through the predi
 frame t lies from 10 frames before the reach to 30 after it (so t+Δ covers the push), it reports the top my_right
 box's centre error against the drawn box at t+Δ (1280x720 px; any score), beside no motion's (the box at t), and the
 direction of the predicted move (top box at t+Δ minus the drawn box at t) against the true one, as a cosine, where
-the hand moves more than 60 px and the prediction more than 20. ``--reader h`` reads r's maps with h even when the
+the hand moves more than 60 px and the prediction more than 20, and its length along the true one (the least-squares
+slope of the predicted move on the true move, where the hand moves more than 60 px: 1 is the full move, under 1 a
+move that falls short). ``--reader h`` reads r's maps with h even when the
 checkpoint has a future head (README "A head for r's maps").
 """
 
@@ -37,7 +39,7 @@ def main() -> None:
     pred = regressor_from(read(args.ckpt, expect_stage="regressor"))
     if args.reader == "h":
         pred.future_head = None
-    err, still, cos = [], [], []
+    err, still, cos, along = [], [], [], []
     for seed in range(args.seed, args.seed + args.episodes):
         clip = script_clip("push_trivet", seed, 300, SIZE)
         reach = int(clip.info["reach_frame"])
@@ -59,12 +61,15 @@ def main() -> None:
             d, e = future - now, top[t] - now
             if np.linalg.norm(d) > 60 and np.linalg.norm(e) > 20:
                 cos.append(float(d @ e / np.linalg.norm(d) / np.linalg.norm(e)))
+            if np.linalg.norm(d) > 60:
+                along.append((float(d @ e), float(d @ d)))
     c = np.array(cos)
     reader = "the future head" if pred.future_head is not None else "h"
     print(f"{args.ckpt} read by {reader}, seeds {args.seed}-{args.seed + args.episodes - 1}: "
           f"{len(err)} push windows; top my_right box {np.mean(err):.1f} px from the truth (no motion "
           f"{np.mean(still):.1f}); direction cosine mean {c.mean():.2f}, > 0.7 in {np.mean(c > 0.7):.2f}, "
-          f"< 0 in {np.mean(c < 0):.2f} (n={len(c)})")
+          f"< 0 in {np.mean(c < 0):.2f} (n={len(c)}); the predicted move's length along the true one "
+          f"{sum(a for a, _ in along) / sum(b for _, b in along):.2f} of it (n={len(along)})")
 
 
 if __name__ == "__main__":

@@ -296,9 +296,11 @@ def test_robot_camera_sees_its_grippers_as_the_clips_show_my_hands(robot):
             scene.close()
 
 
-def _scripted_predictor(k: int, score_threshold: float = 0.5):
+def _scripted_predictor(k: int, score_threshold: float = 0.5, future_shift=(0.0, 0.0), present_right_score=0.9):
     """A real FutureHandPredictor (CPU-preset g, a small r over K maps; its own ring buffer and warm-up) whose h
-    is replaced by fixed detections in the network's 256x144 plane: my_right scored 0.9, my_left 0.1."""
+    is replaced by fixed detections in the network's 256x144 plane: my_right scored 0.9, my_left 0.1; the future
+    boxes (r's maps) moved by ``future_shift`` px of that plane from the present ones, whose my_right scores
+    ``present_right_score``."""
     from omegaconf import OmegaConf
 
     from ego_lightning.models.future import FutureHandPredictor
@@ -307,8 +309,9 @@ def _scripted_predictor(k: int, score_threshold: float = 0.5):
 
     class ScriptedH(FutureHandPredictor):
         def detect(self, features, image_sizes=None, future=False):
-            det = {"boxes": torch.tensor([[200.0, 100.0, 280.0, 180.0], [0.0, 0.0, 20.0, 20.0]]),
-                   "scores": torch.tensor([0.9, 0.1]),
+            shift = torch.tensor(list(future_shift) * 2) if future else torch.zeros(4)
+            det = {"boxes": torch.tensor([[200.0, 100.0, 280.0, 180.0], [0.0, 0.0, 20.0, 20.0]]) + shift,
+                   "scores": torch.tensor([0.9 if future else present_right_score, 0.1]),
                    "labels": torch.tensor([label_of("my_right"), label_of("my_left")])}
             return [self.rescale(det, self.image_size, s) for s in image_sizes]
 
@@ -339,6 +342,28 @@ def test_future_perception_waits_k_frames_then_turns_box_centres_into_palm_posit
     assert set(FuturePerception(per.predictor, score_threshold=0.0).predict(obs)) == {"left", "right"}
     # what a recorded episode draws: each arm's top box, its score, and whether it was a target
     assert sorted((d["hand"], d["used"]) for d in per.shown) == [("my_left", False), ("my_right", True)]
+
+
+def test_future_perception_move_target_adds_the_predicted_move_to_the_grippers_own_projection():
+    """``sim.future_target=move``: the goal is the gripper's projection plus ``move_gain`` x (future box centre -
+    present box centre), so no box-to-palm calibration enters; the box form where the present box is not sure."""
+    frame = np.zeros((72, 128, 3), np.uint8)
+    obs = Observation(0, frame, {"left": np.array([300.0, 600.0]), "right": np.array([900.0, 650.0])}, {})
+    pred = _scripted_predictor(1, future_shift=(8.0, -4.0))  # (40, -20) px of 1280x720
+    move = FuturePerception(pred, box_offset_px={"right": (5.0, -10.0)}, target="move", move_gain=1.5)
+    move.reset(None)
+    np.testing.assert_allclose(move.predict(obs)["right"], [900.0 + 1.5 * 40.0, 650.0 - 1.5 * 20.0])
+    box = FuturePerception(pred, box_offset_px={"right": (5.0, -10.0)})
+    box.reset(None)  # the future box (208, 96)-(288, 176) of 256x144 -> centre (1240, 680), less the offset
+    np.testing.assert_allclose(box.predict(obs)["right"], [1240.0 - 5.0, 680.0 + 10.0])
+    unsure = FuturePerception(_scripted_predictor(1, future_shift=(8.0, -4.0), present_right_score=0.2),
+                              box_offset_px={"right": (5.0, -10.0)}, target="move")
+    unsure.reset(None)
+    np.testing.assert_allclose(unsure.predict(obs)["right"], [1240.0 - 5.0, 680.0 + 10.0])
+    from ego_lightning.sim.evaluate import EpisodeSettings
+
+    with pytest.raises(ValueError, match="sim.future_target"):
+        EpisodeSettings.of({"future_target": "palm"})
 
 
 def test_recorded_episodes_draw_the_predicted_boxes_and_the_threshold_is_a_setting(robot):

@@ -29,6 +29,11 @@ demo_speed: 1.0             # the scripted demonstrator's pace (the oracle's pat
 # turns a predicted box into a gripper target (nothing of the scene is read); `rollout diagnose=true` reports it
 # ("Drawn gripper box centre minus palm"): these are its means over oracle + IK episodes of both tasks.
 box_offset_px: {left: [18.0, -18.0], right: [-17.0, -21.0]}
+# perception ours: its goal is the future box less that offset (box) | the gripper's own projection (forward kinematics
+# and the camera calibration) plus move_gain x the predicted move, the future box's centre less the present one's
+# (move: no calibration; pushes 10/40 against box's 9/40, and 7/40 at move_gain 1.4: README, "The goal as a move")
+future_target: box
+move_gain: 1.0
 hold_future: false          # true: an arm with no prediction keeps its last one as the goal until the step it was made for
 # how a prediction made at step s for s+Δ becomes the goal: ahead (at once: the command leads the predicted path) |
 # on_time (it waits for its step, less `lead` steps for the low-pass's lag: the arm walks the path at the predicted pace)

@@ -22,7 +22,13 @@ from typing import Any
 
 from ego_lightning.classes import ARMS, TASKS
 from ego_lightning.sim.episode import DEFAULT_FRAMES, FOLLOW_MODES, run_episode, summarise, write_mp4
-from ego_lightning.sim.policies import PREDICTOR_PERCEPTIONS, NetworkControl, make_control, make_perception
+from ego_lightning.sim.policies import (
+    PREDICTOR_PERCEPTIONS,
+    FuturePerception,
+    NetworkControl,
+    make_control,
+    make_perception,
+)
 from ego_lightning.sim.scene import CLEAR_PLANS, DEFAULT_CLEAR_PLAN, PUSH_CONTACTS
 from ego_lightning.utils.errors import UserError
 
@@ -57,7 +63,10 @@ class EpisodeSettings:
     own validation threshold); ``hold_future``: a prediction stays the goal until the step it was made for when
     the next ones give nothing; ``follow``: ``ahead`` (a prediction is the goal at once) or ``on_time`` (each waits
     for its time, less ``lead`` steps; both :func:`~ego_lightning.sim.episode.run_episode`); ``push_contact``:
-    where the pushing demonstrator's rod meets the trivet (:data:`~ego_lightning.sim.scene.PUSH_CONTACTS`)."""
+    where the pushing demonstrator's rod meets the trivet (:data:`~ego_lightning.sim.scene.PUSH_CONTACTS`);
+    ``future_target``, ``move_gain``: perception ``ours``' goal, ``box`` (the future box less ``box_offset_px``) or
+    ``move`` (the gripper's own projection plus ``move_gain`` times the future box's centre less the present box's;
+    :class:`~ego_lightning.sim.policies.FuturePerception`)."""
 
     image_size: tuple[int, int] = (256, 144)
     delta: int = 30
@@ -76,6 +85,8 @@ class EpisodeSettings:
     follow: str = "ahead"
     lead: int = 10
     push_contact: str = "line"
+    future_target: str = "box"
+    move_gain: float = 1.0
 
     def __post_init__(self) -> None:
         set_ = object.__setattr__  # frozen: normalise the types once, here
@@ -105,6 +116,10 @@ class EpisodeSettings:
         set_(self, "follow", str(self.follow))
         set_(self, "lead", int(self.lead))
         set_(self, "push_contact", str(self.push_contact))
+        set_(self, "future_target", str(self.future_target))
+        set_(self, "move_gain", float(self.move_gain))
+        if self.future_target not in FuturePerception.TARGETS:
+            raise ValueError(f"sim.future_target must be one of {FuturePerception.TARGETS}, got {self.future_target!r}")
         if self.push_contact not in PUSH_CONTACTS:
             raise ValueError(f"sim.push_contact must be one of {PUSH_CONTACTS}, got {self.push_contact!r}")
         if self.follow not in FOLLOW_MODES:
@@ -149,7 +164,7 @@ class EpisodeSettings:
                 "box_offset_px": {k: list(v) for k, v in self.box_offset_px.items()}, "demo_speed": self.demo_speed,
                 "future_threshold": self.future_threshold, "hold_future": self.hold_future,
                 "clear_plan": self.clear_plan, "follow": self.follow, "lead": self.lead,
-                "push_contact": self.push_contact}
+                "push_contact": self.push_contact, "future_target": self.future_target, "move_gain": self.move_gain}
 
 
 def make_combination(perception: str, control: str, settings: EpisodeSettings | Mapping | None = None, *,
@@ -165,7 +180,8 @@ def make_combination(perception: str, control: str, settings: EpisodeSettings | 
         raise UserError(f"perception={perception}: its future-regressor checkpoint predicts Δ={int(ahead)} frames "
                         f"ahead, but sim.delta={s.delta} (what the oracle, the servo and the path error use): give "
                         f"sim.delta={int(ahead)} or a regressor trained with data.delta={s.delta}")
-    return (make_perception(perception, s.delta, predictor, s.future_threshold, box_offset_px=s.box_offset_px),
+    return (make_perception(perception, s.delta, predictor, s.future_threshold, box_offset_px=s.box_offset_px,
+                            target=s.future_target, move_gain=s.move_gain),
             make_control(control, policy, s.ik_plane_height, s.servo_gain, s.delta,
                          s.control_form.get(control, "direct"), s.control_pull))
 

@@ -87,7 +87,10 @@ class FuturePerception:
     """``ours``: a :class:`~ego_lightning.models.future.FutureHandPredictor` (h∘r∘g with its own ring buffer of K
     feature maps) fed one robot-camera frame per :meth:`predict`. Its future ``my_*`` box of the top score per
     class (at least ``score_threshold``) is turned into a palm position: the box centre (frame pixels -> 1280x720)
-    minus ``box_offset_px[arm]`` (a fixed calibration of the drawn gripper's box centre against its palm). For the
+    minus ``box_offset_px[arm]`` (a fixed calibration of the drawn gripper's box centre against its palm), or with
+    ``target="move"`` the gripper's own projection (``obs.gripper_px``: forward kinematics and the camera calibration)
+    plus ``move_gain`` times the predicted move, the future box's centre minus the present box's (h on the newest
+    map, the same class, at the same threshold; the box form where the present box is missing): no calibration. For the
     first K-1 observations after :meth:`reset` the predictor is warming up and nothing is predicted (the arms
     hold). After each :meth:`predict`, ``shown`` lists each arm's top box (frame pixels), its score and whether it
     reached the threshold (``used``): what a recorded episode draws."""
@@ -95,9 +98,14 @@ class FuturePerception:
     name = "ours"
     needs_frames = True
 
+    TARGETS = ("box", "move")
+
     def __init__(self, predictor, score_threshold: float | None = None,
-                 box_offset_px: dict[str, Any] | None = None):
+                 box_offset_px: dict[str, Any] | None = None, target: str = "box", move_gain: float = 1.0):
+        if target not in self.TARGETS:
+            raise ValueError(f"future target must be one of {self.TARGETS}, got {target!r}")
         self.predictor = predictor
+        self.target, self.move_gain = target, float(move_gain)
         self.k = int(predictor.k)
         self.thr = float(getattr(predictor, "score_threshold", 0.0) if score_threshold is None else score_threshold)
         self.offset = {a: np.asarray((box_offset_px or {}).get(a, (0.0, 0.0)), dtype=np.float64) for a in ARMS}
@@ -115,6 +123,8 @@ class FuturePerception:
         if top is None:
             return {}
         h, w = obs.frame.shape[:2]
+        scale = np.array([REF_W / w, REF_H / h])
+        now = self.predictor.current_top() if self.target == "move" else {}
         out: dict[str, np.ndarray | None] = {}
         for arm in ARMS:
             hit = top.get(f"my_{arm}")
@@ -123,10 +133,19 @@ class FuturePerception:
                                    "used": float(hit[1]) >= self.thr})
             if hit is None or float(hit[1]) < self.thr:
                 continue
-            b = np.asarray(hit[0], dtype=np.float64)
-            centre = np.array([(b[0] + b[2]) / 2 * REF_W / w, (b[1] + b[3]) / 2 * REF_H / h])
-            out[arm] = centre - self.offset[arm]
+            centre = _centre(hit[0]) * scale
+            present = now.get(f"my_{arm}")
+            if present is not None and float(present[1]) >= self.thr:
+                out[arm] = (np.asarray(obs.gripper_px[arm], dtype=np.float64)
+                            + self.move_gain * (centre - _centre(present[0]) * scale))
+            else:
+                out[arm] = centre - self.offset[arm]
         return out
+
+
+def _centre(box) -> np.ndarray:
+    b = np.asarray(box, dtype=np.float64)
+    return np.array([(b[0] + b[2]) / 2, (b[1] + b[3]) / 2])
 
 
 class NoMotionPerception(FuturePerception):
@@ -150,19 +169,21 @@ class SSDFuturePerception(FuturePerception):
 
 
 def make_perception(name: str, delta: int = 30, predictor=None, score_threshold: float | None = None,
-                    box_offset_px: dict | None = None) -> Perception:
+                    box_offset_px: dict | None = None, target: str = "box", move_gain: float = 1.0) -> Perception:
     """``oracle`` | ``ours`` / ``no_motion`` (need ``predictor``: a
     :class:`~ego_lightning.models.future.FutureHandPredictor`, e.g.
     ``ego_lightning.checkpoints.regressor_from(read(path, expect_stage="regressor"))``; ``score_threshold``
-    defaults to the predictor's own; ``box_offset_px``: {arm: (2,)} box centre minus palm) | ``ssd_future``
+    defaults to the predictor's own; ``box_offset_px``: {arm: (2,)} box centre minus palm; ``target``,
+    ``move_gain``: ``ours``' goal, :class:`FuturePerception`'s; ``no_motion`` always takes the box) | ``ssd_future``
     (``predictor``: :func:`ego_lightning.checkpoints.future_ssd_from` of a future-annotation SSD)."""
     if name == "oracle":
         return OraclePerception(delta)
     if name in PREDICTOR_PERCEPTIONS:
         if predictor is None:
             raise NotYet(f"perception={name} needs a future-regressor checkpoint: perception_ckpt=PATH")
-        cls = FuturePerception if name == "ours" else NoMotionPerception
-        return cls(predictor, score_threshold, box_offset_px)
+        if name == "ours":
+            return FuturePerception(predictor, score_threshold, box_offset_px, target, move_gain)
+        return NoMotionPerception(predictor, score_threshold, box_offset_px)
     if name == "ssd_future":
         if predictor is None:
             raise NotYet("perception=ssd_future needs the SSD trained on future annotations: perception_ckpt=PATH "
