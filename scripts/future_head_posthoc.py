@@ -1,5 +1,6 @@
 """A future head for an already trained r: train a copy of h, with r frozen, to read r's maps, and write the
-regressor checkpoint again with it (``model.future_head`` trains one beside r instead; README "A head for r's maps").
+regressor checkpoint again with it (``model.future_head`` trains one beside r instead; docs/figures.md, "A head for
+r's maps").
 
     python scripts/future_head_posthoc.py <regressor .ckpt> [--out <.ckpt>] [--epochs 3] [--lr 3e-4]
 

@@ -2,7 +2,7 @@
 
 The default logs (``scale.robot_logs``, :class:`ego_lightning.sim.operator.OperatorParams`) move between waypoints in
 1.0-2.5 s at up to a third of the URDF's velocity limits. The interaction clips' clearing sweeps in 0.65 s. Does an m
-trained on faster moves follow such a path better (README, "Can m follow the clips' pace?")?
+trained on faster moves follow such a path better (docs/figures.md, "Can m follow the clips' pace?")?
 
     python scripts/operator_pace_study.py OUT --move-s 0.5 1.2 --velocity-fraction 0.5
     python -m ego_lightning.train +experiment=manipulation data.root=OUT

@@ -13,7 +13,7 @@ time, the others at their neutral value:
   gripper) (an L2 regressor's conservative move);
 - ``--late``: the oracle of t + Δ − L frames instead of t + Δ (a future that lags).
 Prints each setting's successes, trivet progress and path error; the real learned perception's path error is
-100-135 px (README "Off the schedule").
+100-135 px (docs/figures.md, "Off the schedule").
 """
 
 from __future__ import annotations

@@ -8,7 +8,7 @@ score, turned into a palm target as the rollout does (the box centre less ``sim.
 t+Δ falls in the demonstrator's action, it prints the target's error against the demonstrator at t+Δ (1280x720 px),
 split into the push's own axes in trivet radii: along (+: further towards the destination) and across (+: to the
 right of the push, facing the destination), by the demonstrator's phase (frames from the reach). A push from the
-trivet's side slides it off sideways: an across error of a radius is one (README "The push from behind").
+trivet's side slides it off sideways: an across error of a radius is one (docs/figures.md, "The push from behind").
 """
 
 from __future__ import annotations

@@ -10,7 +10,7 @@ direction of the predicted move (top box at t+Δ minus the drawn box at t) again
 the hand moves more than 60 px and the prediction more than 20, and its length along the true one (the least-squares
 slope of the predicted move on the true move, where the hand moves more than 60 px: 1 is the full move, under 1 a
 move that falls short). ``--reader h`` reads r's maps with h even when the
-checkpoint has a future head (README "A head for r's maps").
+checkpoint has a future head (docs/figures.md, "A head for r's maps").
 """
 
 from __future__ import annotations

@@ -73,7 +73,7 @@ def test_a_gripper_led_along_the_clips_sweep_clears_the_table(robot):
     """``sim.clear_plan=clips`` is the path a perception that had learnt the interaction clips perfectly would lead the
     gripper along (world 2.6's sweep from each object's centre side, drawn on the robot's image). Followed on time by
     IK at ``sim.alpha=0.3``, it clears episode 1000's table; world 2.3's hand path, led the same way, cleared none of
-    the 20 episodes 1000-1019 (README, "Clearing the robot's way")."""
+    the 20 episodes 1000-1019 (docs/figures.md, "Clearing the robot's way")."""
     r = run_episode(robot, "clear_table", 1000, OraclePerception(30), IKControl(0.06), num_frames=700,
                     clear_plan="clips", follow="on_time", lead=3, alpha=0.3)
     assert r.scores["success"] == 1.0, r.objects

@@ -2,7 +2,7 @@
 # The hand network on a pretrained, frozen g: g (trunk and encoder) from +experiment=pretrain_g, then only h trains.
 #   python -m ego_lightning.train +experiment=hand_net_pg
 #   python -m ego_lightning.train +experiment=k10 hand_net_experiment=hand_net_pg scale.regressor.epochs=16
-# g learnt the objects there; trained on hands it washes them out of F (README, "An object-pretrained trunk").
+# g learnt the objects there; trained on hands it washes them out of F (docs/figures.md, "An object-pretrained trunk").
 # pretrained_g_ckpt=PATH gives the pretraining checkpoint instead of the stage store's.
 defaults:
   - hand_net

@@ -22,6 +22,6 @@ figure_inputs: 3             # input frames shown per row (of the K)
 output_dir: ${paths.output_dir}
 head_loss_weight: 0.0        # > 0: add h's disagreement on the predicted and the true future map (not in the paper)
 future_head: false           # true: a copy of h learns beside r to read r's maps, and reads them (not in the paper;
-                             # no labels: it learns what h says on the true future map; README "A head for r's maps")
+                             # no labels: it learns what h says on the true future map; docs/figures.md, "A head for r's maps")
 future_head_lr_scale: 0.3    # the future head's learning rate as a share of r's (it starts from h's weights)
 future_head_windows: 4       # it trains on the first n windows of each batch (null: all; its step costs more than r's)

@@ -42,7 +42,7 @@ scene_pretrain:                # g's pretraining on the object set (+experiment=
 ssd_future:
   finetune_epochs: 4           # hand_net_future1/2: fine-tuning on future annotations
 manipulation:
-  epochs: 10                   # m's closed-loop best is an early epoch (README, "Choosing m in closed loop")
+  epochs: 10                   # m's closed-loop best is an early epoch (docs/figures.md, "Choosing m in closed loop")
 rollout:
   episodes: 4                  # seeded episodes per task and combination of the training-time rollout callback
   table4_episodes: 20           # seeded episodes per task and combination of +experiment=table4

@@ -12,7 +12,7 @@ servo_gain: 0.0             # control ours|base: image-space integral correction
 control_form: {ours: differential, base: direct}
 # differential|commanded: the share of m's pull back to the operator's postures the difference keeps, beta * (m(Z, Y, Y) - Z)
 # (0: the pure difference, whose free joints, the gripper's height among them, wander; 1: direct; ego_lightning.sim.policies;
-# 0.1 clears the table more often with the oracle on four trainings of m: README, "m's free joints")
+# 0.1 clears the table more often with the oracle on four trainings of m: docs/figures.md, "m's free joints")
 control_pull: 0.1
 perception_every: 1         # run the perception every n control steps (the paper: ~10 Hz, i.e. 3)
 ik_plane_height: ${oc.select:model.ik_plane_height,0.06}   # control ik: metres above the table top of the 2-D target
@@ -31,7 +31,7 @@ demo_speed: 1.0             # the scripted demonstrator's pace (the oracle's pat
 box_offset_px: {left: [18.0, -18.0], right: [-17.0, -21.0]}
 # perception ours: its goal is the future box less that offset (box) | the gripper's own projection (forward kinematics
 # and the camera calibration) plus move_gain x the predicted move, the future box's centre less the present one's
-# (move: no calibration; pushes 10/40 against box's 9/40, and 7/40 at move_gain 1.4: README, "The goal as a move")
+# (move: no calibration; pushes 10/40 against box's 9/40, and 7/40 at move_gain 1.4: docs/figures.md, "The goal as a move")
 future_target: box
 move_gain: 1.0
 hold_future: false          # true: an arm with no prediction keeps its last one as the goal until the step it was made for

@@ -190,7 +190,7 @@ class SimRollout(Callback):
         of the run's best checkpoint (``ModelCheckpoint.best_model_path``) when there is one, the model the run
         tests, reports and stores. The two can differ a lot: in a table4 run m's best epoch by val/joint_rmse was
         the 2nd of 30, and with the oracle the last epoch's m cleared the table in 7 of 20 episodes, the best's in
-        14 of 20 (README, "Table IV at commit b9835f7")."""
+        14 of 20 (docs/figures.md, "Table IV at commit b9835f7")."""
         policy = getattr(pl_module, "policy", None)
         best = getattr(getattr(trainer, "checkpoint_callback", None), "best_model_path", "") if final else ""
         if policy is None or not best:

@@ -1,7 +1,7 @@
 """Choosing the manipulation network's checkpoint in closed loop, on episodes no evaluation uses.
 
 m is trained offline on the operator's logs, and its validation joint RMSE ranks its epochs unlike the simulator
-does: a low RMSE can clear the table less (README, "m's free joints"). :class:`ClosedLoopSelection` scores the
+does: a low RMSE can clear the table less (docs/figures.md, "m's free joints"). :class:`ClosedLoopSelection` scores the
 module's control at every validation epoch on seeded episodes of its own seeds (by default 900 on: the
 evaluations, ``rollout``, ``table4`` and :class:`~ego_lightning.callbacks.sim_rollout.SimRollout`, use 1000 and
 up), through the same :func:`ego_lightning.sim.evaluate.evaluate` and shared episode settings, and logs

@@ -111,7 +111,7 @@ class HandFeatureBody(nn.Module):
 class ImageDecoder(nn.Module):
     """A training-only head: F ``[B, C_F, H_F, W_F]`` → the image ``[B, 3, 4·H_F, 4·W_F]`` (two 3×3 convs, each after
     a ×2 upsampling, then a 3×3 conv to RGB). Its loss asks g to keep the whole scene in F; measured, F then keeps the
-    table and the partner, and places the trivet no better (README, "The push is in the world, not in F")."""
+    table and the partner, and places the trivet no better (docs/figures.md, "The push is in the world, not in F")."""
 
     def __init__(self, feature_channels: int, hidden: int = 32):
         super().__init__()

@@ -1,7 +1,7 @@
 """The pretraining head of g: where each kind of thing in the scene is (the ImageNet stand-in of ``pretrain_g``).
 
 The paper's SSD trunk came from ImageNet; ours cannot be downloaded, and trained from scratch on hands alone it
-hardly places the trivet (README, "The push is in the world, not in F"). So g is first taught where the scene's
+hardly places the trivet (docs/figures.md, "The push is in the world, not in F"). So g is first taught where the scene's
 things are, CenterNet style: for every object kind and hand class a heat map of the things' centres on g's grid,
 and their sizes. Shapes: a map ``[B, C, H_g, W_g]`` → heat logits ``[B, len(SCENE_CLASSES), H_g, W_g]`` and log
 sizes ``[B, 2, H_g, W_g]`` (in grid cells).

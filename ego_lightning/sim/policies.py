@@ -225,7 +225,7 @@ class NetworkControl:
     cancels: the command gets ``β (m(Z_t, Y_t, Y_t) - Z_t)`` added, m's own pull back towards the operator's postures.
     The difference cancels it in every joint, also in the ones a 2-D target leaves free (the gripper's height, the
     elbow), which then wander: across four trainings of m the gripper cleared the table at 6-10 cm above it, where the
-    demonstrator and IK work at 6 cm (README, "m's free joints"). β = 1 is ``direct``.
+    demonstrator and IK work at 6 cm (docs/figures.md, "m's free joints"). β = 1 is ``direct``.
     """
     FORMS = ("direct", "differential", "commanded")
 

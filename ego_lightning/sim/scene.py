@@ -77,7 +77,7 @@ PUSH_CONTACTS = ("line", "below")
 """push_trivet: where the demonstrator's rod meets the trivet. ``line`` (the default): behind it on the line from the
 destination through its centre, as a push of a round thing must (and as the clips' hand does since world 2.3);
 ``below``: on its camera side whatever the way, world 2.2's hand, which held the trivet rather than pushed it
-(Oracle + IK on it pushes 2 of the 20 episodes 1000-1019, 20 on ``line``; README "The push from behind")."""
+(Oracle + IK on it pushes 2 of the 20 episodes 1000-1019, 20 on ``line``; docs/figures.md, "The push from behind")."""
 EPISODE_CLIP_FRAMES = 240
 """Frames of the interaction clip that scripts an episode's partner: the longest training clip (scale
 ``videos.clip_frames``), so the partner's cue comes as early as in training and the robot has the rest of the

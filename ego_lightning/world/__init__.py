@@ -41,16 +41,17 @@ its destination through its centre (``_push_grip``), no longer straight below it
 pushing what r learnt from these clips, slid the trivet off sideways (an oracle pushing from below, as the 2.2
 hand did, pushes 2 of the 20 episodes 1000-1019: ``sim.push_contact``). The names world-2.4 (a run-up before the
 push, commit f40a808) and world-2.5 (clear_table swept from each object's centre side, 976e894) were tried and
-reverted, as neither helped the robot (README, "The run-up" and "Clearing from the centre side"); caches of both
-exist, so the next version after them is 2.6. 2.6: in clear_table my hand sweeps each object out from its centre side
-as the robot's rod must, to 0.24 of the width from the centre, the robot's scale (``tasks.CLEAR_SWEEP``): 2.3's hand
-went to just below an object and carried it sideways to 0.125 / 0.875 of the width, which the robot's rod, led along
-that path, cannot do (``sim.clear_plan=clips``: 0 of 20 episodes cleared). The name world-2.7 (my hands sometimes
-late or stopping part of the way, and catching up with their schedule, commit 911e6fd) was tried and reverted, as it
-did not help the robot (README, "Off the schedule"). So was world-2.8 (in half the push clips my reach and push 1.3-2
-times slower, not caught up, commit 83e77d2; README, "A slower push"). So was world-2.9 (my palm resting 0.3-0.45 s
-behind the trivet before it pushes, commit c164cc4: it lifted a perfect-eyed learner of the clips from 18 to 26 of 40
-pushes, and r not at all; README, "The ceiling of a learner of the clips"); the next version after them is 2.10."""
+reverted, as neither helped the robot (docs/figures.md, "The run-up" and "Clearing from the centre side"); caches of
+both exist, so the next version after them is 2.6. 2.6: in clear_table my hand sweeps each object out from its
+centre side as the robot's rod must, to 0.24 of the width from the centre, the robot's scale
+(``tasks.CLEAR_SWEEP``): 2.3's hand went to just below an object and carried it sideways to 0.125 / 0.875 of the
+width, which the robot's rod, led along that path, cannot do (``sim.clear_plan=clips``: 0 of 20 episodes cleared).
+The name world-2.7 (my hands sometimes late or stopping part of the way, and catching up with their schedule, commit
+911e6fd) was tried and reverted, as it did not help the robot (docs/figures.md, "Off the schedule"). So was
+world-2.8 (in half the push clips my reach and push 1.3-2 times slower, not caught up, commit 83e77d2;
+docs/figures.md, "A slower push"). So was world-2.9 (my palm resting 0.3-0.45 s behind the trivet before it pushes,
+commit c164cc4: it lifted a perfect-eyed learner of the clips from 18 to 26 of 40 pushes, and r not at all;
+docs/figures.md, "The ceiling of a learner of the clips"); the next version after them is 2.10."""
 
 PARTNER_VERSION: str = "world-2.2"
 """The part of the clips the robot's episodes take (``ego_lightning.sim.scene.script_clip``): the partner's script
