@@ -3,6 +3,7 @@
     python scripts/probe_perception_study.py [--clips 400] [--k 10] [--probe mlp|ridge] [--inputs objects]
         [--seed 1000 --episodes 20] [--follow on_time] [--task push_trivet]
     python scripts/probe_perception_study.py --tally <rollout results.json> ...
+    python scripts/probe_perception_study.py --move-length [--seed 5000 --episodes 20]
 
 ``python -m ego_lightning.data.probe`` fits predictors of my right hand 30 frames ahead on the interaction clips'
 boxes (hands and objects, no pixels). Here one of them (default: the MLP on the ``objects`` inputs at K=10, the best
@@ -38,10 +39,11 @@ from ego_lightning.sim.camera import baxter_head_camera
 from ego_lightning.sim.evaluate import EpisodeSettings, evaluate
 from ego_lightning.sim.policies import IKControl
 from ego_lightning.sim.robot_camera import scene_state
-from ego_lightning.sim.scene import REST_XY, sample_layout
+from ego_lightning.sim.scene import REST_XY, sample_layout, script_clip
 from ego_lightning.world import annotate_state
 
 R = HAND_CLASSES.index("my_right")
+SIZE = (256, 144)  # the default scale's clips (and scripts/push_window_study.py's)
 
 
 class ProbePerception:
@@ -118,6 +120,11 @@ def main() -> None:
                     help="run nothing: tally the push_trivet episodes of these rollout results.json files by turn")
     ap.add_argument("--gain", type=float, default=1.0,
                     help="scale the predicted move by this (a move that falls short, lengthened)")
+    ap.add_argument("--move-length", action="store_true",
+                    help="run nothing: fit on the probe's train clips and print the predicted move's length along the "
+                         "true one and its direction, where the hand moves more than 60 px, on the held-out clips and "
+                         "on the push windows of the clips scripting episodes --seed.. (scripts/push_window_study.py's "
+                         "windows and measures for r)")
     ap.add_argument("--rod", type=float, default=None,
                     help="the push rods' radius (m; 0.025 in the product): a study of a wider pusher")
     args = ap.parse_args()
@@ -135,6 +142,43 @@ def main() -> None:
         print(f"{int(sum(outcomes.values()))}/{len(outcomes)} pushed; {turn_tally(outcomes, turns)}")
         return
     clips = pr.world_labels("default", 0, args.clips)
+    if args.move_length:
+        train, test = pr.split(clips)
+        tr, te = pr.windows(train, args.k), pr.windows(test, args.k)
+        fit = pr.fit_mlp if args.probe == "mlp" else pr.fit_ridge
+        lo, hi = tr.features[args.inputs].min(0), tr.features[args.inputs].max(0)
+        fitted = fit(tr.features[args.inputs], tr.target, tr.clip)
+        pred = fitted(np.clip(te.features[args.inputs], lo, hi))
+        # the push windows of the clips that script episodes seed.. (scripts/push_window_study.py's windows)
+        rows, moves = [], []
+        for seed in range(args.seed, args.seed + args.episodes):
+            ep = script_clip("push_trivet", seed, 300, SIZE)
+            boxes, objects = {}, {}
+            for t in range(ep.num_frames):
+                ann = ep.annotation(t)
+                boxes[t], objects[t] = _boxes_of(ann.polygons, SIZE), objects_of(ann.context)
+            c = pr.labels_from_rows(f"script_{seed}", "push_trivet", ep.num_frames, boxes, objects, SIZE,
+                                    action_end=ep.info["action_end_frame"])
+            reach = int(ep.info["reach_frame"])
+            for t in range(reach - 10, reach + 31, 5):
+                later = t + pr.DELTA
+                if later < ep.num_frames and t >= args.k - 1 and c.hands[t, R, 4] and c.hands[later, R, 4]:
+                    rows.append(pr.window_features(c, t, args.k)[args.inputs])
+                    moves.append(c.hands[t + pr.DELTA, R, :2] - c.hands[t, R, :2])
+        push = fitted(np.clip(np.array(rows), lo, hi))
+        for span, truth, guess in (("held-out clips'", te.target, pred),
+                                   (f"push windows of the clips scripting {args.seed}-{args.seed + args.episodes - 1}",
+                                    np.array(moves), push)):
+            moving = np.linalg.norm(truth, axis=1) > 60
+            d, e = truth[moving], guess[moving]
+            big = np.linalg.norm(e, axis=1) > 20
+            cos = (d[big] * e[big]).sum(1) / np.linalg.norm(d[big], axis=1) / np.linalg.norm(e[big], axis=1)
+            print(f"{args.probe} on {args.inputs}, K={args.k}, fitted on {len(train)} clips; {span} windows where the "
+                  f"hand moves > 60 px (n={int(moving.sum())}): the predicted move's length along the true one "
+                  f"{(d * e).sum() / (d * d).sum():.2f} of it; direction cosine mean {cos.mean():.2f}, < 0 in "
+                  f"{np.mean(cos < 0):.2f} (n={len(cos)}); {np.linalg.norm(e - d, axis=1).mean():.1f} px from the "
+                  f"truth (no motion {np.linalg.norm(d, axis=1).mean():.1f})")
+        return
     w = pr.windows(clips, args.k)
     fit = pr.fit_mlp if args.probe == "mlp" else pr.fit_ridge
     x = w.features[args.inputs]
