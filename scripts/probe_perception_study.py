@@ -80,6 +80,16 @@ class ProbePerception:
         return {"right": obs.gripper_px["right"] + move}  # the probe's pixels are 1280x720, as gripper_px
 
 
+def fit_clamped(w: pr.Windows, probe: str, inputs: str):
+    """The probe's ``probe`` fitted on the ``inputs`` rows of windows ``w``; its inputs clamped to their range there:
+    some never vary in the clips (the robot's push table has the trivet alone, every clip has more objects), and an
+    MLP's untrained weights on such an input blow up."""
+    x = w.features[inputs]
+    lo, hi = x.min(0), x.max(0)
+    fitted = (pr.fit_mlp if probe == "mlp" else pr.fit_ridge)(x, w.target, w.clip)
+    return lambda rows: fitted(np.clip(rows, lo, hi))
+
+
 def push_turn_deg(seed: int, s: EpisodeSettings) -> float:
     """push_trivet episode ``seed``: the angle (degrees) between the right gripper's way from its rest to the trivet
     and the trivet's way to its destination. 0: the push goes on along the reach; 90: it turns square to it, so the
@@ -145,27 +155,20 @@ def main() -> None:
     if args.move_length:
         train, test = pr.split(clips)
         tr, te = pr.windows(train, args.k), pr.windows(test, args.k)
-        fit = pr.fit_mlp if args.probe == "mlp" else pr.fit_ridge
-        lo, hi = tr.features[args.inputs].min(0), tr.features[args.inputs].max(0)
-        fitted = fit(tr.features[args.inputs], tr.target, tr.clip)
-        pred = fitted(np.clip(te.features[args.inputs], lo, hi))
+        fitted = fit_clamped(tr, args.probe, args.inputs)
+        pred = fitted(te.features[args.inputs])
         # the push windows of the clips that script episodes seed.. (scripts/push_window_study.py's windows)
         rows, moves = [], []
         for seed in range(args.seed, args.seed + args.episodes):
             ep = script_clip("push_trivet", seed, 300, SIZE)
-            boxes, objects = {}, {}
-            for t in range(ep.num_frames):
-                ann = ep.annotation(t)
-                boxes[t], objects[t] = _boxes_of(ann.polygons, SIZE), objects_of(ann.context)
-            c = pr.labels_from_rows(f"script_{seed}", "push_trivet", ep.num_frames, boxes, objects, SIZE,
-                                    action_end=ep.info["action_end_frame"])
+            c = pr.episode_labels(f"script_{seed}", "push_trivet", ep, SIZE)
             reach = int(ep.info["reach_frame"])
             for t in range(reach - 10, reach + 31, 5):
                 later = t + pr.DELTA
                 if later < ep.num_frames and t >= args.k - 1 and c.hands[t, R, 4] and c.hands[later, R, 4]:
                     rows.append(pr.window_features(c, t, args.k)[args.inputs])
-                    moves.append(c.hands[t + pr.DELTA, R, :2] - c.hands[t, R, :2])
-        push = fitted(np.clip(np.array(rows), lo, hi))
+                    moves.append(c.hands[later, R, :2] - c.hands[t, R, :2])
+        push = fitted(np.array(rows))
         for span, truth, guess in (("held-out clips'", te.target, pred),
                                    (f"push windows of the clips scripting {args.seed}-{args.seed + args.episodes - 1}",
                                     np.array(moves), push)):
@@ -180,14 +183,9 @@ def main() -> None:
                   f"truth (no motion {np.linalg.norm(d, axis=1).mean():.1f})")
         return
     w = pr.windows(clips, args.k)
-    fit = pr.fit_mlp if args.probe == "mlp" else pr.fit_ridge
-    x = w.features[args.inputs]
-    lo, hi = x.min(0), x.max(0)
-    fitted = fit(x, w.target, w.clip)
-    # the robot's inputs clamped to the clips' range: some never vary in the clips (the robot's push table has the
-    # trivet alone, every clip has more objects), and an MLP's untrained weights on such an input blow up
-    predict = lambda rows: args.gain * fitted(np.clip(rows, lo, hi))  # noqa: E731
-    err = np.linalg.norm(fitted(np.clip(w.features[args.inputs], lo, hi)) - w.target, axis=1)
+    fitted = fit_clamped(w, args.probe, args.inputs)
+    predict = lambda rows: args.gain * fitted(rows)  # noqa: E731
+    err = np.linalg.norm(fitted(w.features[args.inputs]) - w.target, axis=1)
     print(f"{args.probe} on {args.inputs}, K={args.k}: fitted on {len(w.target)} windows of {len(clips)} clips "
           f"(training error {err.mean():.1f} px, active {err[w.active].mean():.1f}; no motion "
           f"{np.linalg.norm(w.target, axis=1).mean():.1f})", flush=True)

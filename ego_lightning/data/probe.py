@@ -107,16 +107,20 @@ def world_labels(scale: str = "default", seed: int = 0, clips: int | slice | Non
 
     sc = _scale_dict(scale, "videos")
     size = tuple(sc["image_size"])
-    out = []
-    for clip_id, task, n, clip_seed in clip_specs(sc, seed)[clips if isinstance(clips, slice) else slice(clips)]:
-        ep = make_interaction_clip(clip_seed, task, n, size)
-        boxes, objects = {}, {}
-        for t in range(n):
-            ann = ep.annotation(t)
-            boxes[t], objects[t] = _boxes_of(ann.polygons, size), objects_of(ann.context)
-        end = ep.info["action_end_frame"]
-        out.append(labels_from_rows(clip_id, task, n, boxes, objects, size, action_end=end))
-    return out
+    specs = clip_specs(sc, seed)[clips if isinstance(clips, slice) else slice(clips)]
+    return [episode_labels(clip_id, task, make_interaction_clip(clip_seed, task, n, size), size)
+            for clip_id, task, n, clip_seed in specs]
+
+
+def episode_labels(clip_id: str, task: str, ep, size: tuple[int, int]) -> ClipLabels:
+    """The labels of one world episode ``ep`` (an interaction clip of
+    :func:`ego_lightning.world.make_interaction_clip`, frames of ``size`` = (W, H)), from its annotations by the
+    writer's own row builders (nothing drawn)."""
+    boxes, objects = {}, {}
+    for t in range(ep.num_frames):
+        ann = ep.annotation(t)
+        boxes[t], objects[t] = _boxes_of(ann.polygons, size), objects_of(ann.context)
+    return labels_from_rows(clip_id, task, ep.num_frames, boxes, objects, size, action_end=ep.info["action_end_frame"])
 
 
 def folder_labels(root: str | Path, size: tuple[int, int]) -> list[ClipLabels]:

@@ -29,6 +29,7 @@ import numpy as np
 import torch
 
 from ego_lightning.classes import ARMS, REFERENCE_SIZE
+from ego_lightning.evaluation.metrics import centre_px
 from ego_lightning.utils.run import UserError
 
 REF_W, REF_H = float(REFERENCE_SIZE[0]), float(REFERENCE_SIZE[1])
@@ -122,8 +123,7 @@ class FuturePerception:
         self.shown = []
         if top is None:
             return {}
-        h, w = obs.frame.shape[:2]
-        scale = np.array([REF_W / w, REF_H / h])
+        size = obs.frame.shape[1::-1]
         now = self.predictor.current_top() if self.target == "move" else {}
         out: dict[str, np.ndarray | None] = {}
         for arm in ARMS:
@@ -133,19 +133,14 @@ class FuturePerception:
                                    "used": float(hit[1]) >= self.thr})
             if hit is None or float(hit[1]) < self.thr:
                 continue
-            centre = _centre(hit[0]) * scale
+            centre = centre_px(hit[0], size)
             present = now.get(f"my_{arm}")
             if present is not None and float(present[1]) >= self.thr:
                 out[arm] = (np.asarray(obs.gripper_px[arm], dtype=np.float64)
-                            + self.move_gain * (centre - _centre(present[0]) * scale))
+                            + self.move_gain * (centre - centre_px(present[0], size)))
             else:
                 out[arm] = centre - self.offset[arm]
         return out
-
-
-def _centre(box) -> np.ndarray:
-    b = np.asarray(box, dtype=np.float64)
-    return np.array([(b[0] + b[2]) / 2, (b[1] + b[3]) / 2])
 
 
 class NoMotionPerception(FuturePerception):
